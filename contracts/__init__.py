@@ -1,0 +1,1 @@
+"""Smart contracts (PyTeal + Beaker) of the mob market and their typed clients."""

@@ -1,0 +1,1 @@
+"""Moon grid: Goldberg polyhedra, H3 cells on the lunar sphere, local frames and coverage."""

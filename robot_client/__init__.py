@@ -1,0 +1,1 @@
+"""Market participants: datasheets, cost model, make-or-buy, daemons, transport, maps."""

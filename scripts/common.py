@@ -1,0 +1,92 @@
+"""Shared CLI plumbing: JSON/rich output and turning package errors into clean exits."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import typer
+from pydantic import BaseModel, ValidationError
+from rich.console import Console
+from rich.table import Table
+
+console = Console()
+err_console = Console(stderr=True)
+
+JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON instead of tables.")
+
+
+def _jsonable(data: Any) -> Any:
+    if isinstance(data, BaseModel):
+        return data.model_dump(mode="json")
+    if isinstance(data, dict):
+        return {str(k): _jsonable(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [_jsonable(v) for v in data]
+    return data
+
+
+def print_json(data: Any) -> None:
+    """Print `data` as JSON on stdout (pydantic models are dumped in JSON mode)."""
+    sys.stdout.write(json.dumps(_jsonable(data), indent=2, sort_keys=False, default=str) + "\n")
+
+
+def print_kv(title: str, data: dict[str, Any]) -> None:
+    """Print a two-column key/value table."""
+    table = Table(title=title, show_header=False)
+    table.add_column("key", style="bold")
+    table.add_column("value")
+    for k, v in data.items():
+        table.add_row(str(k), str(v))
+    console.print(table)
+
+
+def emit(data: Any, as_json: bool, title: str = "", render: Callable[[Any], None] | None = None) -> None:
+    """Print `data` as JSON when asked, else with `render` or as a key/value table."""
+    if as_json:
+        print_json(data)
+    elif render is not None:
+        render(data)
+    else:
+        plain = _jsonable(data)
+        if isinstance(plain, dict):
+            print_kv(title, plain)
+        else:
+            console.print(plain)
+
+
+def fail(message: str, code: int = 2) -> None:
+    """Print an error on stderr and exit with `code` (2: bad input or refused action)."""
+    err_console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(code)
+
+
+@contextmanager
+def cli_errors() -> Iterator[None]:
+    """Turn the project's errors and validation errors into one clear line and exit code 2."""
+    from contracts.errors import ContractsError
+    from goldberg.errors import GoldbergError
+    from localnet.errors import LocalnetError
+    from robot_client.errors import RobotClientError
+    from simulation.errors import SimulationError
+
+    known = (ContractsError, GoldbergError, LocalnetError, RobotClientError, SimulationError)
+    try:
+        yield
+    except ValidationError as exc:
+        parts = []
+        for e in exc.errors():
+            loc = ".".join(str(p) for p in e["loc"]) or "input"
+            parts.append(f"{loc}: {e['msg']}")
+        fail("invalid input: " + "; ".join(parts))
+    except known as exc:
+        fail(str(exc))
+
+
+def setup_logging(verbose: int) -> None:
+    level = logging.WARNING - 10 * verbose
+    logging.basicConfig(level=max(level, logging.DEBUG), format="%(asctime)s %(name)s %(levelname)s %(message)s")

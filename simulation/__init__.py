@@ -1,0 +1,1 @@
+"""Kinematic simulation: lunar terrain, robots, two-ray radio mesh, connectivity, allocation."""
