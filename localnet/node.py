@@ -1,0 +1,527 @@
+"""The localnet node: accepts signed groups, turns them into blocks, answers state queries.
+
+Dev mode (default): every accepted group becomes one block before the POST returns, like algod's
+DevMode. Batching mode (`block_interval_s > 0`): groups arriving within an interval share one
+block; a group go-algorand refuses is taken out and the others still commit.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+from algosdk import encoding, transaction
+
+from localnet import convert
+from localnet.accounts import GENESIS_ACCOUNTS, GenesisAccount, genesis_accounts
+from localnet.errors import BadRequestError, NodeStateError, NotFoundError, RejectedError
+from localnet.evaluator import (
+    CONSENSUS_VERSION,
+    GENESIS_HASH,
+    GENESIS_ID,
+    EvalResult,
+    Evaluator,
+    pack,
+    unpack,
+)
+from localnet.state import LedgerIndex, addresses_in
+
+log = logging.getLogger(__name__)
+
+MAX_GROUP_SIZE = 16
+MAX_REQUEST_BYTES = 5 * 1024 * 1024  # one group never comes near this; refuse larger bodies
+CONFIG_FILE = "node.json"
+
+
+@dataclass
+class NodeConfig:
+    """What a data directory remembers about its localnet (created on first start)."""
+
+    seed: str
+    token: str
+    genesis_timestamp: int
+    accounts: int = GENESIS_ACCOUNTS
+
+    @classmethod
+    def load_or_create(cls, data_dir: Path, seed: str | None = None) -> NodeConfig:
+        path = data_dir / CONFIG_FILE
+        if path.exists():
+            raw = json.loads(path.read_text())
+            return cls(**raw)
+        cfg = cls(
+            seed=seed if seed is not None else "mob-localnet",
+            token=secrets.token_hex(32),
+            genesis_timestamp=int(time.time()),
+        )
+        data_dir.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(cfg.__dict__, indent=2))
+        tmp.chmod(0o600)
+        tmp.replace(path)
+        return cfg
+
+
+@dataclass
+class _Pending:
+    stxns: list[bytes]
+    txid: str
+    done: threading.Event = field(default_factory=threading.Event)
+    error: RejectedError | None = None
+    round: int = 0
+
+
+class LocalnetNode:
+    """One embedded Algorand node over one data directory."""
+
+    def __init__(
+        self,
+        data_dir: Path,
+        *,
+        seed: str | None = None,
+        block_interval_s: float = 0.0,
+        max_timestamp_lag_s: float = 5.0,
+    ) -> None:
+        self.data_dir = Path(data_dir)
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.config = NodeConfig.load_or_create(self.data_dir, seed)
+        self.evaluator = Evaluator(self.data_dir)
+        self.index = LedgerIndex(self.data_dir / "index.sqlite")
+        self.block_interval_s = block_interval_s
+        self.max_timestamp_lag_s = max_timestamp_lag_s
+        self._lock = threading.RLock()
+        self._new_block = threading.Condition()
+        self._queue: list[_Pending] = []
+        self._queue_cv = threading.Condition()
+        self._stop = threading.Event()
+        self._batcher: threading.Thread | None = None
+        self._last_block_time = time.time()
+        self._open()
+
+    # -- start-up ------------------------------------------------------------------------------
+    @property
+    def genesis(self) -> list[GenesisAccount]:
+        return genesis_accounts(self.config.seed, self.config.accounts)
+
+    @property
+    def dispenser(self) -> GenesisAccount:
+        return self.genesis[0]
+
+    def _open(self) -> None:
+        if not self.evaluator.exists():
+            log.info("creating a new ledger in %s", self.data_dir)
+            self.evaluator.init(
+                self.config.genesis_timestamp,
+                [(a.public_key, a.balance) for a in self.genesis],
+            )
+            with self.index.transaction() as db:
+                for acct in self.genesis:
+                    db.execute(
+                        "INSERT OR REPLACE INTO accounts (address, data) VALUES (?, ?)",
+                        [acct.public_key, pack({"algo": acct.balance})],
+                    )
+                self.index.set_meta("round", "1", db)
+        self.evaluator.install_binary()
+        self._recover()
+
+    def _recover(self) -> None:
+        """Bring our index level with the Go ledger after a crash between block and index."""
+        ledger_round = self.evaluator.latest_round()
+        index_round = self.index.round
+        if index_round > ledger_round:
+            raise NodeStateError(
+                f"index at round {index_round} is ahead of the ledger at {ledger_round}: "
+                "the data directory was modified by hand; run `mob localnet reset`"
+            )
+        if index_round == ledger_round:
+            return
+        log.warning("index at round %d, ledger at %d: recovering", index_round, ledger_round)
+        touched: set[bytes] = set()
+        for rnd in range(index_round + 1, ledger_round + 1):
+            raw = self.evaluator.block_raw(rnd)
+            block = unpack(raw) if raw else {}
+            for stib in block.get("txns") or []:
+                touched.update(addresses_in(stib))
+                app = int(stib.get("txn", {}).get("apid", 0) or 0)
+                creator = self.index.app_creator(app) if app else None
+                if creator:
+                    touched.add(creator)
+            self.index.index_block_txns(block, rnd)
+        # The evaluator reports every account a block names: a block of 0-µAlgo payments from the
+        # dispenser to each touched address makes it report their current data.
+        touched.discard(bytes(32))
+        stxns = self._probe_txns(sorted(touched)) if touched else []
+        self._evaluate(stxns)
+
+    def _probe_txns(self, addresses: list[bytes]) -> list[bytes]:
+        sp = self._suggested_params()
+        out = []
+        for i, raw in enumerate(addresses):
+            txn = transaction.PaymentTxn(
+                self.dispenser.address,
+                sp,
+                str(encoding.encode_address(raw)),
+                0,
+                note=f"mob-localnet:recover:{i}".encode(),
+            )
+            signed = txn.sign(self.dispenser.private_key)  # type: ignore[no-untyped-call]
+            out.append(base64.b64decode(encoding.msgpack_encode(signed)))
+        return out
+
+    # -- blocks --------------------------------------------------------------------------------
+    @property
+    def offset_s(self) -> int:
+        return int(self.index.get_meta("offset", "0") or 0)
+
+    def set_offset(self, seconds: int) -> None:
+        """Dev-mode timestamp offset, as algod's `/v2/devmode/blocks/offset/{offset}`.
+
+        Unlike algod, the node stamps one empty block at once, so the very next transaction
+        already sees the new `Global.latest_timestamp`.
+        """
+        with self._lock:
+            self.index.set_meta("offset", str(int(seconds)))
+            self._evaluate([])
+
+    def _now(self) -> int:
+        return int(time.time()) + self.offset_s
+
+    def latest_round(self) -> int:
+        return self.index.round
+
+    def latest_timestamp(self) -> int:
+        hdr = self.evaluator.header(self.latest_round()) or {}
+        return int(hdr.get("ts", 0))
+
+    def _evaluate(self, stxns: list[bytes]) -> tuple[int, EvalResult]:
+        with self._lock:
+            prev_ts = self.latest_timestamp()
+            now = self._now()
+            if stxns and self.max_timestamp_lag_s and now - prev_ts > self.max_timestamp_lag_s:
+                # Programs read the previous block's timestamp; after a quiet spell stamp a fresh
+                # empty block first so time-based rules see (almost) the present.
+                self._evaluate([])
+                prev_ts = self.latest_timestamp()
+            result = self.evaluator.eval(stxns)
+            rnd = int(result.block.get("rnd", 0))
+            ts = max(prev_ts, self._now())
+            self.evaluator.set_block_timestamp(rnd, ts)
+            result.block["ts"] = ts
+            self.index.apply_block(result, rnd)
+            self._last_block_time = time.time()
+        with self._new_block:
+            self._new_block.notify_all()
+        log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
+        return rnd, result
+
+    def wait_for_block_after(self, rnd: int, timeout_s: float = 60.0) -> int:
+        deadline = time.monotonic() + timeout_s
+        with self._new_block:
+            while self.latest_round() <= rnd:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._new_block.wait(left)
+        return self.latest_round()
+
+    # -- submission ----------------------------------------------------------------------------
+    def submit(self, body: bytes) -> str:
+        """Validate one signed group (concatenated msgpack) and commit it; returns the first txid."""
+        stxns, first_txid = self._decode_group(body)
+        if self.block_interval_s > 0:
+            return self._submit_batched(stxns, first_txid)
+        self._evaluate(stxns)
+        return first_txid
+
+    def _decode_group(self, body: bytes) -> tuple[list[bytes], str]:
+        if not body:
+            raise BadRequestError(
+                "empty request body: expected msgpack-encoded signed transactions"
+            )
+        if len(body) > MAX_REQUEST_BYTES:
+            raise BadRequestError(f"request body of {len(body)} bytes exceeds {MAX_REQUEST_BYTES}")
+        unpacker = msgpack.Unpacker(
+            raw=False, strict_map_key=False, unicode_errors="surrogateescape"
+        )
+        unpacker.feed(body)
+        objects: list[dict[str, Any]] = []
+        try:
+            for obj in unpacker:
+                objects.append(obj)
+        except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError) as exc:
+            raise BadRequestError(f"malformed msgpack: {exc}") from None
+        if unpacker.tell() != len(body):
+            raise BadRequestError("malformed msgpack: trailing bytes after the last transaction")
+        if not objects:
+            raise BadRequestError("no transactions in request body")
+        if len(objects) > MAX_GROUP_SIZE:
+            raise BadRequestError(f"transaction group size {len(objects)} exceeds {MAX_GROUP_SIZE}")
+        groups = set()
+        for i, obj in enumerate(objects):
+            if not isinstance(obj, dict) or not isinstance(obj.get("txn"), dict):
+                raise BadRequestError(f"transaction {i}: not a signed transaction (no 'txn' map)")
+            txn = obj["txn"]
+            if convert.as_bytes(txn.get("gh")) != GENESIS_HASH:
+                raise BadRequestError(
+                    f"transaction {i}: genesis hash mismatch (this localnet's is "
+                    f"{base64.b64encode(GENESIS_HASH).decode()})"
+                )
+            if txn.get("gen") not in (None, GENESIS_ID):
+                raise BadRequestError(
+                    f"transaction {i}: genesis id {txn.get('gen')!r} is not {GENESIS_ID!r}"
+                )
+            groups.add(convert.as_bytes(txn.get("grp")))
+        if len(groups) > 1 or (len(objects) > 1 and groups == {b""}):
+            raise BadRequestError("transactions in one request must form one group (same group id)")
+        stxns = [pack(o) for o in objects]
+        first = convert.txid(objects[0]["txn"])
+        if self.index.txn_location(first) is not None:
+            raise RejectedError(
+                f"TransactionPool.Remember: transaction already in ledger: {first}", first
+            )
+        return stxns, first
+
+    def _submit_batched(self, stxns: list[bytes], first_txid: str) -> str:
+        pending = _Pending(stxns=stxns, txid=first_txid)
+        with self._queue_cv:
+            self._queue.append(pending)
+            self._queue_cv.notify()
+        self._ensure_batcher()
+        if not pending.done.wait(120):
+            raise NodeStateError("block production stalled: group not evaluated within 120 s")
+        if pending.error is not None:
+            raise pending.error
+        return first_txid
+
+    def _ensure_batcher(self) -> None:
+        if self._batcher is None or not self._batcher.is_alive():
+            self._batcher = threading.Thread(target=self._batch_loop, name="batcher", daemon=True)
+            self._batcher.start()
+
+    def _batch_loop(self) -> None:
+        while not self._stop.is_set():
+            with self._queue_cv:
+                while not self._queue and not self._stop.is_set():
+                    self._queue_cv.wait(0.5)
+            # Give concurrent senders the rest of the interval to join this block.
+            time.sleep(self.block_interval_s)
+            with self._queue_cv:
+                batch, self._queue = self._queue, []
+            if batch:
+                self._commit_batch(batch)
+
+    def _commit_batch(self, batch: list[_Pending]) -> None:
+        remaining = list(batch)
+        while remaining:
+            stxns = [s for p in remaining for s in p.stxns]
+            try:
+                rnd, _ = self._evaluate(stxns)
+            except RejectedError as exc:
+                culprit = self._culprit(remaining, exc)
+                if culprit is None:
+                    # Cannot tell which group failed: fall back to one block per group.
+                    for p in remaining:
+                        self._commit_single(p)
+                    return
+                culprit.error = exc
+                culprit.done.set()
+                remaining.remove(culprit)
+                continue
+            except Exception as exc:  # evaluator crash: fail every waiter, keep serving
+                for p in remaining:
+                    p.error = RejectedError(f"evaluator failure: {exc}")
+                    p.done.set()
+                return
+            for p in remaining:
+                p.round = rnd
+                p.done.set()
+            return
+
+    def _commit_single(self, p: _Pending) -> None:
+        try:
+            p.round, _ = self._evaluate(p.stxns)
+        except RejectedError as exc:
+            p.error = exc
+        p.done.set()
+
+    @staticmethod
+    def _culprit(batch: list[_Pending], exc: RejectedError) -> _Pending | None:
+        if not exc.txid:
+            return None
+        for p in batch:
+            for raw in p.stxns:
+                if convert.txid(unpack(raw)["txn"]) == exc.txid:
+                    return p
+        return None
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._queue_cv:
+            self._queue_cv.notify_all()
+        if self._batcher is not None:
+            self._batcher.join(timeout=5)
+
+    # -- dispenser -----------------------------------------------------------------------------
+    def _suggested_params(self) -> transaction.SuggestedParams:
+        rnd = self.latest_round()
+        return transaction.SuggestedParams(
+            fee=convert.MIN_TXN_FEE,
+            first=rnd,
+            last=rnd + 1000,
+            gh=base64.b64encode(GENESIS_HASH).decode(),
+            gen=GENESIS_ID,
+            flat_fee=True,
+            min_fee=convert.MIN_TXN_FEE,
+        )
+
+    def fund(self, address: str, amount: int) -> str:
+        """Pay `amount` µAlgo from the dispenser to `address`; returns the txid."""
+        if not encoding.is_valid_address(address):
+            raise BadRequestError(f"address: {address!r} is not a valid Algorand address")
+        if amount <= 0:
+            raise BadRequestError(f"amount: must be a positive number of µAlgo, got {amount}")
+        txn = transaction.PaymentTxn(
+            self.dispenser.address, self._suggested_params(), address, amount
+        )
+        signed = txn.sign(self.dispenser.private_key)  # type: ignore[no-untyped-call]
+        return self.submit(base64.b64decode(encoding.msgpack_encode(signed)))
+
+    # -- queries -------------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        rnd = self.latest_round()
+        return {
+            "catchup-time": 0,
+            "last-round": rnd,
+            "last-version": CONSENSUS_VERSION,
+            "next-version": CONSENSUS_VERSION,
+            "next-version-round": rnd + 1,
+            "next-version-supported": True,
+            "stopped-at-unsupported-round": False,
+            "time-since-last-round": int((time.time() - self._last_block_time) * 1e9),
+            "last-catchpoint": "",
+        }
+
+    def params(self) -> dict[str, Any]:
+        return {
+            "consensus-version": CONSENSUS_VERSION,
+            "fee": 0,
+            "genesis-hash": base64.b64encode(GENESIS_HASH).decode(),
+            "genesis-id": GENESIS_ID,
+            "last-round": self.latest_round(),
+            "min-fee": convert.MIN_TXN_FEE,
+        }
+
+    def account(self, address: str, exclude: str = "") -> dict[str, Any]:
+        raw = _decode_address(address)
+        return convert.account(raw, self.index.account_data(raw), self.latest_round(), exclude)
+
+    def account_asset(self, address: str, asset_id: int) -> dict[str, Any]:
+        raw = _decode_address(address)
+        data = self.index.account_data(raw)
+        out: dict[str, Any] = {"round": self.latest_round()}
+        holding = (data.get("asset") or {}).get(asset_id)
+        params = (data.get("apar") or {}).get(asset_id)
+        if holding is None and params is None:
+            raise NotFoundError("account asset info not found")
+        if holding is not None:
+            out["asset-holding"] = convert.asset_holding(asset_id, holding)
+        if params is not None:
+            out["created-asset"] = convert.asset_params(params, raw)
+        return out
+
+    def account_application(self, address: str, app_id: int) -> dict[str, Any]:
+        raw = _decode_address(address)
+        data = self.index.account_data(raw)
+        out: dict[str, Any] = {"round": self.latest_round()}
+        local = (data.get("appl") or {}).get(app_id)
+        params = (data.get("appp") or {}).get(app_id)
+        if local is None and params is None:
+            raise NotFoundError("account application info not found")
+        if local is not None:
+            out["app-local-state"] = convert.app_local_state(app_id, local)
+        if params is not None:
+            out["created-app"] = convert.app_params(params, raw)
+        return out
+
+    def application(self, app_id: int) -> dict[str, Any]:
+        creator = self.index.app_creator(app_id)
+        params = (
+            (self.index.account_data(creator).get("appp") or {}).get(app_id) if creator else None
+        )
+        if creator is None or params is None:
+            raise NotFoundError("application does not exist")
+        return {"id": app_id, "params": convert.app_params(params, creator)}
+
+    def asset(self, asset_id: int) -> dict[str, Any]:
+        creator = self.index.asset_creator(asset_id)
+        params = (
+            (self.index.account_data(creator).get("apar") or {}).get(asset_id) if creator else None
+        )
+        if creator is None or params is None:
+            raise NotFoundError("asset does not exist")
+        return {"index": asset_id, "params": convert.asset_params(params, creator)}
+
+    def boxes(self, app_id: int, limit: int | None = None) -> dict[str, Any]:
+        self.application(app_id)
+        return {"boxes": [{"name": convert.b64(n)} for n in self.index.box_names(app_id, limit)]}
+
+    def box(self, app_id: int, name: bytes) -> dict[str, Any]:
+        value = self.index.box(app_id, name)
+        if value is None:
+            raise NotFoundError("box not found")
+        return {
+            "name": convert.b64(name),
+            "value": convert.b64(value),
+            "round": self.latest_round(),
+        }
+
+    def pending(self, tx: str) -> dict[str, Any]:
+        loc = self.index.txn_location(tx)
+        if loc is None:
+            raise NotFoundError("txn does not exist")
+        rnd, idx = loc
+        block = self.block(rnd)
+        stib = dict(block["txns"][idx])
+        stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
+        return convert.apply_data_to_pending(stib, rnd, [])
+
+    def block(self, rnd: int) -> dict[str, Any]:
+        raw = self.evaluator.block_raw(rnd)
+        if raw is None:
+            raise NotFoundError(f"failed to retrieve information from the ledger: round {rnd}")
+        return dict(unpack(raw))
+
+    def block_msgpack(self, rnd: int) -> bytes:
+        """algod's `GET /v2/blocks/{round}?format=msgpack`: {"block": Block, "cert": {}}."""
+        raw = self.evaluator.block_raw(rnd)
+        if raw is None:
+            raise NotFoundError(f"failed to retrieve information from the ledger: round {rnd}")
+        # Splice the stored bytes in unchanged so hashes computed by clients stay valid.
+        return b"\x82" + msgpack.packb("block") + raw + msgpack.packb("cert") + b"\x80"
+
+    def compile(self, source: bytes) -> dict[str, Any]:
+        program, sourcemap = self.evaluator.compile(source)
+        from algosdk import logic
+
+        return {
+            "hash": logic.address(program),
+            "result": base64.b64encode(program).decode(),
+            "sourcemap": sourcemap,
+        }
+
+
+def _decode_address(address: str) -> bytes:
+    if not encoding.is_valid_address(address):
+        raise BadRequestError(f"failed to parse the address: {address!r}")
+    return bytes(encoding.decode_address(address))
+
+
+Clock = Callable[[], float]
