@@ -312,3 +312,33 @@ def _apply_data_json(ad: dict[str, Any], account_refs: list[bytes]) -> dict[str,
             inner.append(item)
         out["inner-txns"] = inner
     return out
+
+
+def _stib_to_json(stib: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in stib.items():
+        if k == "txn":
+            out[k] = txn_to_json(v)
+        elif k == "sgnr":
+            out[k] = addr(v)
+        elif k == "dt" and isinstance(v, dict):
+            dt = {dk: _jsonish(dv) for dk, dv in v.items() if dk != "itx"}
+            if v.get("itx"):
+                dt["itx"] = [_stib_to_json(i) for i in v["itx"]]
+            out[k] = dt
+        else:
+            out[k] = _jsonish(v)
+    return out
+
+
+def block_to_json(block: dict[str, Any]) -> dict[str, Any]:
+    """A block as algod's JSON shows it: addresses as strings, other bytes as base64."""
+    out: dict[str, Any] = {}
+    for k, v in block.items():
+        if k in ("fees", "rwd"):
+            out[k] = addr(v)
+        elif k == "txns":
+            out[k] = [_stib_to_json(t) for t in v]
+        else:
+            out[k] = _jsonish(v)
+    return out

@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 MAX_GROUP_SIZE = 16
 MAX_REQUEST_BYTES = 5 * 1024 * 1024  # one group never comes near this; refuse larger bodies
 CONFIG_FILE = "node.json"
+# Notes of the 0-µAlgo dispenser payments that make the evaluator report app accounts.
+PROBE_NOTE = "mob-localnet:probe:"
 
 
 @dataclass
@@ -104,6 +106,8 @@ class LocalnetNode:
         self._stop = threading.Event()
         self._batcher: threading.Thread | None = None
         self._last_block_time = time.time()
+        self._dirty: set[bytes] = set()
+        self._probe_counter = 0
         self._open()
 
     # -- start-up ------------------------------------------------------------------------------
@@ -158,19 +162,20 @@ class LocalnetNode:
         # The evaluator reports every account a block names: a block of 0-µAlgo payments from the
         # dispenser to each touched address makes it report their current data.
         touched.discard(bytes(32))
-        stxns = self._probe_txns(sorted(touched)) if touched else []
-        self._evaluate(stxns)
+        self._dirty.update(touched)
+        self._evaluate([])
 
     def _probe_txns(self, addresses: list[bytes]) -> list[bytes]:
         sp = self._suggested_params()
         out = []
-        for i, raw in enumerate(addresses):
+        for raw in addresses:
+            self._probe_counter += 1
             txn = transaction.PaymentTxn(
                 self.dispenser.address,
                 sp,
                 str(encoding.encode_address(raw)),
                 0,
-                note=f"mob-localnet:recover:{i}".encode(),
+                note=f"{PROBE_NOTE}{sp.first}:{self._probe_counter}".encode(),
             )
             signed = txn.sign(self.dispenser.private_key)  # type: ignore[no-untyped-call]
             out.append(base64.b64decode(encoding.msgpack_encode(signed)))
@@ -210,17 +215,39 @@ class LocalnetNode:
                 # empty block first so time-based rules see (almost) the present.
                 self._evaluate([])
                 prev_ts = self.latest_timestamp()
-            result = self.evaluator.eval(stxns)
+            probes = self._probe_targets(stxns)
+            result = self.evaluator.eval(stxns + self._probe_txns(sorted(probes)))
             rnd = int(result.block.get("rnd", 0))
             ts = max(prev_ts, self._now())
             self.evaluator.set_block_timestamp(rnd, ts)
             result.block["ts"] = ts
             self.index.apply_block(result, rnd)
+            self._dirty.clear()
             self._last_block_time = time.time()
+            created = _inner_created_apps(result.block)
+            if created:
+                # Apps created by inner transactions may have been funded in the same group, but
+                # nothing named their accounts: report them with a probe block right away.
+                self._dirty.update(created)
+                self._evaluate([])
         with self._new_block:
             self._new_block.notify_all()
         log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
         return rnd, result
+
+    def _probe_targets(self, stxns: list[bytes]) -> set[bytes]:
+        """App accounts a block may change without naming them, which the evaluator would not
+        report: the called apps' and foreign apps' accounts (inner transactions spend from and
+        pay to them), plus accounts marked dirty by the previous block."""
+        targets = set(self._dirty)
+        for raw in stxns:
+            txn = unpack(raw).get("txn", {})
+            if txn.get("type") != "appl":
+                continue
+            for app in [txn.get("apid", 0), *(txn.get("apfa") or [])]:
+                if app:
+                    targets.add(_app_address(int(app)))
+        return targets
 
     def wait_for_block_after(self, rnd: int, timeout_s: float = 60.0) -> int:
         deadline = time.monotonic() + timeout_s
@@ -516,6 +543,26 @@ class LocalnetNode:
             "result": base64.b64encode(program).decode(),
             "sourcemap": sourcemap,
         }
+
+
+def _app_address(app: int) -> bytes:
+    from algosdk import logic
+
+    return bytes(encoding.decode_address(logic.get_application_address(app)))
+
+
+def _inner_created_apps(block: dict[str, Any]) -> set[bytes]:
+    found: set[bytes] = set()
+
+    def walk(ad: dict[str, Any], top: bool) -> None:
+        if not top and ad.get("apid"):
+            found.add(_app_address(int(ad["apid"])))
+        for inner in (ad.get("dt") or {}).get("itx") or []:
+            walk(inner, False)
+
+    for stib in block.get("txns") or []:
+        walk(stib, True)
+    return found
 
 
 def _decode_address(address: str) -> bytes:

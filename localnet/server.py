@@ -191,9 +191,9 @@ def _block(node: LocalnetNode, q: _Request) -> Any:
     rnd = _uint(q.params["round"], "round")
     if q.format == "msgpack":
         return _Raw(node.block_msgpack(rnd))
-    from localnet.convert import _jsonish
+    from localnet.convert import block_to_json
 
-    return {"block": _jsonish(node.block(rnd)), "cert": {}}
+    return {"block": block_to_json(node.block(rnd)), "cert": {}}
 
 
 def _simulate(node: LocalnetNode, q: _Request) -> Any:

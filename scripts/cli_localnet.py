@@ -1,7 +1,109 @@
-"""`mob localnet ...`: run the embedded Algorand localnet."""
+"""`mob localnet ...`: run the embedded Algorand localnet (thin layer over `localnet.process`)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
-app = typer.Typer(help="Embedded Algorand localnet (algod v2 REST over go-algorand).", no_args_is_help=True)
+from localnet import process
+from localnet.settings import DEFAULT_PORT, default_localnet_dir
+from scripts.common import JsonOpt, cli_errors, emit, fail
+
+app = typer.Typer(
+    help="Embedded Algorand localnet: algod v2 REST over the real go-algorand evaluator.",
+    no_args_is_help=True,
+)
+
+DataDirOpt = typer.Option(
+    None,
+    "--data-dir",
+    envvar="MOB_LOCALNET_DIR",
+    help="Ledger directory (default: ~/.local/share/mob/localnet, or $MOB_HOME/localnet).",
+)
+
+
+def _dir(data_dir: Path | None) -> Path:
+    return data_dir or default_localnet_dir()
+
+
+@app.command()
+def start(
+    data_dir: Path | None = DataDirOpt,
+    port: int = typer.Option(DEFAULT_PORT, "--port", help="TCP port on 127.0.0.1 (0: any free)."),
+    seed: str | None = typer.Option(
+        None, "--seed", help="Genesis seed for a new ledger (default 'mob-localnet')."
+    ),
+    block_interval: float = typer.Option(
+        0.0,
+        "--block-interval",
+        help="Batching mode: seconds to collect groups per block (0: dev mode, a block per group).",
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Start the localnet in the background (no-op if it already runs)."""
+    if not 0 <= port < 65536:
+        fail(f"--port: {port} is not a TCP port")
+    if block_interval < 0:
+        fail("--block-interval: must be >= 0")
+    with cli_errors():
+        st = process.start(_dir(data_dir), port, seed=seed, block_interval_s=block_interval)
+    emit(st.as_dict(), as_json, title="localnet started")
+
+
+@app.command()
+def stop(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
+    """Stop the localnet (its ledger stays on disk)."""
+    with cli_errors():
+        was = process.stop(_dir(data_dir))
+    emit({"stopped": was, "data_dir": str(_dir(data_dir))}, as_json, title="localnet")
+
+
+@app.command()
+def status(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
+    """Show whether the localnet runs, where, its token and latest round."""
+    with cli_errors():
+        st = process.read_status(_dir(data_dir))
+    emit(st.as_dict(), as_json, title="localnet status")
+
+
+@app.command()
+def reset(
+    data_dir: Path | None = DataDirOpt,
+    yes: bool = typer.Option(False, "--yes", help="Do not ask for confirmation."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Delete the ledger (all accounts, apps, blocks); restarts the node if it was running."""
+    d = _dir(data_dir)
+    if not yes and not as_json:
+        typer.confirm(f"Delete the whole ledger in {d}?", abort=True)
+    with cli_errors():
+        before = process.read_status(d)
+        process.reset(d)
+        after = (
+            process.start(d, before.port or DEFAULT_PORT)
+            if before.running
+            else process.read_status(d)
+        )
+    emit(after.as_dict(), as_json, title="localnet reset")
+
+
+@app.command()
+def fund(
+    address: str = typer.Argument(..., help="Algorand address to pay."),
+    amount: int = typer.Argument(..., help="Amount in µAlgo."),
+    data_dir: Path | None = DataDirOpt,
+    key: Path | None = typer.Option(
+        None,
+        "--key",
+        envvar="MOB_KEY_FILE",
+        help="Pay from this account (mnemonic file) instead of the localnet's dispenser.",
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Pay AMOUNT µAlgo to ADDRESS from the localnet dispenser and wait for confirmation."""
+    from localnet.funding import fund_address
+
+    with cli_errors():
+        result = fund_address(_dir(data_dir), address, amount, key)
+    emit(result, as_json, title="funded")

@@ -45,7 +45,9 @@ def print_kv(title: str, data: dict[str, Any]) -> None:
     console.print(table)
 
 
-def emit(data: Any, as_json: bool, title: str = "", render: Callable[[Any], None] | None = None) -> None:
+def emit(
+    data: Any, as_json: bool, title: str = "", render: Callable[[Any], None] | None = None
+) -> None:
     """Print `data` as JSON when asked, else with `render` or as a key/value table."""
     if as_json:
         print_json(data)
@@ -89,4 +91,6 @@ def cli_errors() -> Iterator[None]:
 
 def setup_logging(verbose: int) -> None:
     level = logging.WARNING - 10 * verbose
-    logging.basicConfig(level=max(level, logging.DEBUG), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=max(level, logging.DEBUG), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )

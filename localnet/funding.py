@@ -1,0 +1,62 @@
+"""The dispenser of a running localnet (or any funded key) paying an address."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from algosdk import encoding, transaction
+from algosdk.error import AlgodHTTPError
+from algosdk.v2client.algod import AlgodClient
+
+from localnet.accounts import genesis_accounts
+from localnet.errors import BadRequestError, NodeStateError, RejectedError
+from localnet.keys import load_key
+from localnet.node import NodeConfig
+from localnet.process import read_status
+
+
+def dispenser_key(data_dir: Path) -> str:
+    """The dispenser's private key of the localnet in `data_dir` (derived from its seed)."""
+    if not (data_dir / "node.json").exists():
+        raise NodeStateError(f"no localnet in {data_dir} (start one with `mob localnet start`)")
+    cfg = NodeConfig.load_or_create(data_dir)
+    return genesis_accounts(cfg.seed, 1)[0].private_key
+
+
+def fund_address(
+    data_dir: Path, address: str, amount: int, key: Path | None = None
+) -> dict[str, Any]:
+    if not encoding.is_valid_address(address):
+        raise BadRequestError(f"address: {address!r} is not a valid Algorand address")
+    if amount <= 0:
+        raise BadRequestError(f"amount: must be a positive number of µAlgo, got {amount}")
+    st = read_status(data_dir)
+    if not st.running:
+        raise NodeStateError(
+            f"no localnet runs in {data_dir} (start one with `mob localnet start`)"
+        )
+    sk = load_key(key).private_key if key else dispenser_key(data_dir)
+    sender = encoding.encode_address(encoding.decode_address(_address_of(sk)))
+    client = AlgodClient(st.token, st.algod_server)
+    txn = transaction.PaymentTxn(sender, client.suggested_params(), address, amount)
+    try:
+        txid = client.send_transaction(txn.sign(sk))  # type: ignore[no-untyped-call]
+        info = transaction.wait_for_confirmation(client, txid, 10)
+    except AlgodHTTPError as exc:
+        raise RejectedError(str(exc)) from None
+    balance = client.account_info(address)["amount"]
+    return {
+        "txid": txid,
+        "round": info["confirmed-round"],
+        "from": sender,
+        "to": address,
+        "amount": amount,
+        "balance": balance,
+    }
+
+
+def _address_of(sk: str) -> str:
+    from algosdk import account
+
+    return str(account.address_from_private_key(sk))

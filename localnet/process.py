@@ -1,0 +1,185 @@
+"""Run the localnet as a background process: start, stop, status, reset, with pid/port files."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import dataclass
+from pathlib import Path
+
+from localnet.errors import NodeStateError
+from localnet.node import CONFIG_FILE
+from localnet.server import PID_FILE, PORT_FILE
+
+LOG_FILE = "localnet.log"
+
+
+@dataclass(frozen=True)
+class LocalnetStatus:
+    running: bool
+    data_dir: Path
+    pid: int | None = None
+    port: int | None = None
+    token: str = ""
+    round: int | None = None
+
+    @property
+    def algod_server(self) -> str:
+        return f"http://127.0.0.1:{self.port}" if self.port else ""
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "running": self.running,
+            "algod_server": self.algod_server,
+            "token": self.token,
+            "round": self.round,
+            "pid": self.pid,
+            "port": self.port,
+            "data_dir": str(self.data_dir),
+        }
+
+
+def _read_int(path: Path) -> int | None:
+    try:
+        return int(path.read_text().strip())
+    except (FileNotFoundError, ValueError):
+        return None
+
+
+def _alive(pid: int | None) -> bool:
+    if not pid:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie child still answers kill(0); look at its state.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except OSError:
+        return True
+
+
+def _token(data_dir: Path) -> str:
+    try:
+        return str(json.loads((data_dir / CONFIG_FILE).read_text())["token"])
+    except (FileNotFoundError, KeyError, ValueError):
+        return ""
+
+
+def _round(port: int, token: str, timeout: float = 2.0) -> int | None:
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{port}/v2/status", headers={"X-Algo-API-Token": token}
+    )
+    try:
+        with urllib.request.urlopen(req, timeout=timeout) as resp:
+            return int(json.loads(resp.read())["last-round"])
+    except (urllib.error.URLError, OSError, ValueError, KeyError):
+        return None
+
+
+def read_status(data_dir: Path) -> LocalnetStatus:
+    data_dir = Path(data_dir)
+    pid = _read_int(data_dir / PID_FILE)
+    port = _read_int(data_dir / PORT_FILE)
+    token = _token(data_dir)
+    if not _alive(pid) or port is None:
+        return LocalnetStatus(False, data_dir, token=token)
+    return LocalnetStatus(True, data_dir, pid, port, token, _round(port, token))
+
+
+def start(
+    data_dir: Path,
+    port: int = 4001,
+    *,
+    seed: str | None = None,
+    block_interval_s: float = 0.0,
+    timeout_s: float = 30.0,
+) -> LocalnetStatus:
+    """Start the node in the background and wait until it answers; idempotent when running."""
+    data_dir = Path(data_dir)
+    current = read_status(data_dir)
+    if current.running:
+        if port not in (0, current.port):
+            raise NodeStateError(
+                f"a localnet already runs in {data_dir} on port {current.port}, not {port}"
+            )
+        return current
+    data_dir.mkdir(parents=True, exist_ok=True)
+    for stale in (PID_FILE, PORT_FILE):
+        (data_dir / stale).unlink(missing_ok=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "localnet.server",
+        "--data-dir",
+        str(data_dir),
+        "--port",
+        str(port),
+    ]
+    if seed is not None:
+        cmd += ["--seed", seed]
+    if block_interval_s:
+        cmd += ["--block-interval", str(block_interval_s)]
+    with open(data_dir / LOG_FILE, "ab") as log:
+        proc = subprocess.Popen(
+            cmd,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            tail = (data_dir / LOG_FILE).read_text(errors="replace")[-2000:]
+            raise NodeStateError(f"localnet exited with code {proc.returncode}:\n{tail}")
+        st = read_status(data_dir)
+        if st.running and st.round is not None:
+            return st
+        time.sleep(0.05)
+    proc.kill()
+    raise NodeStateError(
+        f"localnet did not answer within {timeout_s}s (log: {data_dir / LOG_FILE})"
+    )
+
+
+def stop(data_dir: Path, timeout_s: float = 10.0) -> bool:
+    """Stop the node (SIGTERM, then SIGKILL); False when none was running."""
+    data_dir = Path(data_dir)
+    pid = _read_int(data_dir / PID_FILE)
+    if not _alive(pid):
+        for stale in (PID_FILE, PORT_FILE):
+            (data_dir / stale).unlink(missing_ok=True)
+        return False
+    assert pid is not None
+    os.kill(pid, signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and _alive(pid):
+        time.sleep(0.05)
+    if _alive(pid):
+        os.kill(pid, signal.SIGKILL)
+        while _alive(pid):
+            time.sleep(0.05)
+    for stale in (PID_FILE, PORT_FILE):
+        (data_dir / stale).unlink(missing_ok=True)
+    return True
+
+
+def reset(data_dir: Path) -> None:
+    """Stop the node and delete its ledger and index (keeps node.json: seed and token)."""
+    data_dir = Path(data_dir)
+    stop(data_dir)
+    shutil.rmtree(data_dir / "mobjig", ignore_errors=True)
+    for name in ("index.sqlite", "index.sqlite-wal", "index.sqlite-shm"):
+        (data_dir / name).unlink(missing_ok=True)

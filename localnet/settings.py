@@ -1,0 +1,58 @@
+"""Where things live and how to reach algod: flags first, then environment, then defaults."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+DEFAULT_PORT = 4001
+
+
+def mob_home() -> Path:
+    """Base data directory: $MOB_HOME, else $XDG_DATA_HOME/mob, else ~/.local/share/mob."""
+    if os.environ.get("MOB_HOME"):
+        return Path(os.environ["MOB_HOME"]).expanduser()
+    xdg = os.environ.get("XDG_DATA_HOME")
+    base = Path(xdg).expanduser() if xdg else Path.home() / ".local" / "share"
+    return base / "mob"
+
+
+def default_localnet_dir() -> Path:
+    return mob_home() / "localnet"
+
+
+class AlgodSettings(BaseSettings):
+    """Connection to an algod. Unset ALGOD_SERVER means: the embedded localnet in `data_dir`."""
+
+    model_config = SettingsConfigDict(env_prefix="", extra="ignore")
+
+    algod_server: str | None = Field(default=None, alias="ALGOD_SERVER")
+    algod_token: str | None = Field(default=None, alias="ALGOD_TOKEN")
+    localnet_dir: Path = Field(default_factory=default_localnet_dir, alias="MOB_LOCALNET_DIR")
+
+    def resolve(self) -> tuple[str, str]:
+        """(server URL, token): ALGOD_SERVER/ALGOD_TOKEN if set, else the running localnet."""
+        if self.algod_server:
+            return self.algod_server, self.algod_token or ""
+        from localnet.process import read_status
+
+        st = read_status(self.localnet_dir)
+        if not st.running:
+            from localnet.errors import NodeStateError
+
+            raise NodeStateError(
+                f"no algod configured: ALGOD_SERVER is unset and no localnet runs in "
+                f"{self.localnet_dir} (start one with `mob localnet start`)"
+            )
+        return st.algod_server, st.token
+
+
+def algod_client(settings: AlgodSettings | None = None):  # type: ignore[no-untyped-def]
+    """An `AlgodClient` for the configured algod (see `AlgodSettings`)."""
+    from algosdk.v2client.algod import AlgodClient
+
+    server, token = (settings or AlgodSettings()).resolve()
+    return AlgodClient(token, server)
