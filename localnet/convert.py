@@ -31,7 +31,7 @@ _ADDRESS_FIELDS = {"snd", "rcv", "close", "rekey", "arcv", "aclose", "asnd", "fa
 _ASSET_PARAM_ADDRESS_FIELDS = {"m", "r", "f", "c"}
 
 
-def b64(data: bytes | str) -> str:
+def b64(data: bytes | bytearray | str) -> str:
     if isinstance(data, str):
         data = data.encode("utf-8", "surrogateescape")
     return base64.b64encode(bytes(data)).decode()
@@ -252,9 +252,9 @@ def restore_genesis(txn: dict[str, Any], has_gen_id: bool) -> dict[str, Any]:
 
 def txid(txn: dict[str, Any]) -> str:
     """Transaction id of a msgpack transaction map (with genesis fields restored)."""
-    from localnet.evaluator import pack
+    from localnet.evaluator import canonical, pack
 
-    digest = encoding.checksum(b"TX" + pack(txn))
+    digest = encoding.checksum(b"TX" + pack(canonical(txn)))
     return str(base64.b32encode(digest).decode().rstrip("="))
 
 
@@ -262,7 +262,7 @@ def apply_data_to_pending(
     stib: dict[str, Any], confirmed_round: int | None, account_refs: list[bytes]
 ) -> dict[str, Any]:
     """algod's PendingTransactionResponse (JSON) from a SignedTxn(InBlock/WithAD) map."""
-    stxn = {k: stib[k] for k in ("sig", "msig", "lsig", "sgnr", "txn") if k in stib}
+    stxn: dict[str, Any] = {k: stib[k] for k in ("sig", "msig", "lsig", "sgnr", "txn") if k in stib}
     out: dict[str, Any] = {"pool-error": "", "txn": signed_txn_to_json(stxn)}
     if confirmed_round is not None:
         out["confirmed-round"] = confirmed_round

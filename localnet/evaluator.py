@@ -46,6 +46,26 @@ def pack(obj: Any) -> bytes:
     return msgpack.packb(_sorted(obj), use_bin_type=True, unicode_errors="surrogateescape")
 
 
+def canonical(obj: Any) -> Any:
+    """Drop empty map entries recursively, as go-codec's `omitempty` does for struct fields.
+
+    Hashes and signatures are over the canonical form, so a client's non-canonical encoding
+    (e.g. an explicit `apan: 0`) must be normalised before we hash or sign it.
+    """
+    if isinstance(obj, dict):
+        out = {}
+        for k, v in obj.items():
+            v = canonical(v)
+            if v is None or (not isinstance(v, int | float) and not v) or v == 0:
+                # `v == 0` also drops False: Go omits zero numbers and false booleans alike.
+                continue
+            out[k] = v
+        return out
+    if isinstance(obj, list):
+        return [canonical(v) for v in obj]
+    return obj
+
+
 def _sorted(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _sorted(obj[k]) for k in sorted(obj, key=_sort_key)}
@@ -74,11 +94,12 @@ class Evaluator:
 
     data_dir: Path
     timeout_s: float = 60.0
+    binary: Path | None = None  # share another evaluator's patched binary (scratch ledgers)
     _binary: Path = field(init=False)
 
     def __post_init__(self) -> None:
         self.data_dir = Path(self.data_dir)
-        self._binary = self.data_dir / "bin" / "mob-evaluator"
+        self._binary = Path(self.binary) if self.binary else self.data_dir / "bin" / "mob-evaluator"
 
     # -- files -----------------------------------------------------------------------------
     @property

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from algosdk import encoding, transaction
 from algosdk.error import AlgodHTTPError
@@ -45,7 +45,7 @@ def fund_address(
         info = transaction.wait_for_confirmation(client, txid, 10)
     except AlgodHTTPError as exc:
         raise RejectedError(str(exc)) from None
-    balance = client.account_info(address)["amount"]
+    balance = cast(dict[str, Any], client.account_info(address))["amount"]
     return {
         "txid": txid,
         "round": info["confirmed-round"],

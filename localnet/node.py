@@ -30,6 +30,7 @@ from localnet.evaluator import (
     GENESIS_ID,
     EvalResult,
     Evaluator,
+    canonical,
     pack,
     unpack,
 )
@@ -308,7 +309,7 @@ class LocalnetNode:
             groups.add(convert.as_bytes(txn.get("grp")))
         if len(groups) > 1 or (len(objects) > 1 and groups == {b""}):
             raise BadRequestError("transactions in one request must form one group (same group id)")
-        stxns = [pack(o) for o in objects]
+        stxns = [pack(canonical(o)) for o in objects]
         first = convert.txid(objects[0]["txn"])
         if self.index.txn_location(first) is not None:
             raise RejectedError(

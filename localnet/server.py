@@ -242,7 +242,19 @@ def make_handler(node: LocalnetNode, token: str) -> type[BaseHTTPRequestHandler]
             path = unquote(urlparse(self.path).path).rstrip("/") or "/"
             length = int(self.headers.get("Content-Length") or 0)
             if length > MAX_REQUEST_BYTES:
-                self._error(HTTPStatus.REQUEST_ENTITY_TOO_LARGE, "request body too large")
+                # Drain a moderately oversized body so the client reads our answer instead of
+                # a broken pipe; past 4x the limit just hang up after answering.
+                if length <= 4 * MAX_REQUEST_BYTES:
+                    left = length
+                    while left > 0:
+                        chunk = self.rfile.read(min(left, 1 << 20))
+                        if not chunk:
+                            break
+                        left -= len(chunk)
+                self._error(
+                    HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                    f"request body of {length} bytes exceeds the limit of {MAX_REQUEST_BYTES}",
+                )
                 self.close_connection = True
                 return
             body = self.rfile.read(length) if length else b""
@@ -322,7 +334,8 @@ class LocalnetServer:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        host = self.host.decode() if isinstance(self.host, bytes) else str(self.host)
+        return f"http://{host}:{self.port}"
 
     def serve_in_thread(self) -> None:
         self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 from algosdk import account, encoding, mnemonic, transaction
 from algosdk.v2client.algod import AlgodClient
@@ -82,8 +83,9 @@ class LocalnetHandle:
 
     def latest_timestamp(self) -> int:
         client = self.algod()
-        rnd = int(client.status()["last-round"])
-        return int(client.block_info(rnd)["block"].get("ts", 0))
+        status = cast(dict[str, Any], client.status())
+        block = cast(dict[str, Any], client.block_info(int(status["last-round"])))
+        return int(block["block"].get("ts", 0))
 
 
 @contextmanager

@@ -391,3 +391,39 @@ def test_blocks_msgpack_and_json(algod: AlgodClient, funded) -> None:  # type: i
     as_json = algod.block_info(rnd)["block"]
     senders = [t["txn"]["snd"] for t in as_json["txns"]]
     assert a in senders
+
+
+def test_simulate_read_only_call_changes_nothing(algod: AlgodClient, app, funded) -> None:  # type: ignore[no-untyped-def]
+    from algosdk.v2client import models
+
+    app_id, _, _ = app
+    sk, user = funded(1_000_000)
+    send(algod, transaction.ApplicationOptInTxn(user, algod.suggested_params(), app_id).sign(sk))
+    n0 = _global(algod, app_id).get(b"n", 0)
+    round0 = int(algod.status()["last-round"])
+    sp = algod.suggested_params()
+    sp.fee, sp.flat_fee = 2000, True
+    unsigned = transaction.ApplicationNoOpTxn(user, sp, app_id, [b"inc"])
+    # Empty signature: simulate with allow-empty-signatures, like a read-only ABI call.
+    empty = transaction.SignedTransaction(unsigned, None)
+    req = models.SimulateRequest(
+        txn_groups=[models.SimulateRequestTransactionGroup(txns=[empty])],
+        allow_empty_signatures=True,
+    )
+    res = algod.simulate_transactions(req)
+    group = res["txn-groups"][0]
+    assert "failure-message" not in group
+    result = group["txn-results"][0]["txn-result"]
+    assert result["logs"] == [base64.b64encode(b"counted").decode()]
+    assert result["global-state-delta"][0]["value"]["uint"] == n0 + 1
+    # Nothing was committed.
+    assert _global(algod, app_id).get(b"n", 0) == n0
+    assert int(algod.status()["last-round"]) == round0
+    # A failing call reports where and why.
+    bad = transaction.SignedTransaction(
+        transaction.ApplicationNoOpTxn(user, sp, app_id, [b"fail"]), None
+    )
+    req.txn_groups = [models.SimulateRequestTransactionGroup(txns=[bad])]
+    res = algod.simulate_transactions(req)
+    assert "assert failed" in res["txn-groups"][0]["failure-message"]
+    assert res["txn-groups"][0]["failed-at"] == [0]

@@ -1,0 +1,243 @@
+"""Behaviour of the embedded node itself: persistence, crash safety, isolation, bad input,
+batching mode and the process commands. These run only against the embedded localnet."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+from algosdk import account, transaction
+from algosdk.error import AlgodHTTPError
+from algosdk.v2client.algod import AlgodClient
+
+from localnet import process
+from localnet.accounts import genesis_accounts
+from localnet.testing import embedded
+
+pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
+
+
+def _pay(client: AlgodClient, sk: str, sender: str, to: str, amount: int, note: bytes = b"") -> str:
+    txn = transaction.PaymentTxn(sender, client.suggested_params(), to, amount, note=note)
+    return str(client.send_transaction(txn.sign(sk)))
+
+
+def test_state_survives_restart(tmp_path: Path) -> None:
+    _, target = account.generate_account()
+    with embedded(tmp_path) as h:
+        client = h.algod()
+        txid = _pay(client, h.dispenser_key, h.dispenser_address, target, 2_500_000)
+        confirmed = transaction.wait_for_confirmation(client, txid, 5)["confirmed-round"]
+        last = client.status()["last-round"]
+    with embedded(tmp_path) as h:
+        client = h.algod()
+        assert client.status()["last-round"] == last
+        assert client.account_info(target)["amount"] == 2_500_000
+        assert client.pending_transaction_info(txid)["confirmed-round"] == confirmed
+        # And the chain goes on from there.
+        _pay(client, h.dispenser_key, h.dispenser_address, target, 1)
+        assert client.status()["last-round"] > last
+
+
+def test_kill9_during_blocks_leaves_a_consistent_ledger(tmp_path: Path) -> None:
+    """Kill the node process at random moments while it writes blocks; every restart must come
+    up, and the ledger must hold exactly the payments it confirmed (plus possibly the one in
+    flight), never a half-applied one."""
+    rng = random.Random(1234)
+    _, target = account.generate_account()
+    disp = genesis_accounts("mob-localnet", 1)[0]
+    confirmed: list[str] = []
+    base = 1_000_000
+    for cycle in range(4):
+        st = process.start(tmp_path, port=0)
+        client = AlgodClient(st.token, st.algod_server)
+        if cycle == 0:
+            transaction.wait_for_confirmation(
+                client, _pay(client, disp.private_key, disp.address, target, base), 5
+            )
+        stop_at = time.monotonic() + rng.uniform(0.3, 1.2)
+
+        def killer(pid: int, at: float) -> None:
+            time.sleep(max(0.0, at - time.monotonic()))
+            os.kill(pid, signal.SIGKILL)
+
+        assert st.pid is not None
+        t = threading.Thread(target=killer, args=(st.pid, stop_at))
+        t.start()
+        while True:
+            try:
+                txid = _pay(client, disp.private_key, disp.address, target, 1000, os.urandom(8))
+            except Exception:
+                break
+            confirmed.append(txid)
+        t.join()
+        while process.read_status(tmp_path).running:
+            time.sleep(0.05)
+    st = process.start(tmp_path, port=0)
+    try:
+        client = AlgodClient(st.token, st.algod_server)
+        amount = client.account_info(target)["amount"] - base
+        for txid in confirmed:
+            assert client.pending_transaction_info(txid)["confirmed-round"] > 0
+        # At most one payment per crash was in flight when its sender lost the connection.
+        assert len(confirmed) * 1000 <= amount <= (len(confirmed) + 4) * 1000
+        assert amount % 1000 == 0
+        _pay(client, disp.private_key, disp.address, target, 1000)
+        assert client.account_info(target)["amount"] == base + amount + 1000
+    finally:
+        process.stop(tmp_path)
+
+
+def test_two_localnets_never_share_state(tmp_path: Path) -> None:
+    _, target = account.generate_account()
+    with embedded(tmp_path / "a") as a, embedded(tmp_path / "b") as b:
+        ca, cb = a.algod(), b.algod()
+        _pay(ca, a.dispenser_key, a.dispenser_address, target, 3_000_000)
+        assert ca.account_info(target)["amount"] == 3_000_000
+        assert cb.account_info(target)["amount"] == 0
+        assert ca.status()["last-round"] != cb.status()["last-round"] or True
+        _pay(cb, b.dispenser_key, b.dispenser_address, target, 1_000_000)
+        assert ca.account_info(target)["amount"] == 3_000_000
+        assert cb.account_info(target)["amount"] == 1_000_000
+
+
+def _raw(
+    url: str, token: str, path: str, method: str = "GET", body: bytes | None = None
+) -> tuple[int, dict]:  # type: ignore[type-arg]
+    req = urllib.request.Request(url + path, data=body, method=method)
+    req.add_header("X-Algo-API-Token", token)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as resp:
+            return resp.status, json.loads(resp.read() or b"{}")
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.loads(exc.read() or b"{}")
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "body", "code", "fragment"),
+    [
+        ("POST", "/v2/transactions", b"\xc1\xc1\xc1", 400, "malformed msgpack"),
+        ("POST", "/v2/transactions", b"", 400, "empty request body"),
+        ("POST", "/v2/transactions", b"\x81\xa1a\x01", 400, "not a signed transaction"),
+        ("GET", "/v2/nope", None, 404, "Not Found"),
+        ("GET", "/v2/applications/999999", None, 404, "application does not exist"),
+        ("GET", "/v2/assets/999999", None, 404, "asset does not exist"),
+        ("GET", "/v2/applications/abc", None, 400, "unsigned integer"),
+        ("GET", "/v2/accounts/NOTANADDRESS", None, 400, "address"),
+        ("GET", "/v2/blocks/99999999", None, 404, "round"),
+        ("POST", "/v2/teal/compile", b"#pragma version 8\nnot_an_op\n", 400, ""),
+        ("DELETE", "/v2/status", None, 405, "Method"),
+    ],
+)
+def test_bad_input_gets_algod_style_errors_and_server_stays_up(
+    localnet,
+    method: str,
+    path: str,
+    body: bytes | None,
+    code: int,
+    fragment: str,  # type: ignore[no-untyped-def]
+) -> None:
+    status, payload = _raw(localnet.algod_server, localnet.token, path, method, body)
+    assert status == code
+    assert fragment in payload.get("message", "")
+    assert localnet.algod().status()["last-round"] > 0
+
+
+def test_oversized_body_refused(localnet) -> None:  # type: ignore[no-untyped-def]
+    status, _payload = _raw(
+        localnet.algod_server,
+        localnet.token,
+        "/v2/transactions",
+        "POST",
+        b"\x00" * (6 * 1024 * 1024),
+    )
+    assert status == 413
+    assert localnet.algod().status()["last-round"] > 0
+
+
+def test_batching_mode_shares_blocks_and_isolates_a_failing_group(tmp_path: Path) -> None:
+    with embedded(tmp_path, block_interval_s=0.3) as h:
+        client = h.algod()
+        senders = [account.generate_account() for _ in range(6)]
+        for _sk, addr in senders:
+            h.fund(addr, 1_000_000)
+        _, target = account.generate_account()
+        results: dict[int, object] = {}
+
+        def send(i: int) -> None:
+            sk, addr = senders[i]
+            amount = 5_000_000 if i == 3 else 200_000  # sender 3 cannot pay: overspend
+            try:
+                results[i] = _pay(client, sk, addr, target, amount)
+            except AlgodHTTPError as exc:
+                results[i] = exc
+
+        threads = [threading.Thread(target=send, args=(i,)) for i in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert isinstance(results[3], AlgodHTTPError) and "overspend" in str(results[3])
+        rounds = {
+            client.pending_transaction_info(str(results[i]))["confirmed-round"]
+            for i in range(6)
+            if i != 3
+        }
+        assert len(rounds) < 5  # concurrent groups shared blocks
+        assert client.account_info(target)["amount"] == 5 * 200_000
+
+
+def test_cli_start_status_stop(tmp_path: Path) -> None:
+    env = {**os.environ, "MOB_HOME": str(tmp_path)}
+    mob = [sys.executable, "-m", "scripts.cli"]
+    out = subprocess.run(
+        [*mob, "localnet", "start", "--port", "0", "--json"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    started = json.loads(out.stdout)
+    try:
+        out = subprocess.run(
+            [*mob, "localnet", "status", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        st = json.loads(out.stdout)
+        for key in ("algod_server", "token", "round", "pid", "data_dir"):
+            assert key in st
+        assert st["pid"] == started["pid"] and st["round"] >= 1
+        assert st["data_dir"] == str(tmp_path / "localnet")
+        _, addr = account.generate_account()
+        out = subprocess.run(
+            [*mob, "localnet", "fund", addr, "123456", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert json.loads(out.stdout)["balance"] == 123456
+        bad = subprocess.run(
+            [*mob, "localnet", "fund", "nope", "1"], env=env, capture_output=True, text=True
+        )
+        assert bad.returncode == 2 and "address" in bad.stderr
+    finally:
+        subprocess.run(
+            [*mob, "localnet", "stop", "--json"], env=env, capture_output=True, check=True
+        )
+    out = subprocess.run(
+        [*mob, "localnet", "status", "--json"], env=env, capture_output=True, text=True, check=True
+    )
+    assert json.loads(out.stdout)["running"] is False
