@@ -36,7 +36,7 @@ class BenchRow:
 
 def _pct(values: list[float], q: float) -> float:
     values = sorted(values)
-    return values[min(len(values) - 1, int(round(q * (len(values) - 1))))]
+    return values[min(len(values) - 1, round(q * (len(values) - 1)))]
 
 
 def raw_eval_ms(samples: int, seed: int) -> list[float]:
@@ -211,11 +211,11 @@ def run_bench(
             "-",
         )
     )
-    for gsize in (1, 16):
-        tps, total, lat = batching_throughput(senders, duration_s, gsize, 0.05, seed)
+    for gsize, n_senders in ((1, senders * 4), (16, senders)):
+        tps, total, lat = batching_throughput(n_senders, duration_s, gsize, 0.05, seed)
         rows.append(
             BenchRow(
-                f"batching 50 ms, {senders} senders x {gsize}-txn groups",
+                f"batching 50 ms, {n_senders} senders x {gsize}-txn groups",
                 total,
                 statistics.median(lat),
                 _pct(lat, 0.95),
