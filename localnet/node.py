@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import json
 import logging
+import os
 import secrets
 import threading
 import time
@@ -176,7 +177,7 @@ class LocalnetNode:
                 sp,
                 str(encoding.encode_address(raw)),
                 0,
-                note=f"{PROBE_NOTE}{sp.first}:{self._probe_counter}".encode(),
+                note=f"{PROBE_NOTE}{sp.first}:{self._probe_counter}:".encode() + os.urandom(4),
             )
             signed = txn.sign(self.dispenser.private_key)  # type: ignore[no-untyped-call]
             out.append(base64.b64decode(encoding.msgpack_encode(signed)))

@@ -327,6 +327,7 @@ class LocalnetServer:
     def __init__(self, data_dir: Path, host: str = "127.0.0.1", port: int = 4001, **node_kw: Any):
         self.node = LocalnetNode(data_dir, **node_kw)
         handler = make_handler(self.node, self.node.config.token)
+        ThreadingHTTPServer.request_queue_size = 256  # many concurrent senders in batching mode
         self.httpd = ThreadingHTTPServer((host, port), handler)
         self.httpd.daemon_threads = True
         self.host, self.port = self.httpd.server_address[0], int(self.httpd.server_address[1])

@@ -5,3 +5,69 @@ from __future__ import annotations
 
 class RobotClientError(Exception):
     """Base class of every error the `robot_client` package raises on purpose."""
+
+
+class DatasheetError(RobotClientError, ValueError):
+    """A datasheet is unknown or its data is invalid."""
+
+
+class UnknownDatasheetError(DatasheetError, KeyError):
+    """No shipped datasheet has the requested name."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else "unknown datasheet"
+
+
+class TaskError(RobotClientError, ValueError):
+    """A task or job description is invalid."""
+
+
+class CostModelError(RobotClientError, ValueError):
+    """The cost model got parameters it cannot price with."""
+
+
+class PricingError(RobotClientError, ValueError):
+    """Vectorised pricing inputs are inconsistent."""
+
+
+class ProcurementError(RobotClientError, RuntimeError):
+    """The client-side procurement could not proceed."""
+
+
+# --- maps and map NFTs (map_artifact, arc3, nft_publish, nft_verify); IPFS errors live in
+# robot_client.ipfs.errors ---------------------------------------------------------------
+
+
+class MapArtifactError(RobotClientError, ValueError):
+    """A map artefact cannot be built or read (the message names the field)."""
+
+
+class Arc3Error(RobotClientError, ValueError):
+    """ARC-3 metadata is malformed, oversized or not canonical."""
+
+
+class NftError(RobotClientError, ValueError):
+    """An asset is missing, is not a mob map NFT, or its parameters are wrong."""
+
+
+class PublishError(RobotClientError, RuntimeError):
+    """Publishing (pin + mint) failed; the journal records how far it got."""
+
+
+class SigningKeyError(RobotClientError, ValueError):
+    """No usable signing key (`--key FILE` or `MOB_KEY_FILE` with a 25-word mnemonic)."""
+
+
+# --- mesh transport (robot_client.transport) ---------------------------------------------
+
+
+class TransportError(RobotClientError, RuntimeError):
+    """The Zenoh session could not be opened or used."""
+
+
+class MessageRejected(RobotClientError, ValueError):
+    """A mesh message failed validation (size, schema, signature, replay); it is dropped."""
+
+
+class JournalError(RobotClientError, RuntimeError):
+    """The crash-safe journal is unreadable or an intent conflicts with a recorded one."""

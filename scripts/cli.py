@@ -6,9 +6,16 @@ import typer
 
 from scripts import (
     cli_bench,
+    cli_contracts,
     cli_cost,
+    cli_demo,
+    cli_deploy,
     cli_grid,
+    cli_ipfs,
     cli_localnet,
+    cli_mesh,
+    cli_map,
+    cli_nft,
     cli_sim,
 )
 from scripts.common import setup_logging
@@ -42,10 +49,17 @@ def main(
 
 
 app.add_typer(cli_localnet.app, name="localnet")
+app.add_typer(cli_mesh.app, name="mesh")
+app.add_typer(cli_ipfs.app, name="ipfs")
+app.add_typer(cli_map.app, name="map")
+app.add_typer(cli_nft.app, name="nft")
 app.add_typer(cli_grid.app, name="grid")
 app.add_typer(cli_sim.app, name="sim")
 app.add_typer(cli_bench.app, name="bench")
+app.add_typer(cli_contracts.app, name="contracts")
 cli_cost.register(app)
+cli_demo.register(app)
+cli_deploy.register(app)
 
 if __name__ == "__main__":
     app()

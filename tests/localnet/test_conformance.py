@@ -9,7 +9,7 @@ from __future__ import annotations
 import base64
 
 import pytest
-from algosdk import abi, account, encoding, logic, transaction
+from algosdk import account, encoding, logic, transaction
 from algosdk.atomic_transaction_composer import (
     AccountTransactionSigner,
     AtomicTransactionComposer,
@@ -20,6 +20,8 @@ from algosdk.v2client.algod import AlgodClient
 
 from localnet.testing import LocalnetHandle
 from tests.localnet.conftest import send
+
+pytestmark = pytest.mark.conformance
 
 # A counter app: global "n" += 1 per call, local "m" per caller, a box per "box" call,
 # inner payment on "pay", inner asset creation on "mint", inner payment from a rekeyed
@@ -327,7 +329,6 @@ def test_atc_abi_like_group_commits(algod: AlgodClient, funded) -> None:  # type
     res = atc.execute(algod, 4)
     assert len(res.tx_ids) == 2
     assert algod.account_info(b)["amount"] == 300_000
-    assert abi.Method.from_signature("f()void").name == "f"  # abi module importable with ATC
 
 
 def test_duplicate_transaction_refused(algod: AlgodClient, funded) -> None:  # type: ignore[no-untyped-def]

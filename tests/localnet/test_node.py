@@ -104,7 +104,6 @@ def test_two_localnets_never_share_state(tmp_path: Path) -> None:
         _pay(ca, a.dispenser_key, a.dispenser_address, target, 3_000_000)
         assert ca.account_info(target)["amount"] == 3_000_000
         assert cb.account_info(target)["amount"] == 0
-        assert ca.status()["last-round"] != cb.status()["last-round"] or True
         _pay(cb, b.dispenser_key, b.dispenser_address, target, 1_000_000)
         assert ca.account_info(target)["amount"] == 3_000_000
         assert cb.account_info(target)["amount"] == 1_000_000
