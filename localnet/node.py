@@ -336,12 +336,15 @@ class LocalnetNode:
             self._batcher.start()
 
     def _batch_loop(self) -> None:
+        last_start = 0.0
         while not self._stop.is_set():
             with self._queue_cv:
                 while not self._queue and not self._stop.is_set():
                     self._queue_cv.wait(0.5)
-            # Give concurrent senders the rest of the interval to join this block.
-            time.sleep(self.block_interval_s)
+            # One block per interval at most: groups that arrived while the previous block was
+            # being evaluated go straight in; otherwise wait out the rest of the interval.
+            time.sleep(max(0.0, self.block_interval_s - (time.monotonic() - last_start)))
+            last_start = time.monotonic()
             with self._queue_cv:
                 batch, self._queue = self._queue, []
             if batch:

@@ -2,7 +2,7 @@
 
 go-algorand's tracker database lags the latest block by a few rounds and is not meant to be read
 from outside, so after every block we store what the evaluator reported (full `AccountData` of
-every account the block touched, every app account holding Algos, all boxes) in our own SQLite
+every account the block names - probes included, see `node.py` - and all boxes) in our own SQLite
 file, in one transaction together with the round it describes.
 """
 
@@ -15,8 +15,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from algosdk import logic
-
 from localnet.convert import as_bytes, restore_genesis, txid
 from localnet.evaluator import EvalResult, pack, unpack
 
@@ -24,7 +22,6 @@ _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS accounts (address BLOB PRIMARY KEY, data BLOB NOT NULL);
 CREATE TABLE IF NOT EXISTS app_creator (app INTEGER PRIMARY KEY, creator BLOB NOT NULL);
-CREATE TABLE IF NOT EXISTS app_address (address BLOB PRIMARY KEY, app INTEGER NOT NULL);
 CREATE TABLE IF NOT EXISTS asset_creator (asset INTEGER PRIMARY KEY, creator BLOB NOT NULL);
 CREATE TABLE IF NOT EXISTS boxes (app INTEGER NOT NULL, name BLOB NOT NULL, value BLOB NOT NULL,
                                   PRIMARY KEY (app, name));
@@ -132,13 +129,6 @@ class LedgerIndex:
         with self.transaction() as db:
             for address, data in result.accounts.items():
                 self._store_account(db, address, data)
-            # Every app account with Algos was reported; any other app account is now empty.
-            rows = db.execute(
-                "SELECT a.address FROM accounts a JOIN app_address p ON a.address = p.address"
-            ).fetchall()
-            for (address,) in rows:
-                if bytes(address) not in reported:
-                    db.execute("DELETE FROM accounts WHERE address = ?", [address])
             # Inner calls can change the global state of an app whose creator the evaluator did
             # not report; apply those deltas ourselves so the creator's record stays current.
             for stib in block.get("txns") or []:
@@ -183,13 +173,6 @@ class LedgerIndex:
         for app in apps:
             db.execute(
                 "INSERT OR REPLACE INTO app_creator (app, creator) VALUES (?, ?)", [app, address]
-            )
-            app_addr = logic.get_application_address(app)
-            from algosdk import encoding
-
-            db.execute(
-                "INSERT OR IGNORE INTO app_address (address, app) VALUES (?, ?)",
-                [bytes(encoding.decode_address(app_addr)), app],
             )
         for asset in assets:
             db.execute(

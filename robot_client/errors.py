@@ -71,3 +71,22 @@ class MessageRejected(RobotClientError, ValueError):
 
 class JournalError(RobotClientError, RuntimeError):
     """The crash-safe journal is unreadable or an intent conflicts with a recorded one."""
+
+
+class AuditError(RobotClientError, RuntimeError):
+    """The audit index cannot follow the chain or answer a query."""
+
+
+# --- robot daemons, client orders and the market demo (robot_client.daemon, client_order) --
+
+
+class DaemonError(RobotClientError, RuntimeError):
+    """A robot daemon cannot start or act (bad config, market not found, chain refused)."""
+
+
+class OrderError(RobotClientError, ValueError):
+    """A client order is invalid or its procurement cannot continue (the message names it)."""
+
+
+class DemoError(RobotClientError, RuntimeError):
+    """The market demo could not bring a component up or a step did not finish in time."""

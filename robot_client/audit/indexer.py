@@ -1,0 +1,299 @@
+"""Follow blocks from any algod (`GET /v2/blocks/{round}`, msgpack) into a local SQLite index.
+
+Resumable: the index stores the last round it finished, one SQLite transaction per block, so an
+interrupted sync continues where it stopped and never records a block twice. Inner transactions
+are flattened with their parent's txid and a path (`0`, `0.1`, ...), app logs are kept and
+decoded as market events when they match `contracts.events`.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+import sqlite3
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+import msgpack
+from algosdk import encoding
+from algosdk.error import AlgodHTTPError
+from algosdk.v2client.algod import AlgodClient
+
+from robot_client.errors import AuditError
+
+log = logging.getLogger(__name__)
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS blocks (round INTEGER PRIMARY KEY, ts INTEGER NOT NULL, txns INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS txns (
+    txid TEXT NOT NULL,          -- top-level txid (inner txns share their parent's)
+    path TEXT NOT NULL,          -- "" for top level, "0", "0.2", ... for inner txns
+    round INTEGER NOT NULL,
+    intra INTEGER NOT NULL,
+    ts INTEGER NOT NULL,
+    grp TEXT,
+    type TEXT NOT NULL,
+    sender TEXT NOT NULL,
+    receiver TEXT,
+    amount INTEGER NOT NULL DEFAULT 0,
+    fee INTEGER NOT NULL DEFAULT 0,
+    close_to TEXT,
+    close_amount INTEGER NOT NULL DEFAULT 0,
+    asset_id INTEGER,
+    asset_amount INTEGER NOT NULL DEFAULT 0,
+    asset_receiver TEXT,
+    asset_sender TEXT,
+    asset_close_to TEXT,
+    asset_close_amount INTEGER NOT NULL DEFAULT 0,
+    app_id INTEGER,
+    on_completion INTEGER,
+    created_app INTEGER,
+    created_asset INTEGER,
+    rekey_to TEXT,
+    note BLOB,
+    asset_params TEXT,           -- JSON of acfg params (for NFT lineage)
+    app_args TEXT,               -- JSON list of base64 args
+    accounts TEXT,               -- JSON list
+    logs TEXT,                   -- JSON list of base64 logs
+    PRIMARY KEY (txid, path)
+);
+CREATE INDEX IF NOT EXISTS txns_sender ON txns(sender);
+CREATE INDEX IF NOT EXISTS txns_receiver ON txns(receiver);
+CREATE INDEX IF NOT EXISTS txns_app ON txns(app_id);
+CREATE INDEX IF NOT EXISTS txns_asset ON txns(asset_id);
+CREATE TABLE IF NOT EXISTS events (
+    txid TEXT NOT NULL, path TEXT NOT NULL, idx INTEGER NOT NULL,
+    round INTEGER NOT NULL, ts INTEGER NOT NULL, app_id INTEGER NOT NULL,
+    name TEXT NOT NULL, args TEXT NOT NULL,
+    PRIMARY KEY (txid, path, idx)
+);
+CREATE INDEX IF NOT EXISTS events_name ON events(name);
+"""
+
+
+def _addr(raw: Any) -> str | None:
+    if raw is None:
+        return None
+    b = bytes(raw) if not isinstance(raw, str) else raw.encode("utf-8", "surrogateescape")
+    if not b or b == bytes(32):
+        return None
+    return str(encoding.encode_address(b))
+
+
+def _b(raw: Any) -> bytes:
+    if raw is None:
+        return b""
+    if isinstance(raw, str):
+        return raw.encode("utf-8", "surrogateescape")
+    return bytes(raw)
+
+
+def block_txid(stib: dict[str, Any], genesis_id: str, genesis_hash: bytes) -> str:
+    """The txid of a transaction as stored in a block (genesis fields restored)."""
+    from localnet.evaluator import canonical, pack
+
+    txn = dict(stib["txn"])
+    if stib.get("hgi"):
+        txn["gen"] = genesis_id
+    txn["gh"] = genesis_hash
+    digest = encoding.checksum(b"TX" + pack(canonical(txn)))
+    return base64.b32encode(digest).decode().rstrip("=")
+
+
+@dataclass(frozen=True)
+class SyncReport:
+    first_round: int
+    last_round: int
+    blocks: int
+    txns: int
+
+
+class AuditIndex:
+    """The local index; `sync(algod)` brings it up to the chain's latest round."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.db = sqlite3.connect(self.path, isolation_level=None)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.executescript(_SCHEMA)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def meta(self, key: str, default: str | None = None) -> str | None:
+        row = self.db.execute("SELECT value FROM meta WHERE key = ?", [key]).fetchone()
+        return default if row is None else str(row[0])
+
+    @property
+    def last_round(self) -> int:
+        return int(self.meta("last_round", "0") or 0)
+
+    def sync(
+        self,
+        algod: AlgodClient,
+        until: int | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> SyncReport:
+        """Index every block after `last_round` up to `until` (default: the chain's latest)."""
+        try:
+            status = cast(dict[str, Any], algod.status())
+            params = cast(dict[str, Any], algod.suggested_params().__dict__)
+        except AlgodHTTPError as exc:
+            raise AuditError(f"algod refused: {exc}") from exc
+        except Exception as exc:
+            raise AuditError(f"cannot reach algod: {exc}") from exc
+        genesis_hash = base64.b64decode(params["gh"])
+        genesis_id = str(params["gen"])
+        known = self.meta("genesis_hash")
+        if known is None:
+            self._set_meta("genesis_hash", params["gh"])
+            self._set_meta("genesis_id", genesis_id)
+        elif known != params["gh"]:
+            raise AuditError(
+                f"index {self.path} belongs to another network (genesis {known}); "
+                f"this algod serves {params['gh']}: use another --index"
+            )
+        latest = (
+            int(status["last-round"])
+            if until is None
+            else min(int(until), int(status["last-round"]))
+        )
+        start = self.last_round + 1
+        n_txns = 0
+        for rnd in range(start, latest + 1):
+            block = self._fetch(algod, rnd)
+            n_txns += self._store_block(rnd, block, genesis_id, genesis_hash)
+            if progress:
+                progress(rnd - start + 1, latest - start + 1)
+        return SyncReport(start, latest, max(0, latest - start + 1), n_txns)
+
+    def _fetch(self, algod: AlgodClient, rnd: int) -> dict[str, Any]:
+        try:
+            raw = algod.block_info(rnd, response_format="msgpack")
+        except AlgodHTTPError as exc:
+            raise AuditError(f"round {rnd}: {exc}") from exc
+        data = msgpack.unpackb(
+            cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
+        )
+        return cast(dict[str, Any], data["block"])
+
+    def _set_meta(self, key: str, value: str) -> None:
+        self.db.execute(
+            "INSERT INTO meta (key, value) VALUES (?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+            [key, value],
+        )
+
+    def _store_block(self, rnd: int, block: dict[str, Any], gen: str, gh: bytes) -> int:
+        ts = int(block.get("ts", 0))
+        payset = block.get("txns") or []
+        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            for intra, stib in enumerate(payset):
+                tx = block_txid(stib, gen, gh)
+                for path, ad in _flatten(stib):
+                    self._store_txn(tx, path, rnd, intra, ts, ad)
+            self.db.execute(
+                "INSERT INTO blocks (round, ts, txns) VALUES (?, ?, ?)", [rnd, ts, len(payset)]
+            )
+            self._set_meta("last_round", str(rnd))
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+        self.db.execute("COMMIT")
+        return len(payset)
+
+    def _store_txn(
+        self, tx: str, path: str, rnd: int, intra: int, ts: int, ad: dict[str, Any]
+    ) -> None:
+        from contracts.events import decode_event
+
+        t = ad.get("txn") or {}
+        dt = ad.get("dt") or {}
+        logs = [_b(x) for x in dt.get("lg") or []]
+        app_id = int(t.get("apid", 0) or 0) or None
+        created_app = int(ad.get("apid", 0) or 0) or None
+        created_asset = int(ad.get("caid", 0) or 0) or None
+        asset_id = (
+            int(t.get("xaid", 0) or t.get("caid", 0) or t.get("faid", 0) or 0) or created_asset
+        )
+        params = t.get("apar")
+        self.db.execute(
+            "INSERT INTO txns VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            [
+                tx,
+                path,
+                rnd,
+                intra,
+                ts,
+                base64.b64encode(_b(t["grp"])).decode() if t.get("grp") else None,
+                t.get("type", ""),
+                _addr(t.get("snd")) or "",
+                _addr(t.get("rcv")),
+                int(t.get("amt", 0)),
+                int(t.get("fee", 0)),
+                _addr(t.get("close")),
+                int(ad.get("ca", 0) or 0),
+                asset_id,
+                int(t.get("aamt", 0)),
+                _addr(t.get("arcv")),
+                _addr(t.get("asnd")),
+                _addr(t.get("aclose")),
+                int(ad.get("aca", 0) or 0),
+                app_id,
+                int(t.get("apan", 0)),
+                created_app,
+                created_asset,
+                _addr(t.get("rekey")),
+                _b(t.get("note")) or None,
+                json.dumps(_params_json(params)) if params else None,
+                json.dumps([base64.b64encode(_b(a)).decode() for a in t.get("apaa") or []]),
+                json.dumps([_addr(a) for a in t.get("apat") or []]),
+                json.dumps([base64.b64encode(x).decode() for x in logs]),
+            ],
+        )
+        emitter = app_id or created_app
+        for i, line in enumerate(logs):
+            ev = decode_event(line)
+            if ev is not None and emitter:
+                name = ev.pop("event")
+                self.db.execute(
+                    "INSERT INTO events VALUES (?,?,?,?,?,?,?,?)",
+                    [tx, path, i, rnd, ts, emitter, name, json.dumps(ev, default=_json_default)],
+                )
+
+    # -- queries used by the reports -------------------------------------------------------
+    def rows(self, sql: str, args: list[Any] | None = None) -> list[dict[str, Any]]:
+        cur = self.db.execute(sql, args or [])
+        cols = [c[0] for c in cur.description]
+        return [dict(zip(cols, r, strict=True)) for r in cur.fetchall()]
+
+
+def _json_default(v: Any) -> Any:
+    if isinstance(v, bytes | bytearray):
+        return base64.b64encode(bytes(v)).decode()
+    return str(v)
+
+
+def _params_json(p: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in p.items():
+        if k in ("m", "r", "f", "c"):
+            out[k] = _addr(v)
+        elif isinstance(v, bytes | bytearray):
+            out[k] = base64.b64encode(bytes(v)).decode()
+        elif isinstance(v, str):
+            out[k] = v.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        else:
+            out[k] = v
+    return out
+
+
+def _flatten(stib: dict[str, Any], path: str = "") -> Iterator[tuple[str, dict[str, Any]]]:
+    yield path, stib
+    for i, inner in enumerate((stib.get("dt") or {}).get("itx") or []):
+        yield from _flatten(inner, f"{path}.{i}" if path else str(i))

@@ -1,0 +1,254 @@
+"""Answers of `mob audit`: job timelines, cell lineage, robot records, re-verification.
+
+Everything here is derived from the audit index, i.e. from blocks alone: ARC-28 events logged by
+the Template and Job apps, plus the payments, asset transfers and rekeys in the same blocks. The
+Template app id scopes the market (several markets can share one chain).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from algosdk import logic
+
+from robot_client.audit.indexer import AuditIndex
+from robot_client.errors import AuditError
+
+TEMPLATE_EVENTS = (
+    "JobRequested",
+    "JobCancelled",
+    "JobExpired",
+    "BidPlaced",
+    "JobAwarded",
+    "JobReported",
+    "PioneerRecorded",
+    "JobClosed",
+    "RefundCredited",
+    "Withdrawn",
+    "Listed",
+    "Delisted",
+    "Sold",
+)
+JOB_EVENTS = ("Funded", "Delivered", "Settled", "Rejected", "Liquidated")
+
+
+def _events(index: AuditIndex, where: str, args: list[Any]) -> list[dict[str, Any]]:
+    rows = index.rows(
+        f"SELECT txid, path, round, ts, app_id, name, args FROM events WHERE {where} "
+        "ORDER BY round, txid, path, idx",
+        args,
+    )
+    for r in rows:
+        r["args"] = json.loads(r["args"])
+    return rows
+
+
+def job_apps(index: AuditIndex, template: int) -> dict[int, int]:
+    """job id -> Job app id, from the Template's JobAwarded events."""
+    return {
+        int(e["args"]["job_id"]): int(e["args"]["job_app"])
+        for e in _events(index, "app_id = ? AND name = 'JobAwarded'", [template])
+    }
+
+
+@dataclass
+class JobTimeline:
+    template: int
+    job_id: int
+    job_app: int | None = None
+    status: str = "unknown"
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    bids: list[dict[str, Any]] = field(default_factory=list)
+    payments: list[dict[str, Any]] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return self.__dict__
+
+
+def job_timeline(index: AuditIndex, template: int, job_id: int) -> JobTimeline:
+    tl = JobTimeline(template, job_id)
+    t_events = [
+        e for e in _events(index, "app_id = ?", [template]) if e["args"].get("job_id") == job_id
+    ]
+    if not any(e["name"] == "JobRequested" for e in t_events):
+        raise AuditError(
+            f"job {job_id}: no JobRequested event from Template app {template} in the index"
+        )
+    job_app = job_apps(index, template).get(job_id)
+    tl.job_app = job_app
+    j_events = _events(index, "app_id = ?", [job_app]) if job_app else []
+    for e in sorted(t_events + j_events, key=lambda e: (e["round"], e["txid"], e["path"])):
+        step = {
+            "round": e["round"],
+            "ts": e["ts"],
+            "event": e["name"],
+            "txid": e["txid"],
+            **e["args"],
+        }
+        if e["name"] == "BidPlaced":
+            tl.bids.append({k: step[k] for k in ("round", "bidder", "price", "collateral", "txid")})
+        if e["name"] == "Funded" and job_app:
+            step["rekey_proof"] = _rekey_proof(index, e["args"]["escrow"], job_app, e["round"])
+        tl.steps.append(step)
+    names = [s["event"] for s in tl.steps]
+    for final, status in (
+        ("Settled", "settled"),
+        ("Rejected", "rejected"),
+        ("Liquidated", "liquidated"),
+        ("JobCancelled", "cancelled"),
+        ("JobExpired", "expired"),
+        ("Delivered", "delivered"),
+        ("Funded", "funded"),
+        ("JobAwarded", "awarded"),
+        ("BidPlaced", "bidding"),
+        ("JobRequested", "requested"),
+    ):
+        if final in names:
+            tl.status = status
+            break
+    if job_app:
+        tl.payments = _money_moves(index, job_app)
+    return tl
+
+
+def _rekey_proof(index: AuditIndex, escrow: str, job_app: int, rnd: int) -> dict[str, Any] | None:
+    app_addr = logic.get_application_address(job_app)
+    rows = index.rows(
+        "SELECT txid, round, sender, rekey_to FROM txns WHERE sender = ? AND rekey_to = ? AND round <= ? "
+        "ORDER BY round DESC LIMIT 1",
+        [escrow, app_addr, rnd],
+    )
+    return rows[0] if rows else None
+
+
+def _money_moves(index: AuditIndex, job_app: int) -> list[dict[str, Any]]:
+    """Payments and asset transfers made by the Job app's transactions (inner included)."""
+    txids = [
+        r["txid"] for r in index.rows("SELECT DISTINCT txid FROM txns WHERE app_id = ?", [job_app])
+    ]
+    out = []
+    for tx in txids:
+        for r in index.rows(
+            "SELECT txid, path, round, type, sender, receiver, amount, close_to, close_amount, "
+            "asset_id, asset_amount, asset_receiver, asset_close_to FROM txns WHERE txid = ? "
+            "AND type IN ('pay', 'axfer') ORDER BY path",
+            [tx],
+        ):
+            if r["type"] == "pay" and not (r["amount"] or r["close_amount"]):
+                continue
+            out.append(
+                {k: v for k, v in r.items() if v not in (None, 0, "")} | {"round": r["round"]}
+            )
+    return out
+
+
+def cell_report(index: AuditIndex, template: int, cell: int) -> dict[str, Any]:
+    pioneers = [
+        e["args"] | {"round": e["round"], "txid": e["txid"]}
+        for e in _events(index, "app_id = ? AND name = 'PioneerRecorded'", [template])
+        if int(e["args"]["cell"]) == cell
+    ]
+    jobs = [
+        int(e["args"]["job_id"])
+        for e in _events(index, "app_id = ? AND name = 'JobRequested'", [template])
+        if int(e["args"]["cell"]) == cell
+    ]
+    apps = job_apps(index, template)
+    assets: set[int] = {int(p["asset"]) for p in pioneers}
+    for j in jobs:
+        if j in apps:
+            for e in _events(index, "app_id = ? AND name = 'Delivered'", [apps[j]]):
+                assets.add(int(e["args"]["asset"]))
+    lineage = []
+    for a in sorted(assets):
+        created = index.rows(
+            "SELECT round, sender, asset_params FROM txns WHERE created_asset = ?", [a]
+        )
+        transfers = index.rows(
+            "SELECT round, sender, asset_sender, asset_receiver, asset_amount, asset_close_to FROM txns "
+            "WHERE type = 'axfer' AND asset_id = ? AND (asset_amount > 0 OR asset_close_to IS NOT NULL) "
+            "ORDER BY round, intra, path",
+            [a],
+        )
+        sales = [
+            e["args"] | {"round": e["round"]}
+            for e in _events(index, "app_id = ? AND name = 'Sold'", [template])
+            if int(e["args"]["asset"]) == a
+        ]
+        lineage.append(
+            {
+                "asset": a,
+                "minted": created[0] if created else None,
+                "transfers": transfers,
+                "sales": sales,
+                "commissions_microalgo": sum(int(s.get("commission", 0)) for s in sales),
+            }
+        )
+    return {
+        "cell": cell,
+        "pioneer": pioneers[0] if pioneers else None,
+        "jobs": jobs,
+        "nfts": lineage,
+    }
+
+
+def robot_report(index: AuditIndex, template: int, address: str) -> dict[str, Any]:
+    bids = [
+        e
+        for e in _events(index, "app_id = ? AND name = 'BidPlaced'", [template])
+        if e["args"]["bidder"] == address
+    ]
+    awards = [
+        e
+        for e in _events(index, "app_id = ? AND name = 'JobAwarded'", [template])
+        if e["args"]["provider"] == address
+    ]
+    won = {int(e["args"]["job_id"]) for e in awards}
+    bid_jobs = {int(e["args"]["job_id"]) for e in bids}
+    outcomes: dict[str, int] = {}
+    earned = collateral_back = 0
+    for e in awards:
+        job_app = int(e["args"]["job_app"])
+        app_addr = logic.get_application_address(job_app)
+        escrows = set()
+        for je in _events(index, "app_id = ?", [job_app]):
+            if je["name"] in ("Settled", "Rejected", "Liquidated"):
+                outcomes[je["name"].lower()] = outcomes.get(je["name"].lower(), 0) + 1
+            if je["name"] == "Funded":
+                escrows.add(je["args"]["escrow"])
+        for m in _money_moves(index, job_app):
+            if m["type"] != "pay" or m.get("receiver") != address:
+                continue
+            if m["sender"] in escrows:
+                earned += int(m.get("amount", 0))
+            elif m["sender"] == app_addr:
+                collateral_back += int(m.get("amount", 0))
+    return {
+        "address": address,
+        "bids": len(bids),
+        "jobs_bid_on": sorted(bid_jobs),
+        "jobs_won": sorted(won),
+        "jobs_lost": sorted(bid_jobs - won),
+        "outcomes": outcomes,
+        "earned_microalgo": earned,
+        "collateral_returned_microalgo": collateral_back,
+    }
+
+
+def delivered_assets(index: AuditIndex, template: int) -> list[dict[str, Any]]:
+    """Every (job, asset, cid) delivered to a Job app of this market."""
+    out = []
+    for job_id, app in sorted(job_apps(index, template).items()):
+        for e in _events(index, "app_id = ? AND name = 'Delivered'", [app]):
+            out.append(
+                {
+                    "job_id": job_id,
+                    "job_app": app,
+                    "asset": int(e["args"]["asset"]),
+                    "cid": e["args"]["cid"],
+                    "round": e["round"],
+                }
+            )
+    return out
