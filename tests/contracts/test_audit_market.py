@@ -34,7 +34,12 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert names[0] == "JobRequested"
     for expected in ("BidPlaced", "JobAwarded", "Funded", "Delivered", "Settled"):
         assert expected in names, names
-    assert names.index("JobAwarded") < names.index("Funded") < names.index("Delivered") < names.index("Settled")
+    assert (
+        names.index("JobAwarded")
+        < names.index("Funded")
+        < names.index("Delivered")
+        < names.index("Settled")
+    )
     assert [b["price"] for b in tl.bids] == [9_000_000, 8_000_000, 7_000_000]
     assert [b["bidder"] for b in tl.bids] == [p.address for p in job.providers]
     assert tl.status == "settled" and tl.job_app == app_id
@@ -44,7 +49,11 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     delivered = next(s for s in tl.steps if s["event"] == "Delivered")
     assert delivered["asset"] == job.nft
     # The escrow paid the winner exactly the price.
-    paid = [p for p in tl.payments if p.get("sender") == job.escrow.address and p.get("receiver") == job.provider.address]
+    paid = [
+        p
+        for p in tl.payments
+        if p.get("sender") == job.escrow.address and p.get("receiver") == job.provider.address
+    ]
     assert sum(p["amount"] for p in paid) == 7_000_000
 
     winner = robot_report(index, template, job.provider.address)
@@ -62,3 +71,49 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
 
     assert any(d["asset"] == job.nft for d in delivered_assets(index, template))
     assert balance_report(index).balanced
+
+    # The same answers through the CLI, against this algod, as JSON.
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {
+        **os.environ,
+        "ALGOD_SERVER": market.ln.algod_server,
+        "ALGOD_TOKEN": market.ln.token,
+        "MOB_HOME": str(tmp_path / "home"),
+    }
+
+    def mob(*args: str) -> dict:  # type: ignore[type-arg]
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "scripts.cli",
+                "audit",
+                *args,
+                "--json",
+                "--index",
+                str(tmp_path / "cli.sqlite"),
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)  # type: ignore[no-any-return]
+
+    assert mob("job", str(job.job_id), "--app", str(template))["status"] == "settled"
+    assert mob("robot", job.provider.address, "--app", str(template))["jobs_won"] == [job.job_id]
+    assert mob("cell", str(job.cell), "--app", str(template))["pioneer"]["asset"] == job.nft
+    assert mob("balance")["balanced"] is True
+    bad = subprocess.run(
+        [sys.executable, "-m", "scripts.cli", "audit", "robot", "nope"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 2 and "ADDRESS" in bad.stderr

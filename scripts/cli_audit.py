@@ -1,0 +1,218 @@
+"""`mob audit ...`: rebuild auctions, payments and NFT lineage from chain data (thin layer)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from scripts.common import JsonOpt, cli_errors, console, emit, err_console
+
+app = typer.Typer(
+    help="Audit the market from blocks alone (any algod: ALGOD_SERVER/ALGOD_TOKEN or the localnet).",
+    no_args_is_help=True,
+)
+
+IndexOpt = typer.Option(
+    None, "--index", help="Audit index file (default $MOB_HOME/audit/<network>.sqlite)."
+)
+AppOpt = typer.Option(None, "--app", help="Template app id (default: the recorded `mob deploy`).")
+NoSyncOpt = typer.Option(
+    False, "--no-sync", help="Answer from the index as it is, without following new blocks."
+)
+
+
+def _open(index: Path | None, no_sync: bool, as_json: bool) -> tuple[Any, Any]:
+    from rich.progress import Progress
+
+    from localnet.settings import algod_client
+    from robot_client.audit.service import open_synced
+
+    algod = algod_client()
+    if no_sync or as_json:
+        idx, _ = open_synced(algod, index, not no_sync)
+        return algod, idx
+    with Progress(console=err_console, transient=True) as bar:
+        task = bar.add_task("following blocks", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        idx, _ = open_synced(algod, index, True, progress)
+    return algod, idx
+
+
+@app.command()
+def sync(index: Path | None = IndexOpt, as_json: bool = JsonOpt) -> None:
+    """Follow blocks into the local index (resumable; safe to interrupt)."""
+    from localnet.settings import algod_client
+    from robot_client.audit.service import open_synced
+
+    with cli_errors():
+        idx, rep = open_synced(algod_client(), index, True)
+        emit(
+            {
+                "index": str(idx.path),
+                "last_round": idx.last_round,
+                "new_blocks": rep.blocks if rep else 0,
+                "new_txns": rep.txns if rep else 0,
+            },
+            as_json,
+            title="audit index",
+        )
+
+
+@app.command()
+def job(
+    job_id: int = typer.Argument(..., min=0, help="Job id in the Template."),
+    index: Path | None = IndexOpt,
+    app_id: int | None = AppOpt,
+    no_sync: bool = NoSyncOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Timeline of one job: request, every bid, award, funding (rekey proof), delivery, settlement."""
+    from robot_client.audit.reports import job_timeline
+    from robot_client.audit.service import resolve_template
+
+    with cli_errors():
+        algod, idx = _open(index, no_sync, as_json)
+        tl = job_timeline(idx, resolve_template(algod, app_id), job_id)
+    if as_json:
+        emit(tl.as_dict(), True)
+        return
+    from rich.table import Table
+
+    t = Table(title=f"job {job_id} (Template {tl.template}, Job app {tl.job_app}): {tl.status}")
+    for col in ("round", "event", "details"):
+        t.add_column(col)
+    for s in tl.steps:
+        details = ", ".join(
+            f"{k}={v}" for k, v in s.items() if k not in ("round", "ts", "event", "txid", "job_id")
+        )
+        t.add_row(str(s["round"]), s["event"], details)
+    console.print(t)
+    if tl.payments:
+        p = Table(title="money and NFT moves by the Job contract")
+        for col in ("round", "type", "from", "to", "amount"):
+            p.add_column(col)
+        for m in tl.payments:
+            to = m.get("receiver") or m.get("asset_receiver") or m.get("close_to") or ""
+            amount = (
+                m.get("amount")
+                or m.get("close_amount")
+                or f"{m.get('asset_amount', 0)} x asset {m.get('asset_id')}"
+            )
+            p.add_row(
+                str(m["round"]), m["type"], m["sender"][:10] + "…", to[:10] + "…", str(amount)
+            )
+        console.print(p)
+
+
+@app.command()
+def cell(
+    cell: str = typer.Argument(..., help="H3 cell (hex string or integer)."),
+    index: Path | None = IndexOpt,
+    app_id: int | None = AppOpt,
+    no_sync: bool = NoSyncOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Pioneer of a cell, every NFT minted for it, its transfers, resales and commissions."""
+    from robot_client.audit.reports import cell_report
+    from robot_client.audit.service import resolve_template
+    from scripts.common import fail
+
+    try:
+        cell_int = int(cell) if cell.isdigit() else int(cell, 16)
+    except ValueError:
+        fail(f"CELL: {cell!r} is neither an H3 hex index nor an integer")
+    with cli_errors():
+        algod, idx = _open(index, no_sync, as_json)
+        emit(
+            cell_report(idx, resolve_template(algod, app_id), cell_int),
+            as_json,
+            title=f"cell {cell}",
+        )
+
+
+@app.command()
+def robot(
+    address: str = typer.Argument(..., help="The robot's Algorand address."),
+    index: Path | None = IndexOpt,
+    app_id: int | None = AppOpt,
+    no_sync: bool = NoSyncOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """A provider's record: bids, jobs won and lost, outcomes, earnings, collateral returned."""
+    from algosdk import encoding
+
+    from robot_client.audit.reports import robot_report
+    from robot_client.audit.service import resolve_template
+    from scripts.common import fail
+
+    if not encoding.is_valid_address(address):
+        fail(f"ADDRESS: {address!r} is not a valid Algorand address")
+    with cli_errors():
+        algod, idx = _open(index, no_sync, as_json)
+        emit(
+            robot_report(idx, resolve_template(algod, app_id), address),
+            as_json,
+            title=f"robot {address[:10]}…",
+        )
+
+
+@app.command()
+def balance(
+    index: Path | None = IndexOpt, no_sync: bool = NoSyncOpt, as_json: bool = JsonOpt
+) -> None:
+    """Money flows per party over the indexed rounds; checks they add up to zero, fees included."""
+    from robot_client.audit.flows import balance_report
+
+    with cli_errors():
+        _, idx = _open(index, no_sync, as_json)
+        rep = balance_report(idx)
+    if as_json:
+        emit(rep.as_dict(), True)
+        return
+    from rich.table import Table
+
+    t = Table(
+        title=f"money flows, rounds {rep.first_round}-{rep.last_round}: "
+        + ("balanced" if rep.balanced else f"NOT balanced ({rep.total} µAlgo)")
+    )
+    for col in ("party", "received", "sent", "fees", "net"):
+        t.add_column(col, justify="left" if col == "party" else "right")
+    for a, p in sorted(rep.parties.items(), key=lambda kv: -abs(kv[1].net))[:25]:
+        t.add_row(a, f"{p.received:,}", f"{p.sent:,}", f"{p.fees:,}", f"{p.net:,}")
+    console.print(t)
+    if not rep.balanced:
+        raise typer.Exit(1)
+
+
+@app.command()
+def verify(
+    index: Path | None = IndexOpt,
+    app_id: int | None = AppOpt,
+    no_sync: bool = NoSyncOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Re-verify every NFT delivered in the market (CIDs recomputed locally from IPFS content)."""
+    from robot_client.audit.reports import delivered_assets
+    from robot_client.audit.service import resolve_template
+    from robot_client.ipfs.client import connect
+    from robot_client.nft_verify import verify_asset
+
+    with cli_errors():
+        algod, idx = _open(index, no_sync, as_json)
+        items = delivered_assets(idx, resolve_template(algod, app_id))
+        results = []
+        with connect() as ipfs:
+            for d in items:
+                rep = verify_asset(d["asset"], algod=algod, ipfs=ipfs)
+                results.append({**d, "ok": rep.ok, "failed": rep.failed})
+    ok = all(r["ok"] for r in results)
+    emit(
+        {"verified": len(results), "all_ok": ok, "assets": results}, as_json, title="delivered NFTs"
+    )
+    if not ok:
+        raise typer.Exit(1)
