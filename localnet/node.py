@@ -525,6 +525,28 @@ class LocalnetNode:
         stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
         return convert.apply_data_to_pending(stib, rnd, [])
 
+    def pending_msgpack(self, tx: str) -> bytes:
+        """The pending response as algod's msgpack: `txn` is the raw signed transaction map."""
+        from localnet.server import _b64_to_bytes
+
+        loc = self.index.txn_location(tx)
+        if loc is None:
+            raise NotFoundError("txn does not exist")
+        rnd, idx = loc
+        stib = dict(self.block(rnd)["txns"][idx])
+        stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
+        shaped = _b64_to_bytes(convert.apply_data_to_pending(stib, rnd, []))
+
+        def raw_txns(resp: dict[str, Any], ad: dict[str, Any]) -> None:
+            resp["txn"] = {k: ad[k] for k in ("sig", "msig", "lsig", "sgnr", "txn") if k in ad}
+            for r, inner in zip(
+                resp.get("inner-txns", []), (ad.get("dt") or {}).get("itx") or [], strict=False
+            ):
+                raw_txns(r, inner)
+
+        raw_txns(shaped, stib)
+        return msgpack.packb(canonical(shaped) | {"pool-error": ""}, use_bin_type=True)
+
     def block(self, rnd: int) -> dict[str, Any]:
         raw = self.evaluator.block_raw(rnd)
         if raw is None:

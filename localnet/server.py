@@ -109,7 +109,15 @@ def build_routes(node: LocalnetNode) -> _Routes:
     )
     r.add("GET", "/v2/transactions/params", lambda q: node.params())
     r.add("POST", "/v2/transactions", lambda q: {"txId": node.submit(q.body)})
-    r.add("GET", "/v2/transactions/pending/{txid}", lambda q: node.pending(q.params["txid"]))
+    r.add(
+        "GET",
+        "/v2/transactions/pending/{txid}",
+        lambda q: (
+            _Raw(node.pending_msgpack(q.params["txid"]))
+            if q.format == "msgpack"
+            else node.pending(q.params["txid"])
+        ),
+    )
     r.add(
         "GET",
         "/v2/transactions/pending",
@@ -148,8 +156,9 @@ def build_routes(node: LocalnetNode) -> _Routes:
     r.add(
         "GET",
         "/v2/applications/{app}/box",
-        lambda q: node.box(
-            _uint(q.params["app"], "application-id"), _box_name(q.query.get("name", ""))
+        lambda q: _box_response(
+            node.box(_uint(q.params["app"], "application-id"), _box_name(q.query.get("name", ""))),
+            q.format,
         ),
     )
     r.add("GET", "/v2/assets/{asset}", lambda q: node.asset(_uint(q.params["asset"], "asset-id")))
@@ -185,6 +194,17 @@ def _versions() -> dict[str, Any]:
 
 class _Raw(bytes):
     """A response body that is already msgpack."""
+
+
+def _box_response(box: dict[str, Any], fmt: str) -> Any:
+    if fmt != "msgpack":
+        return box
+    raw = {
+        "name": base64.b64decode(box["name"]),
+        "value": base64.b64decode(box["value"]),
+        "round": box["round"],
+    }
+    return _Raw(msgpack.packb(raw))
 
 
 def _block(node: LocalnetNode, q: _Request) -> Any:
@@ -310,8 +330,29 @@ def make_handler(node: LocalnetNode, token: str) -> type[BaseHTTPRequestHandler]
     return AlgodHandler
 
 
-def _b64_to_bytes(obj: Any) -> Any:
-    # Our JSON shapes carry bytes as base64; msgpack clients expect them as bin.
+# JSON fields that are `[]byte` in algod's models: base64 in JSON, bin in msgpack.
+_BYTES_KEYS = {
+    "key",
+    "bytes",
+    "logs",
+    "approval-program",
+    "clear-state-program",
+    "metadata-hash",
+    "name-b64",
+    "unit-name-b64",
+    "url-b64",
+    "value",
+}
+
+
+def _b64_to_bytes(obj: Any, key: str = "") -> Any:
+    """Our JSON shapes carry bytes as base64; msgpack clients expect them as bin."""
+    if isinstance(obj, dict):
+        return {k: _b64_to_bytes(v, k) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_b64_to_bytes(v, key) for v in obj]
+    if key in _BYTES_KEYS and isinstance(obj, str):
+        return base64.b64decode(obj)
     return obj
 
 

@@ -428,3 +428,27 @@ def test_simulate_read_only_call_changes_nothing(algod: AlgodClient, app, funded
     res = algod.simulate_transactions(req)
     assert "assert failed" in res["txn-groups"][0]["failure-message"]
     assert res["txn-groups"][0]["failed-at"] == [0]
+
+
+def test_msgpack_formats(algod: AlgodClient, app, funded) -> None:  # type: ignore[no-untyped-def]
+    app_id, _, _ = app
+    sk, user = funded(1_000_000)
+    r = _call(algod, sk, user, app_id, b"pay", fee=2000)
+    txid = r["txn"]["txn"]
+    raw = algod.pending_transaction_info(
+        _txid_of(algod, sk, user, app_id), response_format="msgpack"
+    )
+    decoded = encoding.msgpack.unpackb(raw, raw=False, strict_map_key=False)
+    assert decoded["confirmed-round"] > 0
+    assert decoded["txn"]["txn"]["snd"] == encoding.decode_address(user)
+    assert decoded["inner-txns"][0]["txn"]["txn"]["amt"] == 12345
+    assert txid["snd"] == user
+
+
+def _txid_of(algod: AlgodClient, sk: str, user: str, app_id: int) -> str:
+    sp = algod.suggested_params()
+    sp.fee, sp.flat_fee = 2000, True
+    txn = transaction.ApplicationNoOpTxn(user, sp, app_id, [b"pay"], note=b"msgpack")
+    txid = algod.send_transaction(txn.sign(sk))
+    transaction.wait_for_confirmation(algod, txid, 5)
+    return str(txid)

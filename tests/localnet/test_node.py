@@ -228,6 +228,23 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
             check=True,
         )
         assert json.loads(out.stdout)["balance"] == 123456
+        out = subprocess.run(
+            [*mob, "localnet", "reset", "--yes", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        after = json.loads(out.stdout)
+        assert after["running"] is True and after["round"] == 1  # a fresh ledger, restarted
+        out = subprocess.run(
+            [*mob, "localnet", "fund", addr, "1000000", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert json.loads(out.stdout)["balance"] == 1000000  # the old balance is gone
         bad = subprocess.run(
             [*mob, "localnet", "fund", "nope", "1"], env=env, capture_output=True, text=True
         )
