@@ -194,6 +194,17 @@ class Evaluator:
         """Stamp block `rnd` (the latest, before anyone has seen it) with `timestamp`."""
         self._patch_header(rnd, {"ts": int(timestamp)})
 
+    def snapshot(self, dest: Path) -> None:
+        """Copy the ledger's two databases into `dest` with SQLite's online backup.
+
+        A file copy is not safe: readers in other threads open and close the WAL databases, which
+        creates and removes their -wal/-shm files while a copy would be walking the directory.
+        """
+        dest.mkdir(parents=True, exist_ok=True)
+        for src in (self.tracker_db, self.block_db):
+            with sqlite3.connect(src) as s, sqlite3.connect(dest / src.name) as d:
+                s.backup(d)
+
     def latest_round(self) -> int:
         with sqlite3.connect(self.block_db) as db:
             row = db.execute("SELECT MAX(rnd) FROM blocks").fetchone()

@@ -11,7 +11,6 @@ binary does not expose them (algod's `app-budget-consumed` is absent from our re
 from __future__ import annotations
 
 import hashlib
-import shutil
 import sqlite3
 import tempfile
 from pathlib import Path
@@ -85,8 +84,8 @@ def simulate(node: LocalnetNode, request: dict[str, Any]) -> dict[str, Any]:
     senders = {convert.as_bytes(st["txn"].get("snd")) for st in flat}
     with tempfile.TemporaryDirectory(prefix="mob-simulate-") as tmp:
         scratch = Path(tmp)
-        with node._lock:  # a consistent copy: no block is being written meanwhile
-            shutil.copytree(node.evaluator.ledger_dir, scratch / "mobjig")
+        with node._lock:  # no block is being written meanwhile
+            node.evaluator.snapshot(scratch / "mobjig")
             last_round = node.latest_round()
         _authorise_scratch_key(scratch / "mobjig" / node.evaluator.tracker_db.name, senders)
         ev = Evaluator(scratch, binary=node.evaluator.install_binary())

@@ -257,3 +257,54 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         [*mob, "localnet", "status", "--json"], env=env, capture_output=True, text=True, check=True
     )
     assert json.loads(out.stdout)["running"] is False
+
+
+def test_simulate_under_concurrent_reads_and_writes_keeps_the_ledger_sound(localnet) -> None:  # type: ignore[no-untyped-def]
+    """Simulations copy the ledger while other threads read it and blocks are written."""
+    from algosdk.v2client import models
+
+    client = localnet.algod()
+    sk, a = localnet.new_account(5_000_000)
+    _, b = account.generate_account()
+    errors: list[BaseException] = []
+    stop = time.monotonic() + 4
+
+    def reader() -> None:
+        while time.monotonic() < stop:
+            try:
+                client.status()
+                client.account_info(a)
+            except BaseException as exc:  # pragma: no cover - reported below
+                errors.append(exc)
+
+    def simulator() -> None:
+        txn = transaction.PaymentTxn(a, client.suggested_params(), b, 100_001)
+        req = models.SimulateRequest(
+            txn_groups=[
+                models.SimulateRequestTransactionGroup(
+                    txns=[transaction.SignedTransaction(txn, None)]
+                )
+            ],
+            allow_empty_signatures=True,
+        )
+        while time.monotonic() < stop:
+            try:
+                res = client.simulate_transactions(req)
+                assert "failure-message" not in res["txn-groups"][0], res
+            except BaseException as exc:
+                errors.append(exc)
+
+    threads = [threading.Thread(target=reader) for _ in range(3)] + [
+        threading.Thread(target=simulator)
+    ]
+    for t in threads:
+        t.start()
+    paid = 0
+    while time.monotonic() < stop:
+        txid = _pay(client, sk, a, b, 100_000, os.urandom(4))
+        transaction.wait_for_confirmation(client, txid, 5)
+        paid += 100_000
+    for t in threads:
+        t.join()
+    assert not errors, errors[:3]
+    assert client.account_info(b)["amount"] == paid
