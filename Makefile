@@ -31,4 +31,12 @@ lint: $(STAMP)
 	$(BIN)/ruff format .
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) node_modules .pytest_cache .mypy_cache .ruff_cache
+
+# Embedded IPFS node: js-ipfs from npm, pinned by package-lock.json (docs/ipfs-and-nfts.md).
+NODE_STAMP := node_modules/.mob-installed
+$(NODE_STAMP): package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	@touch $(NODE_STAMP)
+
+install demo test: $(NODE_STAMP)

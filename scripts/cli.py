@@ -5,6 +5,7 @@ from __future__ import annotations
 import typer
 
 from scripts import (
+    cli_audit,
     cli_bench,
     cli_contracts,
     cli_cost,
@@ -13,9 +14,11 @@ from scripts import (
     cli_grid,
     cli_ipfs,
     cli_localnet,
-    cli_mesh,
     cli_map,
+    cli_mesh,
     cli_nft,
+    cli_order,
+    cli_robot,
     cli_sim,
 )
 from scripts.common import setup_logging
@@ -49,6 +52,7 @@ def main(
 
 
 app.add_typer(cli_localnet.app, name="localnet")
+app.add_typer(cli_audit.app, name="audit")
 app.add_typer(cli_mesh.app, name="mesh")
 app.add_typer(cli_ipfs.app, name="ipfs")
 app.add_typer(cli_map.app, name="map")
@@ -57,6 +61,8 @@ app.add_typer(cli_grid.app, name="grid")
 app.add_typer(cli_sim.app, name="sim")
 app.add_typer(cli_bench.app, name="bench")
 app.add_typer(cli_contracts.app, name="contracts")
+app.add_typer(cli_robot.app, name="robot")
+app.add_typer(cli_order.app, name="order")
 cli_cost.register(app)
 cli_demo.register(app)
 cli_deploy.register(app)

@@ -46,3 +46,289 @@ def bench_localnet(
         )
     console.print(table)
     console.print(f"reproduce: {cmd}")
+
+
+@app.command("sim")
+def bench_sim(
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of terrain, scenario and fleet."),
+    max_robots: int = typer.Option(1000, "--max-robots", min=4, help="Largest fleet to time."),
+    as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+) -> None:
+    """Simulation core real-time factor (target >= 1000x) and scaling to 1000 robots."""
+    import os
+
+    from rich.table import Table
+
+    from scripts.common import console, print_json
+    from simulation.bench import run_bench
+
+    report = run_bench(seed=seed, max_robots=max_robots)
+    cmd = f"mob bench sim --seed {seed} --max-robots {max_robots}"
+    if as_json:
+        print_json({"command": cmd, **report.model_dump()})
+        return
+    table = Table(title=f"simulation core, 600 s at 10 Hz (seed {seed}; target >= 1000x real time)")
+    for col in (
+        "case",
+        "steps",
+        "wall s",
+        "cpu s",
+        "us/step",
+        "x real time",
+        "x real (cpu)",
+        "x baseline",
+    ):
+        table.add_column(col, justify="left" if col == "case" else "right")
+    for r in report.core:
+        ratio = "" if r.ratio_vs_baseline is None else f"{r.ratio_vs_baseline:.1f}"
+        table.add_row(
+            r.case,
+            str(r.steps),
+            f"{r.seconds:.2f}",
+            f"{r.cpu_seconds:.2f}",
+            f"{r.us_per_step:.0f}",
+            f"{r.realtime_factor:.0f}",
+            f"{r.realtime_factor_cpu:.0f}",
+            ratio,
+        )
+    console.print(table)
+    scale = Table(title="time per step vs fleet size (10 Hz; k-d tree above 48 nodes)")
+    for col in ("robots", "pairs checked", "links up", "ms/step", "x real time"):
+        scale.add_column(col, justify="right")
+    for s in report.scaling:
+        scale.add_row(
+            str(s.robots),
+            f"{s.pairs_checked:.0f}",
+            f"{s.links_up:.0f}",
+            f"{s.ms_per_step:.2f}",
+            f"{s.realtime_factor_10hz:.1f}",
+        )
+    console.print(scale)
+    console.print(
+        f"load average (1 min) at start: {report.load_average_1m:.2f} on {os.cpu_count()} cores"
+    )
+    console.print(f"reproduce: {cmd}")
+
+
+@app.command("pricing")
+def bench_pricing(
+    robots: int = typer.Option(1000, "--robots", min=1, help="Robots (rows)."),
+    tasks: int = typer.Option(10_000, "--tasks", min=1, help="Tasks (columns)."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of positions and task kinds."),
+    repeats: int = typer.Option(7, "--repeats", min=1, help="Timed repeats per row (best kept)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Vectorised price matrix (target: 1000 x 10 000 under 50 ms) vs scalar and naive numpy."""
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from robot_client.pricing_bench import run_pricing_bench
+    from scripts.common import console, err_console, print_json
+
+    with Progress(console=err_console, transient=True, disable=as_json) as progress:
+        bar = progress.add_task("pricing", total=9)
+
+        def step(msg: str) -> None:
+            progress.update(bar, advance=1, description=msg)
+
+        report = run_pricing_bench(robots, tasks, seed, repeats, progress=step)
+    if as_json:
+        print_json(report)
+        return
+    table = Table(title=f"price matrix {robots} robots x {tasks} tasks (seed {seed})")
+    for col in ("variant", "best ms", "median ms", "x naive numpy", "note"):
+        table.add_column(col, justify="left" if col in ("variant", "note") else "right")
+    for r in report.rows:
+        table.add_row(
+            r.name, f"{r.best_ms:.1f}", f"{r.median_ms:.1f}", f"{r.speedup_vs_naive:.2f}", r.note
+        )
+    console.print(table)
+    console.print(
+        f"distance matrix (not in the rows): {report.distance_matrix_ms:.1f} ms; "
+        f"exact == scalar: {report.exact_equals_scalar}; fast vs exact max price diff: "
+        f"{report.fast_max_price_diff_microalgo} µAlgo; target < {report.target_ms:.0f} ms "
+        f"({report.target_row}): {'met' if report.target_met else 'NOT met'}"
+    )
+    lb, la = report.load_avg_1min
+    console.print(f"machine load average (1 min) before/after: {lb:.2f}/{la:.2f}")
+    console.print(f"reproduce: {report.command}")
+
+
+@app.command("ipfs")
+def bench_ipfs(
+    samples: int = typer.Option(10, "--samples", min=2, help="Maps per size."),
+    sizes: str = typer.Option("10 KB,1 MB,10 MB", "--sizes", help="Comma-separated subset."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the synthetic maps."),
+    with_engines: bool = typer.Option(
+        False, "--engines", help="Also compare the two IPFS engines (start-up, add/cat, RSS)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+) -> None:
+    """Map NFT publish + mint and fetch + verify p50/p95 vs the thesis's 8.7 s (Pinata+PureStake)."""
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from robot_client.ipfs.bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
+    from scripts.common import console, err_console, fail, print_json
+
+    chosen = [s.strip() for s in sizes.split(",") if s.strip()]
+    for s in chosen:
+        if s not in SIZES:
+            fail(f"--sizes: {s!r} is not one of {', '.join(SIZES)}")
+    cmd = f"mob bench ipfs --samples {samples} --sizes '{sizes}' --seed {seed}" + (
+        " --engines" if with_engines else ""
+    )
+    with Progress(console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("starting nodes", total=None)
+        rows = run_bench(
+            samples=samples,
+            seed=seed,
+            sizes=chosen,
+            progress=lambda m: bar.update(task, description=m),
+        )
+        eng = engines() if with_engines else []
+    if as_json:
+        print_json(
+            {"seed": seed, "command": cmd, "rows": [r.__dict__ for r in rows], "engines": eng}
+        )
+        return
+    table = Table(title=f"map NFT publish + mint / fetch + verify (seed {seed})")
+    for col in (
+        "map",
+        "n",
+        "publish+mint p50 s",
+        "p95 s",
+        "fetch+verify p50 s",
+        "p95 s",
+        "bare add p50 s",
+        "x thesis 8.7 s",
+        "x bare add",
+        "goal",
+    ):
+        table.add_column(col, justify="left" if col in ("map", "goal") else "right")
+    for r in rows:
+        table.add_row(
+            r.size,
+            str(r.n),
+            f"{r.publish_p50_s:.3f}",
+            f"{r.publish_p95_s:.3f}",
+            f"{r.verify_p50_s:.3f}",
+            f"{r.verify_p95_s:.3f}",
+            f"{r.add_baseline_p50_s:.3f}",
+            f"{r.x_thesis:.1f}",
+            f"{r.x_baseline:.1f}",
+            r.goal,
+        )
+    console.print(table)
+    if eng:
+        et = Table(title="IPFS engines (add / cat seconds, CIDv0 defaults)")
+        for col in ("engine", "start s", "1 KB", "1 MB", "10 MB", "RSS MB"):
+            et.add_column(col)
+        for e in eng:
+            cells = [
+                f"{e[k][0]:.3f} / {e[k][1]:.3f}" if k in e else "-"  # type: ignore[index]
+                for k in ("1 KB", "1 MB", "10 MB")
+            ]
+            et.add_row(
+                str(e["engine"]), f"{e.get('start_s', 0):.2f}", *cells, f"{e.get('rss_mb', 0):.0f}"
+            )
+        console.print(et)
+    console.print(
+        f"reference: thesis median {THESIS_PUBLISH_MINT_S} s (Pinata upload + PureStake mint)"
+    )
+    console.print(f"reproduce: {cmd}")
+
+
+@app.command("contracts")
+def bench_contracts(
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of prices and cells."),
+    bids: int = typer.Option(10, "--bids", min=1, max=200, help="Bids in the full lifecycle."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Per market flow: txns, fees, MBR locked, wall time (goal: lifecycle with 10 bids < 5 s)."""
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from contracts.bench import bench_embedded
+    from scripts.common import console, err_console, print_json
+
+    with Progress(console=err_console, transient=True, disable=as_json) as progress:
+        progress.add_task(f"contract flows on a fresh localnet (seed {seed})", total=None)
+        report = bench_embedded(seed=seed, bids=bids)
+    cmd = f"mob bench contracts --seed {seed} --bids {bids}"
+    if as_json:
+        print_json({"command": cmd, **report.model_dump()})
+        return
+    table = Table(title=f"contract flows on the embedded localnet (seed {seed})")
+    for col in (
+        "flow",
+        "groups",
+        "txns",
+        "fees µAlgo",
+        "MBR locked µAlgo",
+        "opcodes",
+        "wall s",
+        "x baseline",
+    ):
+        table.add_column(col, justify="left" if col == "flow" else "right")
+    for f in report.flows:
+        table.add_row(
+            f.flow,
+            str(f.groups),
+            str(f.txns),
+            str(f.fees),
+            str(f.mbr_locked),
+            "n/a" if f.opcode_budget is None else str(f.opcode_budget),
+            f"{f.wall_s:.3f}",
+            f"{f.ratio:.1f}",
+        )
+    console.print(table)
+    met = "met" if report.lifecycle_s < report.lifecycle_goal_s else "NOT met"
+    console.print(
+        f"baseline: one payment round trip {report.baseline_s * 1000:.0f} ms; full lifecycle "
+        f"{report.lifecycle_s:.2f} s (goal < {report.lifecycle_goal_s:.0f} s: {met})"
+    )
+    console.print(f"reproduce: {cmd}")
+
+
+@app.command("allocation")
+def bench_allocation(
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of scenarios and instances."),
+    scenarios: int = typer.Option(3, "--scenarios", min=1, help="4.5.3 task files to time."),
+    full: bool = typer.Option(False, "--full", help="Scaling up to 200 robots x 400 tasks."),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Allocation decision time per approach (vs Random) and per task up to hundreds of robots."""
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from scripts.common import console, err_console, print_json
+    from simulation.allocation.bench import FULL_SIZES, QUICK_SIZES, run_bench
+
+    sizes = FULL_SIZES if full else QUICK_SIZES
+    with Progress(console=err_console, transient=True, disable=as_json) as bar:
+        bar.add_task(f"allocation bench (seed {seed})", total=None)
+        report = run_bench(seed=seed, scenarios=scenarios, sizes=sizes)
+    if full:
+        report = report.model_copy(update={"command": report.command + " --full"})
+    if as_json:
+        print_json(report)
+        return
+    t = Table(title=f"decision time per allocation call, 4.5.3 size (seed {seed})")
+    for col in ("approach", "calls", "p50 ms", "p95 ms", "x Random p50", "run x real time"):
+        t.add_column(col, justify="left" if col == "approach" else "right")
+    for r in report.decision:
+        t.add_row(r.approach, str(r.calls), f"{r.ms_p50:.2f}", f"{r.ms_p95:.2f}",
+                  f"{r.x_random:.1f}", f"{r.realtime_factor:.0f}")  # fmt: skip
+    console.print(t)
+    s = Table(title="decision time per task vs market size (baseline: greedy cost argmin)")
+    for col in ("robots", "tasks", "greedy ms", "MB ms", "ORT_mb ms", "MB x greedy",
+                "ORT x greedy", "MB cost / ORT cost"):  # fmt: skip
+        s.add_column(col, justify="right")
+    for sr in report.scaling:
+        s.add_row(str(sr.n_robots), str(sr.n_tasks), f"{sr.greedy_ms_per_task:.2f}",
+                  f"{sr.mb_ms_per_task:.2f}", f"{sr.ort_ms_per_task:.2f}",
+                  f"{sr.mb_x_greedy:.1f}", f"{sr.ort_x_greedy:.1f}",
+                  f"{sr.mb_cost_over_ort:.3f}")  # fmt: skip
+    console.print(s)
+    console.print(f"reproduce: {report.command}")

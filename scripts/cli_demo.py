@@ -1,8 +1,9 @@
-"""`mob demo`: the main job, end to end on the embedded defaults."""
+"""`mob demo`: the market demo (default) or the foundation demo (`--foundation`)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -13,39 +14,120 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def demo(
         data_dir: Path | None = typer.Option(
-            None, "--data-dir", help="Where the demo's localnet lives (default $MOB_HOME/demo)."
+            None, "--data-dir", help="Where the demo's state lives (default $MOB_HOME/demo)."
         ),
+        foundation: bool = typer.Option(
+            False, "--foundation", help="Run the foundation demo (localnet, payment, app) only."
+        ),
+        seed: int = typer.Option(7, "--seed", help="Seed of robot positions and task cells."),
+        robots: int = typer.Option(6, "--robots", help="Table 4.7 robots to start (1-9)."),
+        tasks: int = typer.Option(5, "--tasks", help="Tasks the client orders."),
+        time_scale: float = typer.Option(40.0, "--time-scale", help="Simulated s per wall s."),
         as_json: bool = JsonOpt,
     ) -> None:
-        """Run the end-to-end demo: localnet up, accounts funded, a payment, an app, node down."""
-        from localnet.demo import run_foundation_demo
+        """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders."""
         from localnet.settings import mob_home
 
         out = err_console if as_json else console
-        with cli_errors():
-            result = run_foundation_demo(
-                data_dir or mob_home() / "demo" / "localnet", lambda m: out.print(f"[cyan]•[/] {m}")
-            )
-        if as_json:
-            emit(result, True)
+        base = data_dir or mob_home() / "demo"
+        if foundation:
+            _foundation(base / "localnet", as_json)
             return
-        from rich.table import Table
+        from robot_client.market_demo import DemoOptions, run_market_demo
 
-        t = Table(title="confirmed rounds")
-        t.add_column("step")
-        t.add_column("round", justify="right")
-        for k, v in result["rounds"].items():
-            t.add_row(k, str(v))
-        console.print(t)
-        b = Table(title="balances (µAlgo)")
-        b.add_column("account")
-        b.add_column("µAlgo", justify="right")
-        for k, v in result["balances_microalgo"].items():
-            b.add_row(k, f"{v:,}")
-        console.print(b)
-        s = Table(title=f"app {result['app_id']} global state")
-        s.add_column("key")
-        s.add_column("value")
-        for k, v in result["app_global_state"].items():
-            s.add_row(k, str(v))
-        console.print(s)
+        with cli_errors():
+            opts = DemoOptions(seed=seed, robots=robots, tasks=tasks, time_scale=time_scale)
+            out.print(f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x)")
+            result = run_market_demo(base / "market", lambda m: out.print(f"[cyan]•[/] {m}"), opts)
+        emit(result, as_json, render=_render_market)
+
+
+def _render_market(result: Any) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"auctions on Template {result['app_id']}")
+    for col in (
+        "job",
+        "kind",
+        "cell",
+        "winner",
+        "Algo",
+        "bids",
+        "driven m",
+        "NFT",
+        "verified",
+        "outcome",
+    ):
+        t.add_column(col)
+    for j in result["jobs"]:
+        t.add_row(
+            str(j["job"]),
+            j["kind"],
+            j["cell"],
+            j["winner"],
+            f"{j['price_algo']:.3f}",
+            str(j["bids"]),
+            f"{j['distance_m']:.1f}",
+            str(j["asset"] or ""),
+            str(j["verified"]),
+            j["outcome"],
+        )
+    console.print(t)
+    r = Table(title="robots")
+    for col in ("robot", "bids", "won", "completed", "driven m", "earned Algo", "net Algo"):
+        r.add_column(col)
+    for x in result["robots"]:
+        r.add_row(
+            x["robot"],
+            str(x["bids"]),
+            str(x["won"]),
+            str(x["completed"]),
+            f"{x['distance_m']:.1f}",
+            f"{x['earned_algo']:.3f}",
+            f"{x['net_algo']:+.3f}",
+        )
+    console.print(r)
+    m = result["money"]
+    console.print(
+        f"NFTs minted {result['nfts_minted']}, settled {result['settled']}/{len(result['jobs'])}; "
+        f"client {m['client_net_algo']:+.3f} Algo, robots {m['robots_net_algo']:+.3f} Algo; "
+        + (
+            f"audit over rounds {m['audit_rounds'][0]}-{m['audit_rounds'][1]}: "
+            f"balanced={m['audit_balanced']} (net {m['audit_total_net_microalgo']} µAlgo, "
+            f"fees {m['fees_microalgo']:,} µAlgo)"
+            if "audit_balanced" in m
+            else f"audit unavailable: {m.get('audit_error')}"
+        )
+    )
+    console.print(f"elapsed {result['elapsed_s']} s; robot logs in {result['logs']}")
+
+
+def _foundation(data_dir: Path, as_json: bool) -> None:
+    from localnet.demo import run_foundation_demo
+
+    out = err_console if as_json else console
+    with cli_errors():
+        result = run_foundation_demo(data_dir, lambda m: out.print(f"[cyan]•[/] {m}"))
+    if as_json:
+        emit(result, True)
+        return
+    from rich.table import Table
+
+    t = Table(title="confirmed rounds")
+    t.add_column("step")
+    t.add_column("round", justify="right")
+    for k, v in result["rounds"].items():
+        t.add_row(k, str(v))
+    console.print(t)
+    b = Table(title="balances (µAlgo)")
+    b.add_column("account")
+    b.add_column("µAlgo", justify="right")
+    for k, v in result["balances_microalgo"].items():
+        b.add_row(k, f"{v:,}")
+    console.print(b)
+    s = Table(title=f"app {result['app_id']} global state")
+    s.add_column("key")
+    s.add_column("value")
+    for k, v in result["app_global_state"].items():
+        s.add_row(k, str(v))
+    console.print(s)

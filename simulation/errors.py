@@ -5,3 +5,23 @@ from __future__ import annotations
 
 class SimulationError(Exception):
     """Base class of every error the `simulation` package raises on purpose."""
+
+
+class SimulationParameterError(SimulationError, ValueError):
+    """A simulation parameter is out of range; the message names the field."""
+
+
+class TerrainError(SimulationError, ValueError):
+    """A DEM cannot be built, loaded or queried as asked."""
+
+
+class OutOfTerrainError(TerrainError):
+    """A position lies outside the loaded terrain."""
+
+
+class OptionalDependencyError(SimulationError, ImportError):
+    """A feature needs an optional extra that is not installed."""
+
+
+class PlanningError(SimulationError, RuntimeError):
+    """No traversable path exists between two positions."""

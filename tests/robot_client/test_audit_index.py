@@ -34,7 +34,12 @@ def test_sync_is_resumable_and_flows_balance(localnet: LocalnetHandle, tmp_path:
     assert second.first_round == half + 1
     assert index.rows("SELECT COUNT(*) n FROM blocks")[0]["n"] == latest
     row = index.rows("SELECT * FROM txns WHERE txid = ?", [txid])[0]
-    assert (row["sender"], row["receiver"], row["amount"], row["note"]) == (a, b, 1_234_567, b"audit me")
+    assert (row["sender"], row["receiver"], row["amount"], row["note"]) == (
+        a,
+        b,
+        1_234_567,
+        b"audit me",
+    )
 
     report = balance_report(index)
     assert report.balanced, report.total

@@ -1,0 +1,97 @@
+"""Deploy a Template to the configured algod and remember where it is.
+
+The record (`$MOB_HOME/contracts/deployment.json`, or `$MOB_DEPLOYMENT`) is what every other
+command (`mob order`, robot daemons, `mob audit`) reads to find the market. It is keyed by the
+chain's genesis hash so a record from another network is never used by mistake.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+from pydantic import BaseModel
+
+from contracts.client_base import Signer
+from contracts.errors import ConfigError, NotFoundError
+from contracts.template_client import TemplateClient, TemplateParams
+
+log = logging.getLogger(__name__)
+
+DEPLOYMENT_ENV = "MOB_DEPLOYMENT"
+
+
+class Deployment(BaseModel):
+    app_id: int
+    app_address: str
+    creator: str
+    algod_server: str
+    genesis_hash: str
+    params: TemplateParams
+
+
+def deployment_path() -> Path:
+    if os.environ.get(DEPLOYMENT_ENV):
+        return Path(os.environ[DEPLOYMENT_ENV]).expanduser()
+    from localnet.settings import mob_home
+
+    return mob_home() / "contracts" / "deployment.json"
+
+
+def _signer(key: Path | None) -> Signer:
+    """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
+    from localnet.keys import KEY_FILE_ENV, load_key
+    from localnet.settings import AlgodSettings
+
+    if key is not None or os.environ.get(KEY_FILE_ENV):
+        k = load_key(key)
+        return Signer(k.address, k.private_key)
+    settings = AlgodSettings()
+    if settings.algod_server:
+        raise ConfigError(f"key: pass --key FILE (or set {KEY_FILE_ENV}) for ALGOD_SERVER")
+    from algosdk import account
+
+    from localnet.funding import dispenser_key
+
+    sk = dispenser_key(settings.localnet_dir)
+    return Signer(str(account.address_from_private_key(sk)), sk)
+
+
+def deploy(key: Path | None = None, params: TemplateParams | None = None) -> Deployment:
+    """Create a Template with `params` on the configured algod and record it."""
+    from localnet.settings import AlgodSettings, algod_client
+
+    algod = algod_client()
+    signer = _signer(key)
+    tc = TemplateClient.deploy(algod, signer, params)
+    server, _ = AlgodSettings().resolve()
+    dep = Deployment(
+        app_id=tc.app_id,
+        app_address=tc.address,
+        creator=signer.address,
+        algod_server=server,
+        genesis_hash=str(algod.suggested_params().gh),
+        params=tc.params(),
+    )
+    path = deployment_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(dep.model_dump_json(indent=2))
+    tmp.replace(path)  # atomic: a crash never leaves half a record
+    log.info("recorded Template %d in %s", tc.app_id, path)
+    return dep
+
+
+def load_deployment(genesis_hash: str | None = None) -> Deployment:
+    """The recorded deployment; refuses one made on another chain when `genesis_hash` given."""
+    path = deployment_path()
+    if not path.exists():
+        raise NotFoundError(f"no Template deployed yet ({path} missing): run `mob deploy`")
+    dep = Deployment.model_validate(json.loads(path.read_text()))
+    if genesis_hash is not None and dep.genesis_hash != genesis_hash:
+        raise NotFoundError(
+            f"deployment in {path} is for genesis {dep.genesis_hash}, not {genesis_hash}"
+        )
+    return dep

@@ -1,0 +1,265 @@
+"""Typed client of one Job contract instance (created by the Template's `award`)."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from algosdk import transaction
+from algosdk.atomic_transaction_composer import AtomicTransactionComposer, TransactionWithSigner
+from algosdk.encoding import encode_address
+from algosdk.logic import get_application_address
+from algosdk.v2client.algod import AlgodClient
+from pydantic import BaseModel
+
+from contracts.client_base import (
+    CallResult,
+    Program,
+    Signer,
+    execute,
+    global_state,
+    program,
+    suggested,
+    twsig,
+)
+from contracts.constants import Status, job_box_name, pioneer_box_name, rep_box_name
+from contracts.errors import ConfigError
+from contracts.template_client import ASSET_OPTIN_MBR, ZERO_ADDRESS
+
+log = logging.getLogger(__name__)
+
+# inner transactions each settlement issues (the outer fee pays them: fee pooling)
+INNER = {"confirm": 6, "claim": 6, "reject": 5, "liquidate": 5, "prepare": 1, "collect": 2}
+
+
+class JobState(BaseModel):
+    app_id: int
+    template: int
+    job_id: int
+    client: str
+    provider: str
+    sponsor: str
+    price: int
+    collateral: int
+    escrow: str | None
+    spec_hash: bytes
+    cell: int
+    kind: int
+    unit_name: str
+    exec_deadline: int
+    review_window: int
+    review_deadline: int
+    status: Status
+    nft: int
+    held_mbr: int
+    cid: str
+    rating: int
+
+
+class JobClient:
+    """Client of one Job app."""
+
+    def __init__(self, algod: AlgodClient, app_id: int) -> None:
+        if app_id <= 0:
+            raise ConfigError(f"app_id must be positive, got {app_id}")
+        self.algod = algod
+        self.app_id = app_id
+        self.address = str(get_application_address(app_id))
+        self.prog: Program = program("MobJob")
+
+    def state(self) -> JobState:
+        g = global_state(self.algod, self.app_id)
+
+        def addr(key: str) -> str:
+            return encode_address(g[key])
+
+        escrow = addr("escrow")
+        return JobState(
+            app_id=self.app_id,
+            template=int(g["template"]),
+            job_id=int(g["job_id"]),
+            client=addr("client"),
+            provider=addr("provider"),
+            sponsor=addr("sponsor"),
+            price=int(g["price"]),
+            collateral=int(g["collateral"]),
+            escrow=None if escrow == ZERO_ADDRESS else escrow,
+            spec_hash=bytes(g["spec_hash"]),  # type: ignore[arg-type]
+            cell=int(g["cell"]),
+            kind=int(g["kind"]),
+            unit_name=bytes(g["unit_name"]).rstrip(b"\x00").decode(),  # type: ignore[arg-type]
+            exec_deadline=int(g["exec_deadline"]),
+            review_window=int(g["review_window"]),
+            review_deadline=int(g["review_deadline"]),
+            status=Status(int(g["status"])),
+            nft=int(g["nft"]),
+            held_mbr=int(g["held_mbr"]),
+            cid=bytes(g["cid"]).decode(),  # type: ignore[arg-type]
+            rating=int(g["rating"]),
+        )
+
+    def balance(self) -> int:
+        return int(self.algod.account_info(self.address)["amount"])  # type: ignore[index, call-overload]
+
+    # -- plumbing -------------------------------------------------------------------------
+    def add_call(
+        self,
+        atc: AtomicTransactionComposer,
+        who: Signer,
+        method: str,
+        args: list[Any],
+        *,
+        inner: int = 0,
+        st: JobState | None = None,
+        accounts: list[str] | None = None,
+        assets: list[int] | None = None,
+        template_boxes: list[bytes] | None = None,
+        fee: int | None = None,
+        on_complete: transaction.OnComplete = transaction.OnComplete.NoOpOC,
+    ) -> int:
+        sp = suggested(self.algod, inner)
+        if fee is not None:
+            sp.fee = fee  # type: ignore[assignment]
+        template = st.template if st else int(global_state(self.algod, self.app_id)["template"])
+        atc.add_method_call(
+            app_id=self.app_id,
+            method=self.prog.method(method),
+            sender=who.address,
+            sp=sp,
+            signer=who.signer,
+            method_args=args,
+            accounts=accounts,
+            foreign_apps=[template],
+            foreign_assets=assets,
+            boxes=[(template, b) for b in template_boxes or []],
+            on_complete=on_complete,
+        )
+        return int(sp.fee)
+
+    def call(self, who: Signer, method: str, args: list[Any], **kw: Any) -> CallResult:
+        """Low-level ABI call (the typed methods and the attack tests build on it)."""
+        before: list[TransactionWithSigner] = kw.pop("before", [])
+        atc = AtomicTransactionComposer()
+        for t in before:
+            atc.add_transaction(t)
+        self.add_call(atc, who, method, args, **kw)
+        return execute(self.algod, atc)
+
+    def _settle_refs(self, st: JobState, sender: str, *, pioneer: bool) -> dict[str, Any]:
+        """References of a settlement (<= 8 per txn in AVM v8): the parties except the sender,
+        the escrow, the NFT, the Template and its job / reputation (/ pioneer) boxes."""
+        accounts = [a for a in (st.client, st.provider, st.escrow) if a and a != sender]
+        boxes = [job_box_name(st.job_id), rep_box_name(st.provider), rep_box_name(st.client)]
+        if pioneer:
+            boxes.append(pioneer_box_name(st.cell, st.kind))
+        return {
+            "st": st,
+            "accounts": accounts,
+            "assets": [st.nft] if st.nft else None,
+            "template_boxes": boxes,
+        }
+
+    # -- job methods ----------------------------------------------------------------------
+    def fund(self, client: Signer, escrow: Signer, amount: int | None = None) -> CallResult:
+        """Fund a fresh escrow with price + its min balance (+ the rekey fee) and rekey it to
+        the Job app in the same group."""
+        st = self.state()
+        sp = suggested(self.algod)
+        if amount is None:
+            amount = st.price + 100_000 + sp.fee  # type: ignore[operator]
+        atc = AtomicTransactionComposer()
+        if amount > 0:
+            pay = transaction.PaymentTxn(client.address, sp, escrow.address, amount)
+            atc.add_transaction(twsig(pay, client))
+        rekey = transaction.PaymentTxn(escrow.address, sp, escrow.address, 0, rekey_to=self.address)
+        self.add_call(atc, client, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address])
+        return execute(self.algod, atc)
+
+    def deliver(self, provider: Signer, asset_id: int) -> CallResult:
+        """Opt the Job in to the NFT (provider pays the MBR) and transfer it, one group."""
+        st = self.state()
+        atc = AtomicTransactionComposer()
+        sp = suggested(self.algod)
+        mbr = transaction.PaymentTxn(provider.address, sp, self.address, ASSET_OPTIN_MBR)
+        self.add_call(
+            atc, provider, "prepare_delivery", [twsig(mbr, provider), asset_id], inner=1, st=st
+        )
+        xfer = transaction.AssetTransferTxn(provider.address, sp, self.address, 1, asset_id)
+        self.add_call(atc, provider, "deliver", [twsig(xfer, provider)], st=st, assets=[asset_id])
+        return execute(self.algod, atc)
+
+    def confirm(self, client: Signer, rating: int = 5) -> CallResult:
+        """Accept the delivery (opting the client in to the NFT in the same group if needed)."""
+        st = self.state()
+        atc = AtomicTransactionComposer()
+        if not _opted_in(self.algod, client.address, st.nft):
+            sp = suggested(self.algod)
+            optin = transaction.AssetTransferTxn(client.address, sp, client.address, 0, st.nft)
+            atc.add_transaction(twsig(optin, client))
+        self.add_call(
+            atc,
+            client,
+            "confirm",
+            [rating],
+            inner=INNER["confirm"],
+            **self._settle_refs(st, client.address, pioneer=True),
+        )
+        return execute(self.algod, atc)
+
+    def claim(self, provider: Signer) -> CallResult:
+        st = self.state()
+        return self.call(
+            provider,
+            "claim",
+            [],
+            inner=INNER["claim"],
+            **self._settle_refs(st, provider.address, pioneer=True),
+        )
+
+    def reject(self, client: Signer, reason: str) -> CallResult:
+        st = self.state()
+        return self.call(
+            client,
+            "reject",
+            [reason],
+            inner=INNER["reject"],
+            **self._settle_refs(st, client.address, pioneer=False),
+        )
+
+    def liquidate(self, who: Signer) -> CallResult:
+        st = self.state()
+        return self.call(
+            who,
+            "liquidate",
+            [],
+            inner=INNER["liquidate"],
+            **self._settle_refs(st, who.address, pioneer=False),
+        )
+
+    def collect_nft(self, client: Signer) -> CallResult:
+        st = self.state()
+        before: list[TransactionWithSigner] = []
+        if not _opted_in(self.algod, client.address, st.nft):
+            sp = suggested(self.algod)
+            optin = transaction.AssetTransferTxn(client.address, sp, client.address, 0, st.nft)
+            before.append(twsig(optin, client))
+        return self.call(
+            client,
+            "collect_nft",
+            [],
+            inner=INNER["collect"],
+            st=st,
+            accounts=[st.provider],
+            assets=[st.nft],
+            before=before,
+        )
+
+
+def _opted_in(algod: AlgodClient, address: str, asset_id: int) -> bool:
+    if asset_id == 0:
+        return False
+    try:
+        algod.account_asset_info(address, asset_id)
+    except Exception:  # algod answers 404 when the account is not opted in
+        return False
+    return True

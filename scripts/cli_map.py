@@ -1,0 +1,173 @@
+"""`mob map ...`: build a cell's map artefact and publish it (IPFS + ARC-3 NFT)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from scripts.common import JsonOpt, cli_errors, emit, err_console, fail
+
+app = typer.Typer(
+    help="Map artefacts of Moon cells: build, publish (pin + mint).", no_args_is_help=True
+)
+
+CellOpt = typer.Option(..., "--cell", help="H3 cell id of the mapped cell.")
+KindOpt = typer.Option("map", "--kind", help="Task kind: map, image, process or relay.")
+LayerOpt = typer.Option("elevation", "--layer", help="elevation (16-bit) or occupancy (8-bit).")
+MppOpt = typer.Option(None, "--mpp", help="Metres per pixel (default: ~128+ px across the cell).")
+LanderOpt = typer.Option(
+    None, "--from-sim", "--lander", help="Simulation frame origin 'LAT,LON' (default: cell centre)."
+)
+SeedOpt = typer.Option(0, "--terrain-seed", "--seed", min=0, help="Simulation terrain seed.")
+SensorsOpt = typer.Option(
+    "stereo-camera,imu,wheel-odometry", "--sensors", help="Comma-separated sensor list."
+)
+
+
+def _request(
+    cell: str, kind: str, layer: str, mpp: float | None, lander: str | None, seed: int, sensors: str
+) -> Any:
+    from robot_client.map_artifact import MapRequest
+
+    origin = None
+    if lander:
+        try:
+            lat_s, lon_s = lander.split(",", 1)
+            origin = (float(lat_s), float(lon_s))
+        except ValueError:
+            fail(f"--from-sim: {lander!r} must be 'LAT,LON' in degrees")
+    return MapRequest.model_validate(
+        dict(
+            cell=cell,
+            kind=kind,
+            layer=layer,
+            metres_per_pixel=mpp,
+            lander=origin,
+            terrain_seed=seed,
+            sensors=tuple(s.strip() for s in sensors.split(",") if s.strip()),
+        )
+    )
+
+
+@app.command()
+def build(
+    cell: str = CellOpt,
+    kind: str = KindOpt,
+    layer: str = LayerOpt,
+    mpp: float | None = MppOpt,
+    lander: str | None = LanderOpt,
+    seed: int = SeedOpt,
+    sensors: str = SensorsOpt,
+    out: Path = typer.Option(Path("."), "--out", "-o", help="Directory for the three files."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Build the map artefact (raster PNG, JSON sidecar, preview PNG) and write it to --out."""
+    from robot_client.ipfs import compute_cid
+    from robot_client.map_artifact import build_map
+
+    with cli_errors():
+        art = build_map(_request(cell, kind, layer, mpp, lander, seed, sensors))
+        out.mkdir(parents=True, exist_ok=True)
+        files = {}
+        for key, f in art.files().items():
+            (out / f.name).write_bytes(f.data)
+            files[key] = {
+                "path": str(out / f.name),
+                "bytes": len(f.data),
+                "cid": compute_cid(f.data),
+            }
+    emit(
+        {
+            "cell": art.request.cell,
+            "width_px": art.width_px,
+            "height_px": art.height_px,
+            "metres_per_pixel": art.metres_per_pixel,
+            "files": files,
+        },
+        as_json,
+        title=f"map of {cell}",
+    )
+
+
+def signing_key(key: Path | None) -> tuple[str, str]:
+    """(private key, address) from --key / MOB_KEY_FILE; on the embedded localnet with neither,
+    a per-user robot key under $MOB_HOME/keys, created and funded from the dispenser."""
+    from localnet.keys import load_key, write_key
+
+    if key is not None or os.environ.get("MOB_KEY_FILE"):
+        s = load_key(key)
+        return s.private_key, s.address
+    if os.environ.get("ALGOD_SERVER"):
+        from robot_client.errors import SigningKeyError
+
+        raise SigningKeyError("no key given: pass --key FILE or set MOB_KEY_FILE")
+    from algosdk import account
+
+    from localnet.funding import fund_address
+    from localnet.settings import AlgodSettings, algod_client, mob_home
+
+    path = mob_home() / "keys" / "robot.mnemonic"
+    if not path.exists():
+        sk, _ = account.generate_account()  # type: ignore[no-untyped-call]
+        write_key(path, str(sk))
+        err_console.print(f"created robot key {path}")
+    s = load_key(path)
+    balance = int(algod_client().account_info(s.address)["amount"])
+    if balance < 1_000_000:
+        fund_address(AlgodSettings().localnet_dir, s.address, 10_000_000)
+    return s.private_key, s.address
+
+
+@app.command()
+def publish(
+    cell: str = CellOpt,
+    kind: str = KindOpt,
+    layer: str = LayerOpt,
+    mpp: float | None = MppOpt,
+    lander: str | None = LanderOpt,
+    seed: int = SeedOpt,
+    sensors: str = SensorsOpt,
+    key: Path | None = typer.Option(
+        None, "--key", help="25-word mnemonic file (else $MOB_KEY_FILE; never a secret here)."
+    ),
+    job_app_id: int = typer.Option(0, "--job-app-id", min=0, help="Job contract app id."),
+    price: int = typer.Option(0, "--price", min=0, help="Price paid for the map, µAlgo."),
+    pioneer: bool = typer.Option(False, "--pioneer", help="First map of this cell by anyone."),
+    journal: Path | None = typer.Option(
+        None, "--journal", help="Publishing journal (default $MOB_HOME/publish-journal.jsonl)."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Build, pin (artefact + preview + metadata) and mint the map NFT; idempotent per map."""
+    from rich.progress import Progress
+
+    from localnet.settings import algod_client
+    from robot_client.ipfs import IpfsClient
+    from robot_client.map_artifact import build_map
+    from robot_client.nft_publish import publish_map
+    from robot_client.publish_journal import PublishJournal
+
+    with cli_errors(), Progress(console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("building map", total=3)
+        art = build_map(_request(cell, kind, layer, mpp, lander, seed, sensors))
+        bar.update(task, advance=1, description="loading key")
+        sk, _addr = signing_key(key)
+        bar.update(task, advance=1, description="pinning + minting")
+        with IpfsClient() as ipfs:
+            res = publish_map(
+                art,
+                ipfs=ipfs,
+                algod=algod_client(),
+                private_key=sk,
+                journal=PublishJournal(journal),
+                job_app_id=job_app_id,
+                price_microalgos=price,
+                pioneer=pioneer,
+            )
+        bar.update(task, advance=1)
+    emit(
+        res, as_json, title=f"map NFT {res.asset_id}" + (" (already minted)" if res.reused else "")
+    )

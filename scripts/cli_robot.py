@@ -1,0 +1,132 @@
+"""`mob robot ...`: run a robot bidder daemon and show its state (logic in robot_client.daemon)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import typer
+
+from scripts.common import JsonOpt, cli_errors, console, emit, fail
+
+app = typer.Typer(help="Robot bidder daemons (one robot per process).", no_args_is_help=True)
+
+
+def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
+    from localnet.settings import mob_home
+
+    return state_dir or mob_home() / "robots" / datasheet
+
+
+@app.command()
+def run(
+    datasheet: str = typer.Option(..., "--datasheet", help="Datasheet name, e.g. j100_0003."),
+    key: Path = typer.Option(..., "--key", help="File with the owner's 25-word mnemonic."),
+    start: str | None = typer.Option(None, "--start", help="Start position LAT,LON (deg)."),
+    lander: str | None = typer.Option(None, "--lander", help="Lander LAT,LON (local frame)."),
+    state_dir: Path | None = typer.Option(
+        None, "--state-dir", help="Journal + status dir (default $MOB_HOME/robots/NAME)."
+    ),
+    app_id: int | None = typer.Option(None, "--app-id", help="Template app (default: deployed)."),
+    ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
+    connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
+    listen: list[str] = typer.Option([], "--listen", help="Zenoh listen endpoint (repeatable)."),
+    time_scale: float = typer.Option(1.0, "--time-scale", help="Simulated s per wall s."),
+    capacity: int = typer.Option(1, "--capacity", help="Auctions led + jobs won at once."),
+    margin: float = typer.Option(0.2, "--margin", help="Profit margin of the first bid."),
+    floor_margin: float = typer.Option(0.0, "--floor-margin", help="Re-bid floor over cost."),
+    poll: float = typer.Option(0.5, "--poll", help="Chain poll interval, s."),
+    terrain_seed: int = typer.Option(0, "--seed", help="Terrain seed of the simulation."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Run one robot: follow jobs (chain + Zenoh), bid, execute in the simulation, deliver."""
+    from robot_client.daemon.config import DEFAULT_LANDER, DaemonConfig, parse_latlon
+    from robot_client.daemon.robot import RobotDaemon
+    from robot_client.daemon.state import read_status
+
+    with cli_errors():
+        cfg = DaemonConfig(
+            datasheet=datasheet,
+            key_file=key,
+            state_dir=_state_dir(state_dir, datasheet),
+            start=parse_latlon(start, "--start") if start else None,
+            lander=parse_latlon(lander, "--lander") if lander else DEFAULT_LANDER,
+            app_id=app_id,
+            ipfs_api=ipfs_api,
+            mesh_connect=connect,
+            mesh_listen=listen,
+            time_scale=time_scale,
+            capacity=capacity,
+            margin=margin,
+            floor_margin=floor_margin,
+            poll_s=poll,
+            terrain_seed=terrain_seed,
+        )
+        logging.getLogger("robot_client").setLevel(logging.INFO)
+        if not logging.getLogger().handlers:
+            logging.basicConfig(format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        daemon = RobotDaemon(cfg)
+        if not as_json:
+            console.print(
+                f"robot [bold]{datasheet}[/] {daemon.me.address} on Template "
+                f"{daemon.tc.app_id}; state in {cfg.state_dir} (Ctrl-C to stop)"
+            )
+        daemon.run()
+        emit(read_status(cfg.state_dir), as_json, render=_render)
+
+
+@app.command()
+def status(
+    datasheet: str | None = typer.Option(None, "--datasheet", help="Robot (default: all)."),
+    state_dir: Path | None = typer.Option(None, "--state-dir", help="One robot's state dir."),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Show robots' state: position, job, bids, distance driven, per-job outcomes."""
+    from localnet.settings import mob_home
+    from robot_client.daemon.state import STATUS_FILE, read_status
+
+    with cli_errors():
+        if state_dir or datasheet:
+            dirs = [_state_dir(state_dir, datasheet or "")]
+        else:
+            root = mob_home() / "robots"
+            dirs = sorted(p.parent for p in root.glob(f"*/{STATUS_FILE}"))
+            if not dirs:
+                fail(f"no robot state under {root}; pass --state-dir")
+        sts = [read_status(d) for d in dirs]
+    if as_json:
+        emit([{**s.model_dump(mode="json"), "alive": s.alive} for s in sts], True)
+        return
+    for s in sts:
+        _render(s)
+
+
+def _render(s: object) -> None:
+    from rich.table import Table
+
+    from robot_client.daemon.state import RobotStatusFile
+
+    assert isinstance(s, RobotStatusFile)
+    alive = "running" if s.alive else "not running"
+    console.print(
+        f"[bold]{s.robot}[/] {s.address} ({alive}, pid {s.pid}) state [cyan]{s.state}[/]"
+        f"{f' job {s.job_id}' if s.job_id else ''} at ({s.lat:.6f}, {s.lon:.6f}) "
+        f"= ({s.x_m:.1f}, {s.y_m:.1f}) m; driven {s.distance_m:.1f} m; bids {s.bids_placed}; "
+        f"dropped messages {s.dropped_messages}"
+    )
+    t = Table(show_header=True)
+    for col in ("job", "kind", "cell", "decision", "last bid µAlgo", "floor", "outcome", "asset"):
+        t.add_column(col)
+    for j in sorted(s.jobs.values(), key=lambda j: j.job_id):
+        t.add_row(
+            str(j.job_id),
+            j.kind,
+            j.cell,
+            j.decision,
+            f"{j.last_bid_microalgo:,}" if j.last_bid_microalgo else "",
+            f"{j.floor_microalgo:,}" if j.floor_microalgo else "",
+            j.outcome,
+            str(j.asset_id or ""),
+        )
+    if s.jobs:
+        console.print(t)

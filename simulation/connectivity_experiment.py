@@ -1,0 +1,327 @@
+"""The BackPropagation vs force-based connectivity experiment (thesis protocol 6.4.4).
+
+- The fleet (Table 6.4: R_o Husky 1 m/s, R_1..R_3 Jackal 2 m/s) starts connected around L.
+- A scenario = one terrain chunk of the procedural site + 10 random waypoints for R_o, each
+  < 100 m from the previous one and < 400 m from L, all reachable under R_o's slope limit.
+- Each run lasts 600 s at dt = 0.1 s; runs of a scenario differ by a seeded jitter of the
+  start positions; every approach sees exactly the same scenarios and runs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from simulation.backpropagation import BackPropagation, BPConfig
+from simulation.errors import SimulationParameterError
+from simulation.force_based import FBA_SETS, ForceBased
+from simulation.kinematics import RobotSpec
+from simulation.metrics import (
+    ApproachSummary,
+    RunMetrics,
+    capacity_stats,
+    count_disconnections,
+    summarise,
+)
+from simulation.terrain import ProceduralTerrain, Terrain, TerrainParams
+from simulation.two_ray import RadioParams
+from simulation.world import World
+
+log = logging.getLogger(__name__)
+
+APPROACHES = ("BP", "BP+", "FBA1", "FBA2", "FBA3")
+
+# Table 6.4 with E_d of the same platform in Table 4.7 (Husky a200 2.4 J/m, Jackal 1.2 J/m).
+TABLE_6_4 = (
+    RobotSpec(name="husky_ro", speed_m_s=1.0, energy_per_m=2.4),
+    RobotSpec(name="jackal_r1", speed_m_s=2.0, energy_per_m=1.2),
+    RobotSpec(name="jackal_r2", speed_m_s=2.0, energy_per_m=1.2),
+    RobotSpec(name="jackal_r3", speed_m_s=2.0, energy_per_m=1.2),
+)
+# Where the fleet appears around L (fully connected): R_o south, relays around.
+START_OFFSETS = np.array([[0.0, -10.0], [10.0, 0.0], [-10.0, 0.0], [0.0, 10.0]])
+
+
+class ConnectivityConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    scenarios: int = Field(default=3, ge=1, le=10_000)
+    runs: int = Field(default=2, ge=1, le=1000)
+    seed: int = Field(default=0, ge=0)
+    duration_s: float = Field(default=600.0, gt=0)
+    dt: float = Field(default=0.1, gt=0, le=1.0)
+    log_period_s: float = Field(default=1.0, gt=0)
+    approaches: tuple[str, ...] = APPROACHES
+    n_waypoints: int = Field(default=10, ge=1)
+    waypoint_step_m: float = Field(default=100.0, gt=0)
+    waypoint_radius_m: float = Field(default=400.0, gt=0)
+    site_size_m: float = Field(default=1000.0, gt=0)
+    start_jitter_m: float = Field(default=0.5, ge=0)
+    terrain: TerrainParams = Field(default_factory=TerrainParams)
+    radio: RadioParams = Field(default_factory=RadioParams)
+    bp: BPConfig = Field(default_factory=BPConfig)
+
+    @field_validator("approaches")
+    @classmethod
+    def _known(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        bad = [a for a in v if a not in APPROACHES]
+        if bad or not v:
+            raise ValueError(f"unknown approaches {bad}; choose from {list(APPROACHES)}")
+        return v
+
+
+@dataclass(frozen=True)
+class Scenario:
+    index: int
+    terrain: Terrain
+    waypoints: NDArray[np.float64]
+
+
+@dataclass
+class RunSeries:
+    """The 1 Hz log of one run."""
+
+    t: NDArray[np.float64]
+    reachable: NDArray[np.bool_]
+    capacity_mbps: NDArray[np.float64]
+    total_distance_m: NDArray[np.float64]
+    tasks: NDArray[np.int64]
+
+
+@dataclass
+class ExperimentResult:
+    config: ConnectivityConfig
+    runs: list[RunMetrics]
+    series: dict[str, list[RunSeries]]
+    summaries: dict[str, ApproachSummary]
+
+
+def derive_seed(*parts: int | str) -> int:
+    """Stable 63-bit seed from parts (independent of PYTHONHASHSEED)."""
+    h = hashlib.sha256("/".join(str(p) for p in parts).encode()).digest()
+    return int.from_bytes(h[:8], "big") >> 1
+
+
+def make_scenario(
+    cfg: ConnectivityConfig, index: int, fleet: tuple[RobotSpec, ...] = TABLE_6_4
+) -> Scenario:
+    """Terrain chunk `index` of the seeded site and R_o's 10 waypoints on it."""
+    site = ProceduralTerrain(cfg.terrain.model_copy(update={"seed": cfg.seed}))
+    spacing = cfg.site_size_m + 500.0
+    slope_lim = fleet[0].max_slope_deg
+    for attempt in range(50):
+        # Chunks march along x; a chunk whose landing pad is rough is skipped (as one picks a
+        # landing site), deterministically.
+        cx = (index * 50 + attempt) * spacing
+        chunk = site.site(cfg.site_size_m, cfg.site_size_m, center=(cx, 0.0))
+        terrain = Terrain(chunk.heights, chunk.resolution_m, chunk.x0 - cx, chunk.y0)
+        starts = START_OFFSETS[: len(fleet)]
+        pad = np.vstack([[0.0, 0.0], starts])
+        if np.all(terrain.slope_at(pad) < 10.0) and np.all(
+            terrain.reachable(starts[0], pad, slope_lim)
+        ):
+            break
+    else:
+        raise SimulationParameterError(f"no flat landing site found for scenario {index}")
+    rng = np.random.default_rng(derive_seed(cfg.seed, "waypoints", index))
+    wps: list[NDArray[np.float64]] = []
+    prev = starts[0]
+    for _ in range(cfg.n_waypoints):
+        for _try in range(2000):
+            r = cfg.waypoint_step_m * math.sqrt(rng.random())
+            a = 2 * math.pi * rng.random()
+            p = prev + r * np.array([math.cos(a), math.sin(a)])
+            if float(np.hypot(*p)) >= cfg.waypoint_radius_m or r < 1.0:
+                continue
+            if bool(terrain.reachable(starts[0], p[None, :], slope_lim)[0]):
+                break
+        else:
+            raise SimulationParameterError(f"scenario {index}: cannot place a reachable waypoint")
+        wps.append(p)
+        prev = p
+    return Scenario(index, terrain, np.asarray(wps))
+
+
+def _controller(
+    name: str, world: World, waypoints: NDArray[np.float64], cfg: ConnectivityConfig
+) -> BackPropagation | ForceBased:
+    if name == "BP":
+        return BackPropagation(world, waypoints, cfg.bp.model_copy(update={"improved": False}))
+    if name == "BP+":
+        bp = cfg.bp.model_copy(update={"improved": True, "failsafe_delay_s": 3.0})
+        return BackPropagation(world, waypoints, bp)
+    return ForceBased(world, waypoints, FBA_SETS[name])
+
+
+def run_once(
+    scenario: Scenario,
+    approach: str,
+    cfg: ConnectivityConfig,
+    run: int,
+    fleet: tuple[RobotSpec, ...] = TABLE_6_4,
+) -> tuple[RunMetrics, RunSeries]:
+    """One 600 s run of one approach on one scenario."""
+    seed = derive_seed(cfg.seed, "run", scenario.index, run)
+    rng = np.random.default_rng(seed)
+    starts = START_OFFSETS[: len(fleet)] + rng.normal(0.0, cfg.start_jitter_m, (len(fleet), 2))
+    world = World(scenario.terrain, cfg.radio, list(fleet), starts, dt=cfg.dt)
+    ctrl = _controller(approach, world, scenario.waypoints, cfg)
+    return run_controller(
+        world,
+        ctrl,
+        cfg.duration_s,
+        cfg.log_period_s,
+        approach=approach,
+        scenario=scenario.index,
+        run=run,
+        seed=cfg.seed,
+    )
+
+
+class Controller(Protocol):
+    """What the run loop needs from a connectivity approach."""
+
+    @property
+    def tasks(self) -> int: ...
+
+    @property
+    def decision_times_s(self) -> list[float]: ...
+
+    def on_step(self) -> None: ...
+
+
+def run_controller(
+    world: World,
+    ctrl: Controller,
+    duration_s: float,
+    log_period_s: float = 1.0,
+    *,
+    approach: str = "custom",
+    scenario: int = 0,
+    run: int = 0,
+    seed: int = 0,
+) -> tuple[RunMetrics, RunSeries]:
+    """Step `world` under `ctrl` for `duration_s`, logging every `log_period_s`."""
+    steps = round(duration_s / world.dt)
+    every = max(round(log_period_s / world.dt), 1)
+    n_log = steps // every + 1
+    t = np.zeros(n_log)
+    reach = np.zeros(n_log, dtype=bool)
+    cap = np.zeros(n_log)
+    dist = np.zeros(n_log)
+    tasks = np.zeros(n_log, dtype=np.int64)
+
+    def log_sample(k: int) -> None:
+        t[k] = world.t
+        reach[k] = bool(world.reach[1])
+        cap[k] = world.capacity_to(1) / 1e6
+        dist[k] = float(world.fleet.odometer.sum())
+        tasks[k] = ctrl.tasks
+
+    log_sample(0)
+    k = 1
+    idle = 0
+    for s in range(1, steps + 1):
+        ctrl.on_step()
+        idle += not world.fleet.moving[0] or world.fleet.speed_cap[0] <= 0.0
+        world.step()
+        if s % every == 0 and k < n_log:
+            log_sample(k)
+            k += 1
+    mean_cap, min_cap = capacity_stats(cap, reach)
+    dts = np.asarray(ctrl.decision_times_s) * 1e3
+    metrics = RunMetrics(
+        approach=approach,
+        scenario=scenario,
+        run=run,
+        seed=seed,
+        disconnections=count_disconnections(reach),
+        total_distance_m=float(world.fleet.odometer.sum()),
+        science_distance_m=float(world.fleet.odometer[0]),
+        tasks=int(ctrl.tasks),
+        reachability=float(reach.mean()),
+        mean_capacity_mbps=mean_cap,
+        min_capacity_mbps=min_cap,
+        energy_j=float(world.fleet.energy.sum()),
+        decisions=len(dts),
+        decision_ms_mean=float(dts.mean()) if len(dts) else 0.0,
+        decision_ms_max=float(dts.max()) if len(dts) else 0.0,
+        science_idle_s=idle * world.dt,
+        failsafes=int(getattr(ctrl, "failsafes", 0)),
+    )
+    return metrics, RunSeries(t, reach, cap, dist, tasks)
+
+
+def run_experiment(
+    cfg: ConnectivityConfig,
+    fleet: tuple[RobotSpec, ...] = TABLE_6_4,
+    progress: Callable[[int, int], None] | None = None,
+) -> ExperimentResult:
+    """Every approach on every scenario and run; `progress(done, total)` after each run."""
+    total = cfg.scenarios * cfg.runs * len(cfg.approaches)
+    runs: list[RunMetrics] = []
+    series: dict[str, list[RunSeries]] = {a: [] for a in cfg.approaches}
+    done = 0
+    for si in range(cfg.scenarios):
+        scenario = make_scenario(cfg, si, fleet)
+        for run in range(cfg.runs):
+            for approach in cfg.approaches:
+                m, s = run_once(scenario, approach, cfg, run, fleet)
+                runs.append(m)
+                series[approach].append(s)
+                done += 1
+                if progress is not None:
+                    progress(done, total)
+    return ExperimentResult(cfg, runs, series, summarise(runs))
+
+
+def write_csv(result: ExperimentResult, out_dir: str | Path) -> list[Path]:
+    """runs.csv (one row per run), summary.csv (per approach) and series_mean.csv (1 Hz means)."""
+    import csv
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "runs.csv", out / "summary.csv", out / "series_mean.csv"]
+    with paths[0].open("w", newline="") as f:
+        fields = list(RunMetrics.model_fields)
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in result.runs:
+            w.writerow(r.model_dump())
+    with paths[1].open("w", newline="") as f:
+        fields = list(ApproachSummary.model_fields)
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for s in result.summaries.values():
+            w.writerow(s.model_dump())
+    with paths[2].open("w", newline="") as f:
+        w2 = csv.writer(f)
+        w2.writerow(
+            ["approach", "t_s", "reachability", "capacity_mbps", "total_distance_m", "tasks"]
+        )
+        for name, series in result.series.items():
+            if not series:
+                continue
+            n = min(len(s.t) for s in series)
+            stack = {
+                a: np.vstack([np.asarray(getattr(s, a)[:n], dtype=float) for s in series])
+                for a in ("reachable", "capacity_mbps", "total_distance_m", "tasks")
+            }
+            for k in range(n):
+                w2.writerow(
+                    [name, f"{series[0].t[k]:.1f}"]
+                    + [
+                        f"{stack[a][:, k].mean():.4f}"
+                        for a in ("reachable", "capacity_mbps", "total_distance_m", "tasks")
+                    ]
+                )
+    return paths

@@ -1,0 +1,93 @@
+"""Path planning over the DEM: a straight line when it is clear, else a minimum-cost path.
+
+The cost raster charges each metre 1 + w (slope / limit)^2 and makes pixels steeper than the
+robot's slope limit impassable (infinite cost, which `skimage.graph.MCP_Geometric` skips). The
+raw pixel path is then shortened by string pulling: a vertex is dropped when the straight
+segment that replaces it is itself clear.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from skimage.graph import MCP_Geometric
+
+from simulation.errors import OutOfTerrainError, PlanningError, SimulationParameterError
+from simulation.terrain import Terrain
+
+log = logging.getLogger(__name__)
+
+
+class Planner:
+    """Plans paths for robots with one slope limit on one terrain (cost raster cached)."""
+
+    def __init__(self, terrain: Terrain, max_slope_deg: float, slope_weight: float = 2.0) -> None:
+        if not 0.0 < max_slope_deg < 90.0:
+            raise SimulationParameterError(f"max_slope_deg must be in (0, 90), got {max_slope_deg}")
+        self.terrain = terrain
+        self.max_slope_deg = float(max_slope_deg)
+        slope = terrain.slope_deg
+        cost = 1.0 + slope_weight * (slope / max_slope_deg) ** 2
+        cost[slope > max_slope_deg] = np.inf
+        self.cost = cost
+
+    def segment_clear(self, a: ArrayLike, b: ArrayLike) -> bool:
+        """True when every sample of the segment a-b is on the raster and within the slope limit."""
+        pa = np.asarray(a, dtype=np.float64)
+        pb = np.asarray(b, dtype=np.float64)
+        n = max(int(np.ceil(np.hypot(*(pb - pa)) / (self.terrain.resolution_m / 2.0))), 1)
+        t = np.linspace(0.0, 1.0, n + 1)[:, None]
+        pts = pa + (pb - pa) * t
+        if not bool(np.all(self.terrain.contains(pts))):
+            return False
+        return bool(np.all(self.terrain.slope_at(pts) <= self.max_slope_deg))
+
+    def reachable(self, start: ArrayLike, goals: ArrayLike) -> NDArray[np.bool_]:
+        return self.terrain.reachable(start, goals, self.max_slope_deg)
+
+    def plan(self, start: ArrayLike, goal: ArrayLike) -> NDArray[np.float64]:
+        """Waypoints (K, 2) from start to goal, first row = start, last row = goal."""
+        s = np.asarray(start, dtype=np.float64)
+        g = np.asarray(goal, dtype=np.float64)
+        for name, p in (("start", s), ("goal", g)):
+            if not bool(self.terrain.contains(p)):
+                raise OutOfTerrainError(f"{name} {p.tolist()} is outside the terrain")
+        if self.segment_clear(s, g):
+            return np.stack([s, g])
+        sc = self.terrain.cell_of(s)
+        gc = self.terrain.cell_of(g)
+        cost = self.cost.copy()
+        # A robot may stand on a steep pixel (e.g. pushed there); let it leave.
+        cost[sc] = max(1.0, float(np.nan_to_num(cost[sc], posinf=1.0)))
+        if not np.isfinite(cost[gc]):
+            raise PlanningError(f"goal {g.tolist()} is steeper than {self.max_slope_deg} deg")
+        mcp = MCP_Geometric(cost)
+        costs, _ = mcp.find_costs([sc], [gc])
+        if not np.isfinite(costs[gc]):
+            raise PlanningError(f"no traversable path from {s.tolist()} to {g.tolist()}")
+        cells = np.asarray(mcp.traceback(gc), dtype=np.float64)
+        pts = self.terrain.to_world(cells)
+        pts[0] = s
+        pts[-1] = g
+        return self._string_pull(pts)
+
+    def _string_pull(self, pts: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = [pts[0]]
+        i = 0
+        n = len(pts)
+        while i < n - 1:
+            # Farthest vertex visible by a clear straight segment (binary search would miss
+            # non-monotone visibility; a linear scan from the far end is still cheap here).
+            j = n - 1
+            while j > i + 1 and not self.segment_clear(pts[i], pts[j]):
+                j -= 1
+            out.append(pts[j])
+            i = j
+        return np.asarray(out)
+
+
+def path_length(path: ArrayLike) -> float:
+    p = np.asarray(path, dtype=np.float64)
+    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0

@@ -1,0 +1,225 @@
+"""Fixtures of the contract tests: one Template per session on the shared localnet, helpers
+that walk a job to any stage, exact balance snapshots and hand-built (malicious) groups."""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import h3
+import pytest
+from algosdk import transaction
+from algosdk.account import generate_account
+from algosdk.atomic_transaction_composer import AtomicTransactionComposer
+from algosdk.v2client.algod import AlgodClient
+
+from contracts.client_base import Signer, execute, suggested, twsig
+from contracts.constants import TaskKind
+from contracts.job_client import JobClient
+from contracts.nft import cell_unit_name, mint_map_nft
+from contracts.template_client import JobRequest, TemplateClient, TemplateParams
+from localnet.testing import LocalnetHandle
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Slow contract tests (long property run, benchmark) run only with `-m slow` or
+    MOB_RUN_SLOW=1; the default run keeps their small versions."""
+    if "slow" in (config.getoption("-m") or "") or os.environ.get("MOB_RUN_SLOW"):
+        return
+    skip = pytest.mark.skip(reason="slow: run with -m slow or MOB_RUN_SLOW=1")
+    here = os.path.dirname(__file__)
+    for item in items:
+        if "slow" in item.keywords and str(item.fspath).startswith(here):
+            item.add_marker(skip)
+
+
+PARAMS = TemplateParams(
+    step_bps=100,
+    step_floor=1_000,
+    collateral_bps=2_000,
+    min_duration=10,
+    max_duration=30 * 86_400,
+    commission_bps=500,
+)
+BID_WINDOW = 60
+EXEC_WINDOW = 600
+REVIEW = 60
+_cells = itertools.count()
+
+
+def fresh_cell() -> int:
+    """A different res-12 Moon cell per call, so pioneer registry entries never collide."""
+    i = next(_cells)
+    return int(h3.str_to_int(h3.latlng_to_cell(-60.0 + 0.01 * i, 10.0 + 0.013 * i, 12)))
+
+
+@dataclass
+class Job:
+    """A job walked to some stage by the `market` helpers."""
+
+    job_id: int
+    client: Signer
+    cell: int
+    providers: list[Signer] = field(default_factory=list)
+    provider: Signer | None = None
+    price: int = 0
+    app: JobClient | None = None
+    escrow: Signer | None = None
+    nft: int = 0
+
+
+@dataclass
+class Market:
+    ln: LocalnetHandle
+    algod: AlgodClient
+    tc: TemplateClient
+    admin: Signer
+
+    def accounts(self, n: int, amount: int = 100_000_000) -> list[Signer]:
+        """`n` fresh funded accounts in one group (one block)."""
+        out: list[Signer] = []
+        atc = AtomicTransactionComposer()
+        disp = Signer(self.ln.dispenser_address, self.ln.dispenser_key)
+        for _ in range(n):
+            sk, addr = generate_account()  # type: ignore[no-untyped-call]
+            out.append(Signer(addr, sk))
+            pay = transaction.PaymentTxn(disp.address, suggested(self.algod), addr, amount)
+            atc.add_transaction(twsig(pay, disp))
+        if amount > 0:
+            execute(self.algod, atc)
+        return out
+
+    def empty_account(self) -> Signer:
+        sk, addr = generate_account()  # type: ignore[no-untyped-call]
+        return Signer(addr, sk)
+
+    def now(self) -> int:
+        return self.ln.latest_timestamp()
+
+    def request(
+        self,
+        client: Signer,
+        *,
+        bid_window: int = BID_WINDOW,
+        exec_window: int = EXEC_WINDOW,
+        **over: Any,
+    ) -> Job:
+        """Post a job; windows are relative to the chain's time now (long windows let a job be
+        shared by tests whose neighbours move time on)."""
+        now = self.now()
+        cell = over.pop("cell", None) or fresh_cell()
+        fields: dict[str, Any] = {
+            "kind": TaskKind.MAP,
+            "cell": cell,
+            "spec_hash": hashlib.sha256(f"spec {cell}".encode()).digest(),
+            "spec_cid": "QmSpec" + "x" * 40,
+            "reserve": 10_000_000,
+            "bid_deadline": now + bid_window,
+            "exec_deadline": now + bid_window + exec_window,
+            "review_window": REVIEW,
+        }
+        fields.update(over)
+        job_id, _ = self.tc.request_job(client, JobRequest(**fields))
+        return Job(job_id=job_id, client=client, cell=cell)
+
+    def open_job(self, prices: list[int], **over: Any) -> Job:
+        """Request a job and place one bid per price, each from a fresh provider."""
+        people = self.accounts(1 + len(prices))
+        job = self.request(people[0], **over)
+        for who, price in zip(people[1:], prices, strict=True):
+            self.tc.bid(who, job.job_id, price)
+        job.providers = people[1:]
+        if prices:
+            job.provider = people[len(prices)]
+            job.price = prices[-1]
+        return job
+
+    def past_bid_deadline(self, bid_window: int = BID_WINDOW) -> None:
+        self.ln.advance_time(bid_window + 5)
+
+    def awarded_job(self, prices: list[int] | None = None, **over: Any) -> Job:
+        job = self.open_job(prices or [5_000_000], **over)
+        self.past_bid_deadline(over.get("bid_window", BID_WINDOW))
+        app_id, _ = self.tc.award(job.client, job.job_id)
+        job.app = JobClient(self.algod, app_id)
+        return job
+
+    def funded_job(self, **over: Any) -> Job:
+        job = self.awarded_job(**over)
+        job.escrow = self.empty_account()
+        assert job.app is not None
+        job.app.fund(job.client, job.escrow)
+        return job
+
+    def mint(self, creator: Signer, cell: int, **over: Any) -> int:
+        fields: dict[str, Any] = {
+            "cid": "QmMap" + str(cell)[:41],
+            "unit_name": cell_unit_name(cell),
+        }
+        fields.update(over)
+        return mint_map_nft(self.algod, creator, **fields)
+
+    def delivered_job(self, **over: Any) -> Job:
+        job = self.funded_job(**over)
+        assert job.provider is not None and job.app is not None
+        job.nft = self.mint(job.provider, job.cell)
+        job.app.deliver(job.provider, job.nft)
+        return job
+
+    # -- observation ------------------------------------------------------------------------
+    def balance(self, address: str) -> int:
+        return int(self.algod.account_info(address)["amount"])  # type: ignore[index, call-overload]
+
+    def balances(self, *addresses: str) -> dict[str, int]:
+        return {a: self.balance(a) for a in addresses}
+
+    def asset_amount(self, address: str, asset: int) -> int | None:
+        try:
+            info = self.algod.account_asset_info(address, asset)
+        except Exception:
+            return None
+        return int(info["asset-holding"]["amount"])  # type: ignore[index, call-overload]
+
+
+@pytest.fixture(scope="session")
+def market(localnet: LocalnetHandle) -> Market:
+    algod = localnet.algod()
+    sk, addr = localnet.new_account(1_000_000_000)
+    admin = Signer(addr, sk)
+    tc = TemplateClient.deploy(algod, admin, PARAMS)
+    return Market(ln=localnet, algod=algod, tc=tc, admin=admin)
+
+
+@pytest.fixture
+def deltas(market: Market) -> Callable[..., Callable[[], dict[str, int]]]:
+    """`d = deltas(a, b); ...; d()` -> balance change of each address since the snapshot."""
+
+    def snap(*addresses: str) -> Callable[[], dict[str, int]]:
+        before = market.balances(*addresses)
+
+        def diff() -> dict[str, int]:
+            return {a: market.balance(a) - before[a] for a in addresses}
+
+        return diff
+
+    return snap
+
+
+LONG = 10 * 86_400  # windows no neighbour's time step can close during a session
+
+
+@pytest.fixture(scope="module")
+def shared_open_job(market: Market) -> Job:
+    """An OPEN job with one 5 Algo bid and a 10-day bid window, for auction-rule failures
+    (a refused bid changes nothing, so they can share it)."""
+    return market.open_job([5_000_000], bid_window=LONG)
+
+
+@pytest.fixture(scope="module")
+def shared_funded_job(market: Market) -> Job:
+    """A FUNDED job with a 10-day execution window, for refused deliveries."""
+    return market.funded_job(exec_window=LONG)
