@@ -53,7 +53,8 @@ def _read_int(path: Path) -> int | None:
         return None
 
 
-def _alive(pid: int | None) -> bool:
+def pid_alive(pid: int | None) -> bool:
+    """True while process `pid` exists and is not a zombie."""
     if not pid:
         return False
     try:
@@ -65,7 +66,8 @@ def _alive(pid: int | None) -> bool:
     # A zombie child still answers kill(0); look at its state.
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] != "Z"
+            # the command name in parentheses may contain spaces: the state follows the last ")"
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return True
 
@@ -93,7 +95,7 @@ def read_status(data_dir: Path) -> LocalnetStatus:
     pid = _read_int(data_dir / PID_FILE)
     port = _read_int(data_dir / PORT_FILE)
     token = _token(data_dir)
-    if not _alive(pid) or port is None:
+    if not pid_alive(pid) or port is None:
         return LocalnetStatus(False, data_dir, token=token)
     return LocalnetStatus(True, data_dir, pid, port, token, _round(port, token))
 
@@ -158,18 +160,18 @@ def stop(data_dir: Path, timeout_s: float = 10.0) -> bool:
     """Stop the node (SIGTERM, then SIGKILL); False when none was running."""
     data_dir = Path(data_dir)
     pid = _read_int(data_dir / PID_FILE)
-    if not _alive(pid):
+    if not pid_alive(pid):
         for stale in (PID_FILE, PORT_FILE):
             (data_dir / stale).unlink(missing_ok=True)
         return False
     assert pid is not None
     os.kill(pid, signal.SIGTERM)
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and _alive(pid):
+    while time.monotonic() < deadline and pid_alive(pid):
         time.sleep(0.05)
-    if _alive(pid):
+    if pid_alive(pid):
         os.kill(pid, signal.SIGKILL)
-        while _alive(pid):
+        while pid_alive(pid):
             time.sleep(0.05)
     for stale in (PID_FILE, PORT_FILE):
         (data_dir / stale).unlink(missing_ok=True)

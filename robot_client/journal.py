@@ -203,6 +203,15 @@ class TxnJournal:
             return intent
         return self._drive(algod, intent, wait_rounds)
 
+    def resume(self, algod: AlgodClient, key: str, wait_rounds: int = 10) -> Intent:
+        """Drive one recorded intent to its end (pending ones are resent with identical bytes)."""
+        intent = self.get(key)
+        if intent is None:
+            raise JournalError(f"intent {key}: not in the journal")
+        if intent.state != "pending":
+            return intent
+        return self._drive(algod, intent, wait_rounds)
+
     def settle(self, algod: AlgodClient, wait_rounds: int = 10) -> list[Intent]:
         """Finish every pending intent after a restart; returns their final states."""
         return [self._drive(algod, i, wait_rounds) for i in self.intents("pending")]

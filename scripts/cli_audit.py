@@ -43,6 +43,23 @@ def _open(index: Path | None, no_sync: bool, as_json: bool) -> tuple[Any, Any]:
     return algod, idx
 
 
+def _market_report(
+    report: Any,
+    arg: Any,
+    index: Path | None,
+    app_id: int | None,
+    no_sync: bool,
+    as_json: bool,
+    title: str,
+) -> None:
+    """Open (and sync) the index, run `report(index, template, arg)`, print it."""
+    from robot_client.audit.service import resolve_template
+
+    with cli_errors():
+        algod, idx = _open(index, no_sync, as_json)
+        emit(report(idx, resolve_template(algod, app_id), arg), as_json, title=title)
+
+
 @app.command()
 def sync(index: Path | None = IndexOpt, as_json: bool = JsonOpt) -> None:
     """Follow blocks into the local index (resumable; safe to interrupt)."""
@@ -119,20 +136,13 @@ def cell(
 ) -> None:
     """Pioneer of a cell, every NFT minted for it, its transfers, resales and commissions."""
     from robot_client.audit.reports import cell_report
-    from robot_client.audit.service import resolve_template
     from scripts.common import fail
 
     try:
         cell_int = int(cell) if cell.isdigit() else int(cell, 16)
     except ValueError:
         fail(f"CELL: {cell!r} is neither an H3 hex index nor an integer")
-    with cli_errors():
-        algod, idx = _open(index, no_sync, as_json)
-        emit(
-            cell_report(idx, resolve_template(algod, app_id), cell_int),
-            as_json,
-            title=f"cell {cell}",
-        )
+    _market_report(cell_report, cell_int, index, app_id, no_sync, as_json, f"cell {cell}")
 
 
 @app.command()
@@ -147,18 +157,11 @@ def robot(
     from algosdk import encoding
 
     from robot_client.audit.reports import robot_report
-    from robot_client.audit.service import resolve_template
     from scripts.common import fail
 
     if not encoding.is_valid_address(address):
         fail(f"ADDRESS: {address!r} is not a valid Algorand address")
-    with cli_errors():
-        algod, idx = _open(index, no_sync, as_json)
-        emit(
-            robot_report(idx, resolve_template(algod, app_id), address),
-            as_json,
-            title=f"robot {address[:10]}…",
-        )
+    _market_report(robot_report, address, index, app_id, no_sync, as_json, f"robot {address[:10]}…")
 
 
 @app.command()

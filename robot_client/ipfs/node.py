@@ -22,6 +22,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict
 
+from localnet.process import pid_alive
 from robot_client.ipfs.errors import IpfsError, IpfsNodeError
 
 log = logging.getLogger(__name__)
@@ -104,27 +105,12 @@ def find_node_modules() -> Path:
     )
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # A zombie child still answers kill(0); treat it as gone.
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        return stat.rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return True
-
-
 def _is_our_node(pid: int) -> bool:
     """Guard against pid reuse: the process must run our jsnode.mjs."""
     try:
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
-        return _pid_alive(pid)
+        return pid_alive(pid)
     return "jsnode.mjs" in cmd
 
 
@@ -149,7 +135,7 @@ def status(data_dir: Path | None = None, *, probe: bool = True) -> NodeStatus:
     if not st:
         return NodeStatus(running=False, data_dir=str(d))
     pid = int(str(st.get("pid", 0)))
-    alive = pid > 0 and _pid_alive(pid) and _is_our_node(pid)
+    alive = pid > 0 and pid_alive(pid) and _is_our_node(pid)
     agent = None
     if alive and probe:
         from robot_client.ipfs.client import IpfsClient
@@ -278,13 +264,13 @@ def stop(data_dir: Path | None = None, *, timeout: float = 15.0) -> NodeStatus:
     st = _read_state(d)
     if st:
         pid = int(str(st.get("pid", 0)))
-        if pid > 0 and _pid_alive(pid) and _is_our_node(pid):
+        if pid > 0 and pid_alive(pid) and _is_our_node(pid):
             os.kill(pid, signal.SIGTERM)
             deadline = time.monotonic() + timeout
-            while _pid_alive(pid) and time.monotonic() < deadline:
+            while pid_alive(pid) and time.monotonic() < deadline:
                 _reap(pid)
                 time.sleep(0.05)
-            if _pid_alive(pid):
+            if pid_alive(pid):
                 log.warning("IPFS node %d ignored SIGTERM; killing it", pid)
                 os.kill(pid, signal.SIGKILL)
             _reap(pid)

@@ -43,7 +43,9 @@ def test_crash_after_intent_before_send_is_finished_by_settle(
     j.record("bid:7:500", "bid", [_payment(localnet, sk, a, b, 200_000)])  # then "crash"
     j.close()
     reopened = TxnJournal(path)
-    [done] = reopened.settle(localnet.algod())
+    with pytest.raises(JournalError):
+        reopened.resume(localnet.algod(), "bid:unknown")
+    done = reopened.resume(localnet.algod(), "bid:7:500")
     assert done.state == "confirmed"
     assert localnet.algod().account_info(b)["amount"] == 200_000
     # Settling again changes nothing and sends nothing.
