@@ -267,3 +267,37 @@ def test_silent_client_robot_claims_after_review_window(
     shown = json.loads(out.stdout)
     assert shown["job"]["status"] == "SETTLED" and shown["job_app"]["status"] == "SETTLED"
     assert shown["job_app"]["nft"] == st.nft and shown["job"]["best_bidder"] == job.best_bidder
+
+
+def test_audit_verify_rechecks_every_delivered_nft(
+    fleet: dict[str, Any], localnet: LocalnetHandle, ipfs_node: NodeStatus, tmp_path: Path
+) -> None:
+    """`mob audit verify` finds the deliveries from blocks alone and re-verifies each NFT."""
+    from robot_client.audit.indexer import AuditIndex
+    from robot_client.audit.reports import delivered_assets
+    from scripts.cli import app
+
+    tc = fleet["tc"]
+    index = AuditIndex(tmp_path / "audit.sqlite")
+    index.sync(localnet.algod())
+    if not delivered_assets(index, tc.app_id):  # run alone: make one delivery first
+        res = fleet["buyer"].run(
+            _order(cell_near(CELL_A[0] - 5, CELL_A[1] + 5)), policy=Policy.VERIFY
+        )
+        assert res.outcome == "settled", res
+    env = {
+        "ALGOD_SERVER": localnet.algod_server,
+        "ALGOD_TOKEN": localnet.token,
+        "IPFS_API": str(ipfs_node.api),
+        "MOB_HOME": str(tmp_path / "home"),
+    }
+    out = CliRunner().invoke(app, ["audit", "verify", "--app", str(tc.app_id), "--json"], env=env)
+    assert out.exit_code == 0, out.output
+    report = json.loads(out.stdout)
+    assert report["verified"] >= 1 and report["all_ok"] is True
+    assert all(a["ok"] and a["failed"] == [] for a in report["assets"])
+    assert {a["asset"] for a in report["assets"]} <= {
+        int(a["index"])
+        for r in fleet["robots"].values()
+        for a in created_assets(localnet, r.address)
+    }
