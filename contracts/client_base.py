@@ -26,7 +26,7 @@ from algosdk.error import AlgodHTTPError
 from algosdk.source_map import SourceMap
 from algosdk.v2client.algod import AlgodClient
 
-from contracts.errors import ContractsError, TransactionRejected, rule_error
+from contracts.errors import ConfigError, ContractsError, TransactionRejected, rule_error
 from contracts.events import decode_event
 
 log = logging.getLogger(__name__)
@@ -90,6 +90,20 @@ def program(name: str) -> Program:
         spec=json.loads((d / "application.json").read_text()),
         pc_to_line=dict(sm.pc_to_line),
     )
+
+
+class AppClient:
+    """What every typed app client holds: the algod, the app id and address, its program."""
+
+    def __init__(self, algod: AlgodClient, app_id: int, program_name: str) -> None:
+        from algosdk.logic import get_application_address
+
+        if app_id <= 0:
+            raise ConfigError(f"app_id must be positive, got {app_id}")
+        self.algod = algod
+        self.app_id = app_id
+        self.address = str(get_application_address(app_id))
+        self.prog: Program = program(program_name)
 
 
 def program_of_app(algod: AlgodClient, app_id: int) -> Program | None:

@@ -8,22 +8,19 @@ from typing import Any
 from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer, TransactionWithSigner
 from algosdk.encoding import encode_address
-from algosdk.logic import get_application_address
 from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel
 
 from contracts.client_base import (
+    AppClient,
     CallResult,
-    Program,
     Signer,
     execute,
     global_state,
-    program,
     suggested,
     twsig,
 )
 from contracts.constants import Status, job_box_name, pioneer_box_name, rep_box_name
-from contracts.errors import ConfigError
 from contracts.template_client import ASSET_OPTIN_MBR, ZERO_ADDRESS
 
 log = logging.getLogger(__name__)
@@ -56,16 +53,11 @@ class JobState(BaseModel):
     rating: int
 
 
-class JobClient:
+class JobClient(AppClient):
     """Client of one Job app."""
 
     def __init__(self, algod: AlgodClient, app_id: int) -> None:
-        if app_id <= 0:
-            raise ConfigError(f"app_id must be positive, got {app_id}")
-        self.algod = algod
-        self.app_id = app_id
-        self.address = str(get_application_address(app_id))
-        self.prog: Program = program("MobJob")
+        super().__init__(algod, app_id, "MobJob")
 
     def state(self) -> JobState:
         g = global_state(self.algod, self.app_id)

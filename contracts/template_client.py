@@ -13,11 +13,11 @@ from typing import Any
 from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer, TransactionWithSigner
 from algosdk.encoding import encode_address
-from algosdk.logic import get_application_address
 from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from contracts.client_base import (
+    AppClient,
     CallResult,
     Program,
     Signer,
@@ -44,7 +44,7 @@ from contracts.constants import (
     rep_box_name,
     unit_name_bytes,
 )
-from contracts.errors import ConfigError, NotFoundError, TransactionRejected
+from contracts.errors import NotFoundError, TransactionRejected
 
 log = logging.getLogger(__name__)
 
@@ -179,16 +179,11 @@ def min_step(best: int, step_bps: int, step_floor: int) -> int:
     return max(step_floor, best * step_bps // 10_000)
 
 
-class TemplateClient:
+class TemplateClient(AppClient):
     """Client of one deployed Template app."""
 
     def __init__(self, algod: AlgodClient, app_id: int) -> None:
-        if app_id <= 0:
-            raise ConfigError(f"app_id must be positive, got {app_id}")
-        self.algod = algod
-        self.app_id = app_id
-        self.address = str(get_application_address(app_id))
-        self.prog: Program = program("MobTemplate")
+        super().__init__(algod, app_id, "MobTemplate")
         self.job_prog: Program = program("MobJob")
 
     # -- deployment -----------------------------------------------------------------------

@@ -43,6 +43,16 @@ def _open(index: Path | None, no_sync: bool, as_json: bool) -> tuple[Any, Any]:
     return algod, idx
 
 
+def _open_market(
+    index: Path | None, app_id: int | None, no_sync: bool, as_json: bool
+) -> tuple[Any, Any, int]:
+    """(algod, synced index, Template app id) - call inside `cli_errors()`."""
+    from robot_client.audit.service import resolve_template
+
+    algod, idx = _open(index, no_sync, as_json)
+    return algod, idx, resolve_template(algod, app_id)
+
+
 def _market_report(
     report: Any,
     arg: Any,
@@ -53,11 +63,9 @@ def _market_report(
     title: str,
 ) -> None:
     """Open (and sync) the index, run `report(index, template, arg)`, print it."""
-    from robot_client.audit.service import resolve_template
-
     with cli_errors():
-        algod, idx = _open(index, no_sync, as_json)
-        emit(report(idx, resolve_template(algod, app_id), arg), as_json, title=title)
+        _, idx, template = _open_market(index, app_id, no_sync, as_json)
+        emit(report(idx, template, arg), as_json, title=title)
 
 
 @app.command()
@@ -90,11 +98,10 @@ def job(
 ) -> None:
     """Timeline of one job: request, every bid, award, funding (rekey proof), delivery, settlement."""
     from robot_client.audit.reports import job_timeline
-    from robot_client.audit.service import resolve_template
 
     with cli_errors():
-        algod, idx = _open(index, no_sync, as_json)
-        tl = job_timeline(idx, resolve_template(algod, app_id), job_id)
+        _, idx, template = _open_market(index, app_id, no_sync, as_json)
+        tl = job_timeline(idx, template, job_id)
     if as_json:
         emit(tl.as_dict(), True)
         return
@@ -201,13 +208,12 @@ def verify(
 ) -> None:
     """Re-verify every NFT delivered in the market (CIDs recomputed locally from IPFS content)."""
     from robot_client.audit.reports import delivered_assets
-    from robot_client.audit.service import resolve_template
     from robot_client.ipfs.client import connect
     from robot_client.nft_verify import verify_asset
 
     with cli_errors():
-        algod, idx = _open(index, no_sync, as_json)
-        items = delivered_assets(idx, resolve_template(algod, app_id))
+        algod, idx, template = _open_market(index, app_id, no_sync, as_json)
+        items = delivered_assets(idx, template)
         results = []
         with connect() as ipfs:
             for d in items:

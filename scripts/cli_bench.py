@@ -21,19 +21,20 @@ def bench_localnet(
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
     """Localnet latency (p50/p95 submit->confirmed) and batching throughput vs the raw evaluator."""
-    from rich.table import Table
 
     from localnet.bench import run_bench
-    from scripts.common import console, print_json
+    from scripts.common import console, make_table, print_json
 
     rows = run_bench(samples=samples, senders=senders, duration_s=duration, seed=seed)
     cmd = f"mob bench localnet --samples {samples} --senders {senders} --duration {duration} --seed {seed}"
     if as_json:
         print_json({"seed": seed, "command": cmd, "rows": [r.__dict__ for r in rows]})
         return
-    table = Table(title=f"localnet benchmark (seed {seed})")
-    for col in ("case", "n", "p50 ms", "p95 ms", "tx/s", "x raw p50", "goal"):
-        table.add_column(col, justify="left" if col in ("case", "goal") else "right")
+    table = make_table(
+        f"localnet benchmark (seed {seed})",
+        ("case", "n", "p50 ms", "p95 ms", "tx/s", "x raw p50", "goal"),
+        left=("case", "goal"),
+    )
     for r in rows:
         table.add_row(
             r.name,
@@ -57,9 +58,7 @@ def bench_sim(
     """Simulation core real-time factor (target >= 1000x) and scaling to 1000 robots."""
     import os
 
-    from rich.table import Table
-
-    from scripts.common import console, print_json
+    from scripts.common import console, make_table, print_json
     from simulation.bench import run_bench
 
     report = run_bench(seed=seed, max_robots=max_robots)
@@ -67,18 +66,20 @@ def bench_sim(
     if as_json:
         print_json({"command": cmd, **report.model_dump()})
         return
-    table = Table(title=f"simulation core, 600 s at 10 Hz (seed {seed}; target >= 1000x real time)")
-    for col in (
-        "case",
-        "steps",
-        "wall s",
-        "cpu s",
-        "us/step",
-        "x real time",
-        "x real (cpu)",
-        "x baseline",
-    ):
-        table.add_column(col, justify="left" if col == "case" else "right")
+    table = make_table(
+        f"simulation core, 600 s at 10 Hz (seed {seed}; target >= 1000x real time)",
+        (
+            "case",
+            "steps",
+            "wall s",
+            "cpu s",
+            "us/step",
+            "x real time",
+            "x real (cpu)",
+            "x baseline",
+        ),
+        left=("case",),
+    )
     for r in report.core:
         ratio = "" if r.ratio_vs_baseline is None else f"{r.ratio_vs_baseline:.1f}"
         table.add_row(
@@ -92,9 +93,11 @@ def bench_sim(
             ratio,
         )
     console.print(table)
-    scale = Table(title="time per step vs fleet size (10 Hz; k-d tree above 48 nodes)")
-    for col in ("robots", "pairs checked", "links up", "ms/step", "x real time"):
-        scale.add_column(col, justify="right")
+    scale = make_table(
+        "time per step vs fleet size (10 Hz; k-d tree above 48 nodes)",
+        ("robots", "pairs checked", "links up", "ms/step", "x real time"),
+        left=(),
+    )
     for s in report.scaling:
         scale.add_row(
             str(s.robots),
@@ -120,10 +123,9 @@ def bench_pricing(
 ) -> None:
     """Vectorised price matrix (target: 1000 x 10 000 under 50 ms) vs scalar and naive numpy."""
     from rich.progress import Progress
-    from rich.table import Table
 
     from robot_client.pricing_bench import run_pricing_bench
-    from scripts.common import console, err_console, print_json
+    from scripts.common import console, err_console, make_table, print_json
 
     with Progress(console=err_console, transient=True, disable=as_json) as progress:
         bar = progress.add_task("pricing", total=9)
@@ -135,9 +137,11 @@ def bench_pricing(
     if as_json:
         print_json(report)
         return
-    table = Table(title=f"price matrix {robots} robots x {tasks} tasks (seed {seed})")
-    for col in ("variant", "best ms", "median ms", "x naive numpy", "note"):
-        table.add_column(col, justify="left" if col in ("variant", "note") else "right")
+    table = make_table(
+        f"price matrix {robots} robots x {tasks} tasks (seed {seed})",
+        ("variant", "best ms", "median ms", "x naive numpy", "note"),
+        left=("variant", "note"),
+    )
     for r in report.rows:
         table.add_row(
             r.name, f"{r.best_ms:.1f}", f"{r.median_ms:.1f}", f"{r.speedup_vs_naive:.2f}", r.note
@@ -166,10 +170,9 @@ def bench_ipfs(
 ) -> None:
     """Map NFT publish + mint and fetch + verify p50/p95 vs the thesis's 8.7 s (Pinata+PureStake)."""
     from rich.progress import Progress
-    from rich.table import Table
 
     from robot_client.ipfs.bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
-    from scripts.common import console, err_console, fail, print_json
+    from scripts.common import console, err_console, fail, make_table, print_json
 
     chosen = [s.strip() for s in sizes.split(",") if s.strip()]
     for s in chosen:
@@ -192,20 +195,22 @@ def bench_ipfs(
             {"seed": seed, "command": cmd, "rows": [r.__dict__ for r in rows], "engines": eng}
         )
         return
-    table = Table(title=f"map NFT publish + mint / fetch + verify (seed {seed})")
-    for col in (
-        "map",
-        "n",
-        "publish+mint p50 s",
-        "p95 s",
-        "fetch+verify p50 s",
-        "p95 s",
-        "bare add p50 s",
-        "x thesis 8.7 s",
-        "x bare add",
-        "goal",
-    ):
-        table.add_column(col, justify="left" if col in ("map", "goal") else "right")
+    table = make_table(
+        f"map NFT publish + mint / fetch + verify (seed {seed})",
+        (
+            "map",
+            "n",
+            "publish+mint p50 s",
+            "p95 s",
+            "fetch+verify p50 s",
+            "p95 s",
+            "bare add p50 s",
+            "x thesis 8.7 s",
+            "x bare add",
+            "goal",
+        ),
+        left=("map", "goal"),
+    )
     for r in rows:
         table.add_row(
             r.size,
@@ -221,9 +226,11 @@ def bench_ipfs(
         )
     console.print(table)
     if eng:
-        et = Table(title="IPFS engines (add / cat seconds, CIDv0 defaults)")
-        for col in ("engine", "start s", "1 KB", "1 MB", "10 MB", "RSS MB"):
-            et.add_column(col)
+        et = make_table(
+            "IPFS engines (add / cat seconds, CIDv0 defaults)",
+            ("engine", "start s", "1 KB", "1 MB", "10 MB", "RSS MB"),
+            left=("engine", "start s", "1 KB", "1 MB", "10 MB", "RSS MB"),
+        )
         for e in eng:
             cells = [
                 f"{e[k][0]:.3f} / {e[k][1]:.3f}" if k in e else "-"  # type: ignore[index]
@@ -247,10 +254,9 @@ def bench_contracts(
 ) -> None:
     """Per market flow: txns, fees, MBR locked, wall time (goal: lifecycle with 10 bids < 5 s)."""
     from rich.progress import Progress
-    from rich.table import Table
 
     from contracts.bench import bench_embedded
-    from scripts.common import console, err_console, print_json
+    from scripts.common import console, err_console, make_table, print_json
 
     with Progress(console=err_console, transient=True, disable=as_json) as progress:
         progress.add_task(f"contract flows on a fresh localnet (seed {seed})", total=None)
@@ -259,18 +265,20 @@ def bench_contracts(
     if as_json:
         print_json({"command": cmd, **report.model_dump()})
         return
-    table = Table(title=f"contract flows on the embedded localnet (seed {seed})")
-    for col in (
-        "flow",
-        "groups",
-        "txns",
-        "fees µAlgo",
-        "MBR locked µAlgo",
-        "opcodes",
-        "wall s",
-        "x baseline",
-    ):
-        table.add_column(col, justify="left" if col == "flow" else "right")
+    table = make_table(
+        f"contract flows on the embedded localnet (seed {seed})",
+        (
+            "flow",
+            "groups",
+            "txns",
+            "fees µAlgo",
+            "MBR locked µAlgo",
+            "opcodes",
+            "wall s",
+            "x baseline",
+        ),
+        left=("flow",),
+    )
     for f in report.flows:
         table.add_row(
             f.flow,
@@ -300,9 +308,8 @@ def bench_allocation(
 ) -> None:
     """Allocation decision time per approach (vs Random) and per task up to hundreds of robots."""
     from rich.progress import Progress
-    from rich.table import Table
 
-    from scripts.common import console, err_console, print_json
+    from scripts.common import console, err_console, make_table, print_json
     from simulation.allocation.bench import FULL_SIZES, QUICK_SIZES, run_bench
 
     sizes = FULL_SIZES if full else QUICK_SIZES
@@ -314,17 +321,20 @@ def bench_allocation(
     if as_json:
         print_json(report)
         return
-    t = Table(title=f"decision time per allocation call, 4.5.3 size (seed {seed})")
-    for col in ("approach", "calls", "p50 ms", "p95 ms", "x Random p50", "run x real time"):
-        t.add_column(col, justify="left" if col == "approach" else "right")
+    t = make_table(
+        f"decision time per allocation call, 4.5.3 size (seed {seed})",
+        ("approach", "calls", "p50 ms", "p95 ms", "x Random p50", "run x real time"),
+        left=("approach",),
+    )
     for r in report.decision:
         t.add_row(r.approach, str(r.calls), f"{r.ms_p50:.2f}", f"{r.ms_p95:.2f}",
                   f"{r.x_random:.1f}", f"{r.realtime_factor:.0f}")  # fmt: skip
     console.print(t)
-    s = Table(title="decision time per task vs market size (baseline: greedy cost argmin)")
-    for col in ("robots", "tasks", "greedy ms", "MB ms", "ORT_mb ms", "MB x greedy",
-                "ORT x greedy", "MB cost / ORT cost"):  # fmt: skip
-        s.add_column(col, justify="right")
+    s = make_table(
+        "decision time per task vs market size (baseline: greedy cost argmin)",
+        ("robots", "tasks", "greedy ms", "MB ms", "ORT_mb ms", "MB x greedy", "ORT x greedy",
+         "MB cost / ORT cost"),
+    )  # fmt: skip
     for sr in report.scaling:
         s.add_row(str(sr.n_robots), str(sr.n_tasks), f"{sr.greedy_ms_per_task:.2f}",
                   f"{sr.mb_ms_per_task:.2f}", f"{sr.ort_ms_per_task:.2f}",

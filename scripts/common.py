@@ -94,3 +94,13 @@ def setup_logging(verbose: int) -> None:
     logging.basicConfig(
         level=max(level, logging.DEBUG), format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
+
+
+def make_table(
+    title: str, columns: tuple[str, ...] | list[str], left: tuple[str, ...] = ()
+) -> Table:
+    """A rich table whose `left` columns are left-aligned and every other one right-aligned."""
+    t = Table(title=title)
+    for col in columns:
+        t.add_column(col, justify="left" if col in left else "right")
+    return t
