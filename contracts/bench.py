@@ -160,17 +160,7 @@ def run(env: _Env, seed: int, bids: int = 10) -> BenchReport:
 
         flows: list[FlowResult] = []
         t0 = time.perf_counter()
-        now = env.now()
-        req = JobRequest(
-            kind=TaskKind.MAP,
-            cell=cell,
-            spec_hash=hashlib.sha256(f"spec {seed} {cell}".encode()).digest(),
-            spec_cid="QmBenchSpec" + "x" * 35,
-            reserve=10_000_000,
-            bid_deadline=now + 60,
-            exec_deadline=now + 3_600,
-            review_window=600,
-        )
+        req = _request(env, cell, f"spec {seed} {cell}")
         job_id, _ = step("request_job", lambda: tc.request_job(client, req), lambda: [tc_addr])
         price = 9_000_000
         for b in bidders:
@@ -241,10 +231,41 @@ def run(env: _Env, seed: int, bids: int = 10) -> BenchReport:
             lambda: [tc_addr],
         )
         results.append(r)
+        # buy instead of make: the buyer wins a job on the same cell and delivers the map it
+        # bought (the Job checks it against the registry by an inner call to the Template)
+        job2, _ = tc.request_job(client, _request(env, holder["cell"], f"spec {seed} resale"))
+        tc.bid(outsider, job2, 3_000_000)
+        env.advance(65)
+        app2, _ = tc.award(client, job2)
+        jc2 = JobClient(env.algod, app2)
+        sk, ea = generate_account()  # type: ignore[no-untyped-call]
+        jc2.fund(client, Signer(ea, sk))
+        r, _ = _measure(
+            env,
+            "deliver a bought map",
+            lambda: jc2.deliver(outsider, holder["nft"]),
+            lambda: [jc2.address],
+        )
+        results.append(r)
     for x in results:
         x.ratio = x.wall_s / baseline if baseline > 0 else 0.0
     return BenchReport(
         seed=seed, bids=bids, baseline_s=baseline, lifecycle_s=lifecycle_s, flows=results
+    )
+
+
+def _request(env: _Env, cell: int, spec: str) -> JobRequest:
+    """A mapping job on `cell`: 60 s of bidding, an hour to execute, 10 minutes of review."""
+    now = env.now()
+    return JobRequest(
+        kind=TaskKind.MAP,
+        cell=cell,
+        spec_hash=hashlib.sha256(spec.encode()).digest(),
+        spec_cid="QmBenchSpec" + "x" * 35,
+        reserve=10_000_000,
+        bid_deadline=now + 60,
+        exec_deadline=now + 3_600,
+        review_window=600,
     )
 
 

@@ -144,7 +144,8 @@ class Burner:
         return pool - self.fixed - LOOP_COST * n
 
 
-# methods that issue one inner app call (Job -> Template.report, Template -> Job create/delete)
+# methods that issue one inner app call (Job -> Template.report, Template -> Job create/delete);
+# prepare_delivery does when the map was bought (Job -> Template.check_map)
 _INNER_APPL = ("award", "close_job", "confirm", "claim", "reject", "liquidate")
 
 
@@ -156,6 +157,12 @@ def _inner_app_calls(txn: transaction.ApplicationCallTxn) -> int:
         return 0
     for name in ("MobTemplate", "MobJob"):
         for m in program(name).contract.methods:
-            if m.get_selector() == bytes(args[0]) and m.name in _INNER_APPL:
+            if m.get_selector() != bytes(args[0]):
+                continue
+            if m.name in _INNER_APPL:
                 return 1
+            if m.name == "prepare_delivery":
+                # opt-in inner axfer always; the registry check (inner appl) only for a bought
+                # map, which the client pays one more inner fee for
+                return 1 if txn.fee >= 3 * 1000 else 0
     return 0

@@ -9,7 +9,8 @@ the winner's collateral plus the account minimum balance. The Job then
   so paying the provider on confirmation is atomic and needs no further client signature
   (the thesis: "only considered ready for execution once [the contract] receives the rekey
   power");
-* receives the map NFT (ARC-3 ASA, total 1) from the provider;
+* receives the map NFT (ARC-3 ASA, total 1) from the provider: one it minted (make), or the
+  cell's registered map it bought on the Template's resale market (buy);
 * settles exactly once: confirm / claim (provider paid, NFT to client, collateral back),
   reject (NFT back, collateral to client), liquidate (no delivery: collateral to client) or
   lapse (client never funded: collateral back to the provider). Each settlement reports to the
@@ -69,6 +70,7 @@ from contracts.pyteal_lib import (
 )
 
 REPORT_SIGNATURE = "report(uint64,uint64,uint64,uint64)void"
+CHECK_MAP_SIGNATURE = "check_map(uint64,uint64,uint64)void"
 
 
 class JobState:
@@ -114,24 +116,29 @@ def exists(mv: MaybeValue) -> Expr:
     return Seq(mv, mv.hasValue())
 
 
-def report_to_template(outcome: Expr, rating: Expr) -> Expr:
-    """Inner call Template.report(job_id, outcome, rating, nft): reputation + pioneer registry.
-    The Template authenticates us by `Global.caller_app_id` against the app id it recorded."""
-    sel = sdk_abi.Method.from_signature(REPORT_SIGNATURE).get_selector()
+def call_template(signature: str, *args: Expr) -> Expr:
+    """Inner ABI call of the creating Template (uint64 arguments; the outer call pays the fee)."""
+    sel = sdk_abi.Method.from_signature(signature).get_selector()
     return InnerTxnBuilder.Execute(
         {
             TxnField.type_enum: TxnType.ApplicationCall,
             TxnField.application_id: state.template.get(),
-            TxnField.application_args: [
-                PtBytes(sel),
-                Itob(state.job_id.get()),
-                Itob(outcome),
-                Itob(rating),
-                Itob(state.nft.get()),
-            ],
+            TxnField.application_args: [PtBytes(sel), *(Itob(a) for a in args)],
             TxnField.fee: Int(0),
         }
     )
+
+
+def report_to_template(outcome: Expr, rating: Expr) -> Expr:
+    """Inner call Template.report(job_id, outcome, rating, nft): reputation + pioneer registry.
+    The Template authenticates us by `Global.caller_app_id` against the app id it recorded."""
+    return call_template(REPORT_SIGNATURE, state.job_id.get(), outcome, rating, state.nft.get())
+
+
+def check_registered_map(asset: Expr) -> Expr:
+    """Inner call Template.check_map(asset, cell, kind): fails the whole group (rule
+    `map_registered`) unless `asset` is the registry's map of this job's (cell, kind)."""
+    return call_template(CHECK_MAP_SIGNATURE, asset, state.cell.get(), state.kind.get())
 
 
 def release_nft(to: Expr) -> Expr:
@@ -274,13 +281,15 @@ def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
     Opts the Job in to the NFT after checking its ARC-3 shape.
     Should fail if: caller is not the provider; status is not FUNDED; deadline passed; an NFT
     was already prepared; payment not to the app / not from the provider / rekey or close set;
-    asset total != 1, decimals != 0, URL not `ipfs://<cid>#arc3`, metadata hash missing, not
-    created by the provider, clawback or freeze set, unit name not the job's cell name;
-    payment below the opt-in MBR measured on chain."""
+    asset total != 1, decimals != 0, URL not `ipfs://<cid>#arc3`, metadata hash missing,
+    clawback or freeze set, unit name not the job's cell name; payment below the opt-in MBR
+    measured on chain; not created by the provider and not the registered map of the job's
+    (cell, kind) (Template rule `map_registered`; box ref: the pioneer box, fee: +1 inner)."""
     a = nft.asset_id()
     url = AssetParam.url(a)
     unit = AssetParam.unitName(a)
     mhash = AssetParam.metadataHash(a)
+    creator = AssetParam.creator(a)
     before = AccountParam.minBalance(SELF)
     after = AccountParam.minBalance(SELF)
     p = mbr.get()
@@ -293,7 +302,10 @@ def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
         check_incoming_payment(p, state.provider.get(), "mbr"),
         rule(val(AssetParam.total(a)) == Int(1), "nft_total_one"),
         rule(val(AssetParam.decimals(a)) == Int(0), "nft_decimals_zero"),
-        rule(val(AssetParam.creator(a)) == state.provider.get(), "nft_created_by_provider"),
+        # made or bought (thesis Algorithm 1): an NFT the provider minted itself, or the
+        # registered map of this cell it bought on the resale market (checked by the Template)
+        creator,
+        If(creator.value() != state.provider.get()).Then(check_registered_map(a)),
         rule(val(AssetParam.clawback(a)) == Global.zero_address(), "nft_no_clawback"),
         rule(val(AssetParam.freeze(a)) == Global.zero_address(), "nft_no_freeze"),
         mhash,
@@ -435,7 +447,7 @@ def collect_nft() -> Expr:
 @app.external
 def reject(reason: abi.String) -> Expr:
     """Group: [appl reject(reason)] by the client within the review window.
-    NFT back to the provider (its creator), escrow closed to the client, collateral to the
+    NFT back to the provider (who made or bought it), escrow closed to the client, collateral to the
     client as compensation (thesis 4.4.3); both reputations updated so abuse is visible.
     Should fail if: caller is not the client; status is not DELIVERED; window over; reason
     longer than 256 bytes."""

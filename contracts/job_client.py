@@ -169,16 +169,32 @@ class JobClient(AppClient):
 
     def deliver(self, provider: Signer, asset_id: int) -> CallResult:
         """Opt the Job in to the NFT (provider pays the MBR) and transfer it, one group."""
-        st = self.state()
         atc = AtomicTransactionComposer()
+        self.add_delivery(atc, provider, asset_id, self.state())
+        return execute(self.algod, atc)
+
+    def add_delivery(
+        self, atc: AtomicTransactionComposer, provider: Signer, asset_id: int, st: JobState
+    ) -> None:
+        """[pay opt-in MBR, appl prepare_delivery, axfer NFT, appl deliver] into `atc`.
+
+        A map the provider did not mint itself (bought on the resale market) is checked by
+        an inner call to the Template against the pioneer registry: one more inner txn to pay
+        and the pioneer box of the job's (cell, kind) to reference."""
         sp = suggested(self.algod)
+        bought = asset_creator(self.algod, asset_id) != provider.address
         mbr = transaction.PaymentTxn(provider.address, sp, self.address, ASSET_OPTIN_MBR)
         self.add_call(
-            atc, provider, "prepare_delivery", [twsig(mbr, provider), asset_id], inner=1, st=st
+            atc,
+            provider,
+            "prepare_delivery",
+            [twsig(mbr, provider), asset_id],
+            inner=INNER["prepare"] + (1 if bought else 0),
+            st=st,
+            template_boxes=[pioneer_box_name(st.cell, st.kind)] if bought else None,
         )
         xfer = transaction.AssetTransferTxn(provider.address, sp, self.address, 1, asset_id)
         self.add_call(atc, provider, "deliver", [twsig(xfer, provider)], st=st, assets=[asset_id])
-        return execute(self.algod, atc)
 
     def confirm(self, client: Signer, rating: int = 5) -> CallResult:
         """Accept the delivery (opting the client in to the NFT in the same group if needed)."""
@@ -255,3 +271,9 @@ def _opted_in(algod: AlgodClient, address: str, asset_id: int) -> bool:
     except Exception:  # algod answers 404 when the account is not opted in
         return False
     return True
+
+
+def asset_creator(algod: AlgodClient, asset_id: int) -> str:
+    """Creator address of an ASA (an unknown asset raises algod's 404)."""
+    info: Any = algod.asset_info(asset_id)
+    return str(info["params"]["creator"])

@@ -669,6 +669,21 @@ def build_template(
             emit("JobReported", Itob(job_id.get()), Itob(out), Itob(rating.get())),
         )
 
+    @app.external(read_only=True)
+    def check_map(asset: abi.Uint64, cell: abi.Uint64, kind: abi.Uint64) -> Expr:
+        """Group: [Job.prepare_delivery -> inner appl check_map (this)], or a plain read;
+        box: pioneer (cell, kind). Lets a Job accept a map its provider *bought* instead of
+        made: the NFT must be the one the registry recorded for the job's (cell, kind) - the
+        Job cannot read our boxes itself (no cross-app box access in AVM v8).
+        Should fail if: (cell, kind) has no pioneer, or its registered NFT is another asset."""
+        pname = pioneer_name(cell.get(), kind.get())
+        return Seq(
+            guard(),
+            rule(exists(App.box_length(pname)), "map_registered"),
+            # an unrecorded pioneer box is zero-filled: asset 0 matches no real asset
+            rule(Btoi(get_bytes(pname, PIONEER_BOX, "asset")) == asset.get(), "map_registered"),
+        )
+
     @app.external
     def close_job(job_id: abi.Uint64, job_app: abi.Application, sponsor: abi.Account) -> Expr:
         """Group: [appl close_job(job_id, job_app, sponsor)] by anyone once the job is final;

@@ -7,6 +7,7 @@ the typed exception of the rule that failed (`contracts.errors`).
 
 from __future__ import annotations
 
+import base64
 import logging
 from typing import Any
 
@@ -54,6 +55,11 @@ ASSET_OPTIN_MBR = 100_000
 APP_PAGE_MBR = 100_000
 UINT_MBR = 28_500
 BYTES_MBR = 50_000
+
+# request_job: job ids referenced per request (8 references - reputation - pioneer box) and
+# how often a request whose ids were all taken by concurrent clients is rebuilt
+REQUEST_ID_WINDOW = 6
+REQUEST_ATTEMPTS = 5
 
 
 class TemplateParams(BaseModel):
@@ -170,6 +176,12 @@ class Listing(BaseModel):
 ZERO_ADDRESS = encode_address(bytes(32))
 
 
+def job_id_taken(message: str) -> bool:
+    """Did algod refuse a `request_job` group because the job id the contract took was not
+    among the job boxes it referenced (other clients' requests landed first)?"""
+    return f"invalid Box reference {JOB_BOX.prefix.hex()}" in message.replace("0x", "")
+
+
 def collateral_for(price: int, collateral_bps: int) -> int:
     """ceil(price x ratio / 1e4), as the contract computes it."""
     return (price * collateral_bps + 9_999) // 10_000
@@ -281,6 +293,37 @@ class TemplateClient(AppClient):
             active=bool(d["active"]),
         )
 
+    def box_names(self, prefix: bytes) -> list[bytes]:
+        """Names of this app's boxes starting with `prefix` (algod lists them all)."""
+        resp: Any = self.algod.application_boxes(self.app_id)
+        names = (base64.b64decode(b["name"]) for b in resp.get("boxes", []) or [])
+        return sorted(n for n in names if n.startswith(prefix))
+
+    def registry(self) -> list[tuple[int, int, Pioneer]]:
+        """Every recorded pioneer: (cell, kind, record), from the registry boxes."""
+        out = []
+        for name in self.box_names(PIONEER_BOX.prefix):
+            body = name[len(PIONEER_BOX.prefix) :]
+            cell, kind = int.from_bytes(body[:8], "big"), int.from_bytes(body[8:16], "big")
+            p = self.pioneer(cell, kind)
+            if p is not None:
+                out.append((cell, kind, p))
+        return out
+
+    def registry_entry(self, asset_id: int) -> tuple[int, int] | None:
+        """(cell, kind) the registry records `asset_id` for, or None (not a registered map)."""
+        return next(((c, k) for c, k, p in self.registry() if p.asset == asset_id), None)
+
+    def listings(self) -> dict[int, Listing]:
+        """Every resale listing (prepared or active), by asset id."""
+        out = {}
+        for name in self.box_names(LISTING_BOX.prefix):
+            asset = int.from_bytes(name[len(LISTING_BOX.prefix) :], "big")
+            listing = self.listing(asset)
+            if listing is not None:
+                out[asset] = listing
+        return out
+
     def balance(self) -> int:
         return int(self.algod.account_info(self.address)["amount"])  # type: ignore[index, call-overload]
 
@@ -345,14 +388,30 @@ class TemplateClient(AppClient):
         pioneer = 0 if self._has_box(pname) else box_mbr(pname, PIONEER_BOX.fixed_size)
         return job + pioneer + self.rep_mbr_if_missing(client)
 
-    def request_job(self, client: Signer, req: JobRequest) -> tuple[int, CallResult]:
-        """Post a job request; returns (job_id, result)."""
-        job_id = self.job_counter() + 1
-        mbr = self.request_mbr(client.address, req, job_id)
-        res = self.call(
-            client,
-            "request_job",
-            [
+    def request_job_group(
+        self, client: Signer, req: JobRequest, first_id: int | None = None
+    ) -> AtomicTransactionComposer:
+        """The request group, unsent: [pay client->Template (box MBR), appl request_job].
+
+        The contract takes the job id `job_counter + 1` when the call is evaluated, and the
+        AVM only lets it write a box the call references. Another client may post first, so
+        the call references the job boxes of `REQUEST_ID_WINDOW` consecutive ids from
+        `first_id` (default: the counter + 1) - as many as the 8 references of a call leave
+        beside the reputation and pioneer boxes - and stays valid while fewer than that many
+        requests land before it. (Job box names have one length, so the MBR is the same for
+        any of those ids; a surplus, e.g. a pioneer box another request just created, is
+        credited to the client.)"""
+        if first_id is None:
+            first_id = self.job_counter() + 1
+        mbr = self.request_mbr(client.address, req, first_id)
+        atc = AtomicTransactionComposer()
+        atc.add_method_call(
+            app_id=self.app_id,
+            method=self.prog.method("request_job"),
+            sender=client.address,
+            sp=suggested(self.algod),
+            signer=client.signer,
+            method_args=[
                 self.payment(client, mbr),
                 int(req.kind),
                 req.cell,
@@ -365,12 +424,35 @@ class TemplateClient(AppClient):
                 req.review_window,
             ],
             boxes=[
-                job_box_name(job_id),
-                rep_box_name(client.address),
-                pioneer_box_name(req.cell, int(req.kind)),
+                self._box(b)
+                for b in (
+                    *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),
+                    rep_box_name(client.address),
+                    pioneer_box_name(req.cell, int(req.kind)),
+                )
             ],
         )
-        return int(res.return_value), res
+        return atc
+
+    def request_job(
+        self, client: Signer, req: JobRequest, *, attempts: int = REQUEST_ATTEMPTS
+    ) -> tuple[int, CallResult]:
+        """Post a job request; returns (job_id, result).
+
+        Concurrent clients race for the next job id: a group whose referenced ids were all
+        taken by the time it was evaluated is refused (`job_id_taken`) and never commits, so
+        it is rebuilt from a fresh read of the counter, at most `attempts` times."""
+        attempt = 1
+        while True:
+            try:
+                res = execute(self.algod, self.request_job_group(client, req))
+            except TransactionRejected as exc:
+                if attempt >= attempts or not job_id_taken(str(exc)):
+                    raise
+                log.info("request_job: job ids taken by other clients, retrying (%d)", attempt)
+                attempt += 1
+                continue
+            return int(res.return_value), res
 
     def bid(self, bidder: Signer, job_id: int, price: int) -> CallResult:
         """Bid `price`; the group carries ceil(price x ratio) collateral (+ rep box MBR)."""
@@ -463,27 +545,35 @@ class TemplateClient(AppClient):
 
     def buy(self, buyer: Signer, asset_id: int) -> CallResult:
         """Opt in (if needed), pay the listing price and receive the NFT atomically."""
+        atc = AtomicTransactionComposer()
+        self.add_buy(atc, buyer, asset_id)
+        return execute(self.algod, atc)
+
+    def add_buy(self, atc: AtomicTransactionComposer, buyer: Signer, asset_id: int) -> Listing:
+        """[axfer opt-in (if needed), pay price, appl buy(pay, nft, seller)] into `atc`;
+        returns the listing it answers (NotFoundError when not actively listed)."""
         listing = self.listing(asset_id)
         if listing is None or not listing.active:
             raise NotFoundError(f"asset {asset_id} is not listed on Template {self.app_id}")
-        before: list[TransactionWithSigner] = []
         if not _opted_in(self.algod, buyer.address, asset_id):
             optin = transaction.AssetTransferTxn(
                 buyer.address, suggested(self.algod), buyer.address, 0, asset_id
             )
-            before.append(twsig(optin, buyer))
+            atc.add_transaction(twsig(optin, buyer))
         pioneer = self.pioneer(listing.cell, listing.kind)
         boxes = [listing_box_name(asset_id), pioneer_box_name(listing.cell, listing.kind)]
         if pioneer is not None:
             boxes.append(rep_box_name(pioneer.provider))
-        return self.call(
-            buyer,
-            "buy",
-            [self.payment(buyer, listing.price), asset_id, listing.seller],
-            inner=2,
-            boxes=boxes,
-            before=before,
+        atc.add_method_call(
+            app_id=self.app_id,
+            method=self.prog.method("buy"),
+            sender=buyer.address,
+            sp=suggested(self.algod, 2),
+            signer=buyer.signer,
+            method_args=[self.payment(buyer, listing.price), asset_id, listing.seller],
+            boxes=[self._box(b) for b in boxes],
         )
+        return listing
 
     def delist(self, seller: Signer, asset_id: int) -> CallResult:
         return self.call(seller, "delist", [asset_id], inner=2, boxes=[listing_box_name(asset_id)])

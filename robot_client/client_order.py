@@ -12,42 +12,64 @@
 6. close the finished job and withdraw the credited minimum balances.
 
 `Policy` decides step 5 for scripted runs (`mob order run --auto`); without it a callback asks.
+
+Crash safety (`Buyer.run(..., state_dir=DIR)`, `Buyer.resume(DIR)`; `mob order run|resume`):
+every chain action of an order is a signed group recorded in a `TxnJournal` in DIR (its exact
+bytes and txids, sqlite WAL, synchronous FULL) before it is sent - the request, the award, the
+fund + rekey, liquidate, confirm / reject, collect, close, withdraw - and so are the facts a
+restart needs: the order itself, the job id, the bids seen, the escrow's key (stored *before*
+the group that funds it is signed), the accept / reject decision. A restarted order first
+settles what is pending (identical bytes; "already in ledger" counts as success), then
+continues from what the chain says (job box status, Job app status). As in the robot daemons
+(`robot_client.daemon.chain.Market.send`) a step is never re-signed with new parameters while a
+recorded group may still commit: only a group the chain refused or one past its last valid
+round is replaced, so a restart never posts a second job, funds twice or pays twice.
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
+import os
+import re
+import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from enum import StrEnum
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import h3
-from algosdk import account
+import msgpack
+from algosdk import account, mnemonic, transaction
+from algosdk.atomic_transaction_composer import AtomicTransactionComposer
+from algosdk.encoding import encode_address
+from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from contracts.client_base import Signer
-from contracts.constants import FINAL_STATUSES, Status
-from contracts.constants import TaskKind as ChainKind
-from contracts.errors import ContractsError, RuleViolation
-from contracts.job_client import JobClient, JobState
-from contracts.template_client import JobInfo, JobRequest, TemplateClient
-from robot_client.daemon.chain import chain_now
-from robot_client.errors import OrderError
+from contracts.client_base import Signer, global_state, map_error, suggested, twsig
+from contracts.constants import FINAL_STATUSES, Status, job_box_name, rep_box_name
+from contracts.errors import ContractsError, NotFoundError, RuleViolation
+from contracts.job_client import INNER, JobClient, JobState
+from contracts.template_client import (
+    REQUEST_ATTEMPTS,
+    JobInfo,
+    JobRequest,
+    TemplateClient,
+    job_id_taken,
+)
+from robot_client.daemon.chain import CHAIN_KIND, Market, chain_now
+from robot_client.errors import JournalError, OrderError
+from robot_client.journal import Intent, TxnJournal
 from robot_client.task import TaskKind
 
 log = logging.getLogger(__name__)
 
-CHAIN_KIND = {
-    TaskKind.MAP: ChainKind.MAP,
-    TaskKind.IMAGE: ChainKind.IMAGE,
-    TaskKind.PROCESS: ChainKind.PROCESS,
-    TaskKind.RELAY: ChainKind.RELAY,
-}
 POLL_S = 0.25
 
 
@@ -95,6 +117,19 @@ class OrderRequest(BaseModel):
             spec["sensors"] = list(self.sensors)
         return json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()
 
+    def job_request(self, spec_cid: str, now: int) -> JobRequest:
+        """The Template's `request_job` arguments, windows counted from chain time `now`."""
+        return JobRequest(
+            kind=CHAIN_KIND[self.kind],
+            cell=h3.str_to_int(self.cell),
+            spec_hash=hashlib.sha256(self.spec_bytes()).digest(),
+            spec_cid=spec_cid,
+            reserve=self.reserve_microalgo,
+            bid_deadline=now + self.bid_window_s,
+            exec_deadline=now + self.bid_window_s + self.exec_window_s,
+            review_window=self.review_window_s,
+        )
+
 
 def cell_at(lat: float, lon: float, res: int = 12) -> str:
     from goldberg import MoonGrid
@@ -126,7 +161,10 @@ class OrderResult(BaseModel):
     failed_checks: list[str] = Field(default_factory=list)
     reason: str = ""
     collateral_received_microalgo: int = 0  # paid to us by a liquidation or a rejection
-    timeline_s: dict[str, float] = Field(default_factory=dict)
+    timeline_s: dict[str, float] = Field(default_factory=dict)  # s since the order was placed
+    name: str = ""  # the order's name (its state directory under $MOB_HOME/orders)
+    state_dir: str | None = None  # where its journal lives (None: not journalled on disk)
+    resumes: int = 0  # how many times a restarted process continued it
 
 
 Decide = Callable[[OrderResult, Any], tuple[bool, str]]  # (accept?, reason) from the report
@@ -149,6 +187,53 @@ def _when_chain_time_allows(call: Callable[[], T], rule: str, timeout_s: float =
             time.sleep(0.5)
 
 
+class BidWatch:
+    """Every bid of one auction, in order: the decoded `BidPlaced` events of each block read
+    from `from_round` on, or (if blocks cannot be read) the best-bid changes of the job box."""
+
+    def __init__(
+        self, algod: AlgodClient, app_id: int, job_id: int, from_round: int | None = None
+    ) -> None:
+        from robot_client.daemon.follower import EventFollower
+
+        self.job_id = job_id
+        self.follower: EventFollower | None = EventFollower(algod, app_id, from_round)
+        self._last: tuple[str | None, int] = (None, 0)
+
+    @property
+    def next_round(self) -> int | None:
+        """The first block not read yet (None once following the box instead)."""
+        return None if self.follower is None else self.follower.next_round
+
+    def poll(self, job: JobInfo) -> list[BidSeen]:
+        """The bids since the last call (`job`: the job box just read)."""
+        seen: list[BidSeen] = []
+        if self.follower is not None:
+            try:
+                for ev in self.follower.poll():
+                    if ev["event"] == "BidPlaced" and ev["job_id"] == self.job_id:
+                        seen.append(
+                            BidSeen(
+                                bidder=ev["bidder"], price_microalgo=ev["price"], round=ev["round"]
+                            )
+                        )
+            except Exception as exc:  # no block access: fall back to the box
+                log.warning("job %d: cannot follow blocks (%s); polling the box", self.job_id, exc)
+                self.follower = None
+        changed = job.best_bidder is not None and (job.best_bidder, job.best_price) != self._last
+        if self.follower is None and changed:
+            seen.append(
+                BidSeen(
+                    bidder=str(job.best_bidder),
+                    price_microalgo=job.best_price,
+                    round=job.best_round,
+                )
+            )
+        if seen:
+            self._last = (seen[-1].bidder, seen[-1].price_microalgo)
+        return seen
+
+
 class Buyer:
     """A client of one Template: runs Algorithm 2 for its orders (thread-safe per order)."""
 
@@ -168,7 +253,6 @@ class Buyer:
         self.mesh = mesh
         self._notices: dict[int, list[BidSeen]] = {}
         self._lock = threading.Lock()
-        self._post_lock = threading.Lock()
         if mesh is not None:
             from robot_client.transport import BidNotice, key_expr
 
@@ -182,7 +266,8 @@ class Buyer:
 
             mesh.subscribe(key_expr(app_id, "bid", "**"), "bid", on_bid)
 
-    # -- steps ---------------------------------------------------------------------------------
+    # -- single steps, sent directly (not journalled): for scripts and tests that drive the
+    # protocol one step at a time; `run` / `resume` below journal every step --------------------
     def post(self, order: OrderRequest) -> int:
         """Pin the spec, post the request on chain, announce it; returns the job id."""
         from robot_client.ipfs.unixfs import compute_cid
@@ -192,23 +277,14 @@ class Buyer:
             spec_cid = self.ipfs.add(spec, name="job-spec.json").cid
         else:
             spec_cid = compute_cid(spec)  # robots fall back to the on-chain fields
-        now = int(chain_now(self.algod)) + 1
-        req = JobRequest(
-            kind=CHAIN_KIND[order.kind],
-            cell=h3.str_to_int(order.cell),
-            spec_hash=hashlib.sha256(spec).digest(),
-            spec_cid=spec_cid,
-            reserve=order.reserve_microalgo,
-            bid_deadline=now + order.bid_window_s,
-            exec_deadline=now + order.bid_window_s + order.exec_window_s,
-            review_window=order.review_window_s,
-        )
-        with self._post_lock:  # the job id is the counter + 1: one request at a time
-            job_id, _ = self.tc.request_job(self.client, req)
-        self._announce(job_id, order, req)
+        req = order.job_request(spec_cid, int(chain_now(self.algod)) + 1)
+        # concurrent requests race for the next job id: `request_job` references a window
+        # of ids and rebuilds a request whose ids were all taken
+        job_id, _ = self.tc.request_job(self.client, req)
+        self._announce(job_id, order, req.bid_deadline, req.spec_cid)
         return job_id
 
-    def _announce(self, job_id: int, order: OrderRequest, req: JobRequest) -> None:
+    def _announce(self, job_id: int, order: OrderRequest, bid_deadline: int, spec_cid: str) -> None:
         if self.mesh is None:
             return
         from robot_client.transport import JobAnnouncement, key_expr
@@ -223,8 +299,8 @@ class Buyer:
                     kind=order.kind.value,
                     cell=order.cell,
                     reserve_microalgo=order.reserve_microalgo,
-                    bid_deadline=req.bid_deadline,
-                    spec_cid=req.spec_cid,
+                    bid_deadline=bid_deadline,
+                    spec_cid=spec_cid,
                 ),
             )
         except Exception as exc:  # robots find the job on chain anyway
@@ -240,39 +316,10 @@ class Buyer:
         """Follow the auction until its deadline. Every bid lands in `res.bids`: from the
         decoded `BidPlaced` events of each block, or (if blocks cannot be read) from the
         best-bid changes of the job box."""
-        from robot_client.daemon.follower import EventFollower
-
-        follower: EventFollower | None = EventFollower(self.algod, self.tc.app_id, from_round)
-        last: tuple[str | None, int] = (None, 0)
+        watch = BidWatch(self.algod, self.tc.app_id, job_id, from_round)
         while True:
             job = self.tc.job(job_id)
-            seen: list[BidSeen] = []
-            if follower is not None:
-                try:
-                    for ev in follower.poll():
-                        if ev["event"] == "BidPlaced" and ev["job_id"] == job_id:
-                            seen.append(
-                                BidSeen(
-                                    bidder=ev["bidder"],
-                                    price_microalgo=ev["price"],
-                                    round=ev["round"],
-                                )
-                            )
-                except Exception as exc:  # no block access: fall back to the box
-                    log.warning("job %d: cannot follow blocks (%s); polling the box", job_id, exc)
-                    follower = None
-            changed = job.best_bidder is not None and (job.best_bidder, job.best_price) != last
-            if follower is None and changed:
-                seen.append(
-                    BidSeen(
-                        bidder=str(job.best_bidder),
-                        price_microalgo=job.best_price,
-                        round=job.best_round,
-                    )
-                )
-            if seen:
-                last = (seen[-1].bidder, seen[-1].price_microalgo)
-            for b in seen:
+            for b in watch.poll(job):
                 res.bids.append(b)
                 if progress:
                     progress("bid", res)
@@ -333,7 +380,9 @@ class Buyer:
         )
 
     def verify(self, st: JobState, order: OrderRequest) -> Any:
-        from robot_client.nft_verify import MapJobSpec, verify_asset
+        """Verify the delivered NFT against the order: made for this job by the provider, or
+        the cell's registered map the provider bought (then the registry must name it)."""
+        from robot_client.nft_verify import MapJobSpec, verify_delivered
 
         if self.ipfs is None:
             raise OrderError("ipfs_api: verifying a delivered map needs an IPFS node")
@@ -342,10 +391,21 @@ class Buyer:
             kind=order.kind.value,
             metres_per_pixel=order.metres_per_pixel,
             sensors=list(order.sensors),
+        )
+
+        def registered() -> int | None:
+            p = self.tc.pioneer(st.cell, st.kind)
+            return None if p is None else p.asset
+
+        return verify_delivered(
+            st.nft,
+            algod=self.algod,
+            ipfs=self.ipfs,
+            spec=spec,
             provider=st.provider,
             job_app_id=st.app_id,
+            registered_asset=registered,
         )
-        return verify_asset(st.nft, algod=self.algod, ipfs=self.ipfs, spec=spec)
 
     def settle(
         self,
@@ -377,7 +437,7 @@ class Buyer:
             except ContractsError as exc:  # another order's tidy withdrew it first
                 log.info("withdraw refused: %s", exc)
 
-    # -- Algorithm 2 ---------------------------------------------------------------------------
+    # -- Algorithm 2, journalled ----------------------------------------------------------------
     def run(
         self,
         order: OrderRequest,
@@ -386,68 +446,834 @@ class Buyer:
         decide: Decide | None = None,
         progress: Progress | None = None,
         tidy: bool = True,
+        state_dir: Path | str | None = None,
+        name: str | None = None,
     ) -> OrderResult:
-        t0 = time.monotonic()
-
-        def mark(step: str) -> None:
-            res.timeline_s[step] = round(time.monotonic() - t0, 3)
-            if progress:
-                progress(step, res)
-
-        start_round = int(cast(dict[str, Any], self.algod.status())["last-round"]) + 1
-        job_id = self.post(order)
-        res = OrderResult(
-            job_id=job_id,
-            kind=order.kind.value,
-            cell=order.cell,
-            reserve_microalgo=order.reserve_microalgo,
-        )
-        mark("requested")
-        job = self.watch(job_id, res, progress, from_round=start_round)
-        res.bids.extend(self.mesh_bids(job_id))
-        if job.bid_count == 0:
-            try:
-                _when_chain_time_allows(
-                    lambda: self.tc.expire(self.client, job_id), "expire_after_deadline"
-                )
-            except ContractsError as exc:
-                log.info("job %d: expire refused: %s", job_id, exc)
-            res.outcome = "no_bids"
-            mark("expired")
-            return res
-        res.winner, res.price_microalgo = job.best_bidder, job.best_price
-        res.collateral_microalgo = job.best_collateral
-        jc = self.award(job)
-        res.job_app = jc.app_id
-        mark("awarded")
-        res.escrow = self.fund(jc)
-        mark("funded")
-        st = self.wait_delivery(jc, res)
-        if st.status != Status.DELIVERED:
-            res.outcome = st.status.name.lower()
-            mark(res.outcome)
-            if tidy:
-                self.tidy(job_id)
-            return res
-        res.asset_id = st.nft
-        mark("delivered")
-        report = self.verify(st, order)
-        res.verify_ok, res.failed_checks = bool(report.ok), list(report.failed)
-        mark("verified")
-        if policy is Policy.ACCEPT:
-            accept, reason = True, ""
-        elif policy is Policy.REJECT:
-            accept, reason = False, "client policy: reject every delivery"
-        elif policy is Policy.VERIFY:
-            accept = bool(report.ok)
-            reason = "" if accept else "verification failed: " + ", ".join(report.failed)
-        elif decide is not None:
-            accept, reason = decide(res, report)
-        else:
+        """Run Algorithm 2 for `order`, every step journalled. With `state_dir` the journal is
+        on disk and a killed run continues with `resume(state_dir)`; without it, in memory."""
+        if policy is None and decide is None:
             raise OrderError("policy: give --auto (a policy) or a decide callback")
-        res.reason = reason
-        res.outcome = self.settle(jc, accept, reason, res=res)
-        mark(res.outcome)
-        if tidy:
-            self.tidy(job_id)
-        return res
+        name = check_order_name(name or default_order_name(order))
+        with open_order_journal(state_dir) as journal:
+            held = journal.fact(ORDER_FACT)
+            if held is not None:
+                raise OrderError(
+                    f"state_dir: {state_dir} already holds order {held['name']!r}; continue it"
+                    " with `mob order resume` or choose another --name / --state-dir"
+                )
+            rec = OrderRecord(
+                name=name,
+                order=order,
+                app_id=self.tc.app_id,
+                genesis_hash=str(self.algod.suggested_params().gh),
+                client=self.client.address,
+                policy=policy,
+                tidy=tidy,
+                created=time.time(),
+            )
+            journal.set_fact(ORDER_FACT, rec.model_dump(mode="json"))
+            run = OrderRun(self, journal, rec, state_dir, decide=decide, progress=progress)
+            return run.drive()
+
+    def resume(
+        self,
+        state_dir: Path | str,
+        *,
+        policy: Policy | None = None,
+        decide: Decide | None = None,
+        progress: Progress | None = None,
+    ) -> OrderResult:
+        """Continue the order journalled in `state_dir` (after a crash or kill -9): settle its
+        pending groups, then carry on from the chain's state. `policy` overrides the recorded
+        one (None: keep it)."""
+        with open_order_journal(state_dir, must_exist=True) as journal:
+            rec = _record_of(journal, state_dir)
+            if rec.app_id != self.tc.app_id:
+                raise OrderError(
+                    f"app_id: order {rec.name!r} is on Template {rec.app_id}, not {self.tc.app_id}"
+                )
+            if rec.client != self.client.address:
+                raise OrderError(
+                    f"key: order {rec.name!r} was placed by {rec.client}; this key is "
+                    f"{self.client.address}"
+                )
+            gh = str(self.algod.suggested_params().gh)
+            if rec.genesis_hash != gh:
+                raise OrderError(
+                    f"state_dir: order {rec.name!r} is on the network with genesis hash "
+                    f"{rec.genesis_hash}, this algod is on {gh}"
+                )
+            if policy is not None and policy != rec.policy:
+                rec = rec.model_copy(update={"policy": policy})
+                journal.set_fact(ORDER_FACT, rec.model_dump(mode="json"))
+            if rec.policy is None and decide is None:
+                raise OrderError("policy: give --auto (a policy) or a decide callback")
+            run = OrderRun(self, journal, rec, state_dir, decide=decide, progress=progress)
+            if not run.done:
+                run.res.resumes += 1
+                run.save()
+            return run.drive()
+
+
+# -- journalled orders ----------------------------------------------------------------------------
+
+ORDER_FACT = "order"
+STATE_FACT = "state"
+JOURNAL_FILE = "journal.sqlite"
+LOCK_FILE = "order.lock"
+#: Test hook: a real SIGKILL of this process at a named point of the journal protocol, e.g.
+#: `request:recorded` (the request group is in the journal, not sent), `award:confirmed`,
+#: `escrow:stored` (the escrow key is a fact, its funding group not signed yet),
+#: `fund:recorded`, `decision:stored`, `confirm:recorded`; `<purpose>:recorded|confirmed` for
+#: every journalled group. Comma-separated for several.
+CRASH_ENV = "MOB_ORDER_CRASH_AT"
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+RETRY_S = 0.5  # between tries of a group the chain's clock refused (deadline not reached yet)
+TIME_RULE_WAIT_S = 30.0  # how long the chain's clock may lag our wall clock
+
+
+class OrderRecord(BaseModel):
+    """What an order's journal says about it (fact `order`): enough to resume it anywhere."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str
+    order: OrderRequest
+    app_id: int = Field(gt=0)
+    genesis_hash: str
+    client: str
+    policy: Policy | None = None  # None: ask through the decide callback
+    tidy: bool = True
+    created: float  # unix s
+
+
+class OrderStatus(BaseModel):
+    """One journalled order as `mob order list` shows it."""
+
+    name: str
+    state_dir: str
+    job_id: int
+    step: str
+    outcome: str
+    done: bool
+    pending_intents: int
+    updated: float
+    record: OrderRecord
+    result: OrderResult | None = None
+
+
+def default_order_name(order: OrderRequest) -> str:
+    return f"{order.kind.value}-{order.cell}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def check_order_name(name: str) -> str:
+    if not _NAME.match(name):
+        raise OrderError(
+            f"name: {name!r} must be 1-64 letters, digits, '.', '_' or '-' (not starting with"
+            " '.', '_' or '-')"
+        )
+    return name
+
+
+@contextmanager
+def open_order_journal(
+    state_dir: Path | str | None, *, must_exist: bool = False
+) -> Iterator[TxnJournal]:
+    """The order's journal, held by this process alone (an exclusive lock on the directory,
+    released by the kernel if the process dies). `None`: a journal in memory."""
+    if state_dir is None:
+        journal = TxnJournal(":memory:")
+        try:
+            yield journal
+        finally:
+            journal.close()
+        return
+    d = Path(state_dir).expanduser()
+    if must_exist and not (d / JOURNAL_FILE).is_file():
+        raise OrderError(f"state_dir: {d} holds no order journal ({JOURNAL_FILE})")
+    try:
+        if not d.exists():
+            d.mkdir(parents=True, mode=0o700)  # the journal holds the escrow's key
+        fd = os.open(d / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o600)
+    except OSError as exc:
+        raise OrderError(f"state_dir: {d}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            raise OrderError(f"state_dir: {d} is in use by another process (pid {other})") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        journal = TxnJournal(d / JOURNAL_FILE)
+        try:
+            yield journal
+        finally:
+            journal.close()
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _record_of(journal: TxnJournal, where: Path | str | None) -> OrderRecord:
+    raw = journal.fact(ORDER_FACT)
+    if raw is None:
+        raise OrderError(f"state_dir: {where} holds no order")
+    return OrderRecord.model_validate(raw)
+
+
+def read_order(state_dir: Path | str) -> OrderStatus | None:
+    """The order journalled in `state_dir` (None when there is none); does not lock it."""
+    d = Path(state_dir).expanduser()
+    path = d / JOURNAL_FILE
+    if not path.is_file():
+        return None
+    journal = TxnJournal(path)
+    try:
+        raw = journal.fact(ORDER_FACT)
+        if raw is None:
+            return None
+        rec = OrderRecord.model_validate(raw)
+        st = journal.fact(STATE_FACT) or {}
+        res = st.get("result") or {}
+        return OrderStatus(
+            name=rec.name,
+            state_dir=str(d),
+            job_id=int(journal.fact("job_id", 0) or 0),
+            step=str(st.get("step", "new")),
+            outcome=str(res.get("outcome", "open")),
+            done=bool(journal.fact("done", False)),
+            pending_intents=len(journal.intents("pending")),
+            updated=float(st.get("updated", rec.created)),
+            record=rec,
+            result=OrderResult.model_validate(res) if res else None,
+        )
+    finally:
+        journal.close()
+
+
+def list_orders(root: Path | str) -> list[OrderStatus]:
+    """Every order journalled in a subdirectory of `root`, oldest first."""
+    base = Path(root).expanduser()
+    if not base.is_dir():
+        return []
+    found = []
+    for d in sorted(base.iterdir()):
+        if d.is_dir():
+            try:
+                st = read_order(d)
+            except (JournalError, ValueError) as exc:
+                log.warning("%s: not readable: %s", d, exc)
+                continue
+            if st is not None:
+                found.append(st)
+    return sorted(found, key=lambda s: s.record.created)
+
+
+def _checkpoint(name: str) -> None:
+    points = os.environ.get(CRASH_ENV, "")
+    if name in {p.strip() for p in points.split(",") if p.strip()}:
+        log.error("%s=%s: killing this process (SIGKILL)", CRASH_ENV, name)
+        logging.shutdown()
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _never() -> list[transaction.SignedTransaction]:
+    raise JournalError("a recorded group must not be signed again")
+
+
+def _signed(atc: AtomicTransactionComposer) -> list[transaction.SignedTransaction]:
+    return cast(list[transaction.SignedTransaction], list(atc.gather_signatures()))
+
+
+def _holding(algod: AlgodClient, address: str, asset_id: int) -> int | None:
+    """How many units of `asset_id` `address` holds (None: not opted in)."""
+    if asset_id == 0:
+        return None
+    try:
+        info: Any = algod.account_asset_info(address, asset_id)
+    except AlgodHTTPError:
+        return None
+    return int(info["asset-holding"]["amount"])
+
+
+class OrderRun:
+    """One order driven through its journal; every chain action is a recorded intent."""
+
+    def __init__(
+        self,
+        buyer: Buyer,
+        journal: TxnJournal,
+        rec: OrderRecord,
+        state_dir: Path | str | None,
+        *,
+        decide: Decide | None = None,
+        progress: Progress | None = None,
+    ) -> None:
+        self.buyer = buyer
+        self.algod = buyer.algod
+        self.tc = buyer.tc
+        self.me = buyer.client
+        self.journal = journal
+        self.rec = rec
+        self.order = rec.order
+        self.market = Market(self.algod, self.tc.app_id, self.me, journal)
+        self.decide = decide
+        self.progress = progress
+        st = journal.fact(STATE_FACT) or {}
+        if st.get("result"):
+            self.res = OrderResult.model_validate(st["result"])
+        else:
+            self.res = OrderResult(
+                job_id=0,
+                kind=self.order.kind.value,
+                cell=self.order.cell,
+                reserve_microalgo=self.order.reserve_microalgo,
+                name=rec.name,
+                state_dir=None if state_dir is None else str(Path(state_dir).expanduser()),
+            )
+        self.follow_round: int | None = st.get("follow_round")
+        self.step: str = st.get("step", "new")
+
+    @property
+    def done(self) -> bool:
+        return bool(self.journal.fact("done", False))
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+    def save(self) -> None:
+        """The result so far, the step and the next block to read: one fact, one write."""
+        self.journal.set_fact(
+            STATE_FACT,
+            {
+                "result": self.res.model_dump(mode="json"),
+                "follow_round": self.follow_round,
+                "step": self.step,
+                "updated": time.time(),
+            },
+        )
+
+    def mark(self, step: str) -> None:
+        self.res.timeline_s[step] = round(time.time() - self.rec.created, 3)
+        self.step = step
+        self.save()
+        log.info("order %s: job %d %s", self.rec.name, self.res.job_id, step)
+        if self.progress:
+            self.progress(step, self.res)
+
+    def _finish(self, outcome: str, step: str | None = None) -> OrderResult:
+        self.res.outcome = outcome
+        if (step or outcome) not in self.res.timeline_s:
+            self.mark(step or outcome)
+        if self.rec.tidy and self.res.job_id:
+            self._tidy(self.res.job_id)
+        self.journal.set_fact("done", True)
+        self.step = "done"
+        self.save()
+        return self.res
+
+    # -- acting through the journal ------------------------------------------------------------
+    def _act(
+        self,
+        key: str,
+        purpose: str,
+        build: Callable[[], list[transaction.SignedTransaction]],
+        meta: dict[str, Any] | None = None,
+    ) -> Intent:
+        """Record `build()` under `key` unless it is recorded already, then send the recorded
+        bytes (`Market.send`) until the chain has decided: confirmed, failed (refused, so it
+        can never commit) or expired (past its last valid round; then forgotten)."""
+        if self.journal.get(key) is None:
+            self.journal.record(key, purpose, build(), meta)
+            _checkpoint(f"{purpose}:recorded")
+        while True:
+            intent = self.market.send(key, purpose, _never)
+            if intent.state != "pending":
+                break
+            time.sleep(POLL_S)  # not confirmed within the wait: resend the same bytes
+        if intent.state == "confirmed":
+            _checkpoint(f"{purpose}:confirmed")
+        return intent
+
+    def _attempt(
+        self,
+        prefix: str,
+        purpose: str,
+        build: Callable[[], list[transaction.SignedTransaction]],
+        *,
+        done: Callable[[], bool] | None = None,
+        retry_rule: str | None = None,
+        give_up: frozenset[str] = frozenset(),
+    ) -> Intent | None:
+        """One step as intents `<prefix>:<n>`: the confirmed one if any; else the pending one
+        is resent as recorded; else a new group is signed. A new group is signed only while
+        `done()` (the chain already shows the step's effect) is false and after a refusal
+        by `retry_rule` (the chain's clock is behind a deadline). Returns the confirmed
+        intent, None when `done()`, the failed intent for a rule in `give_up`; any other
+        refusal raises `OrderError` naming the rule."""
+        stop_at = time.monotonic() + TIME_RULE_WAIT_S
+        while True:
+            mine = [
+                i for i in self.journal.intents(purpose=purpose) if i.key.startswith(prefix + ":")
+            ]
+            ok = next((i for i in mine if i.state == "confirmed"), None)
+            if ok is not None:
+                return ok
+            pending = next((i for i in mine if i.state == "pending"), None)
+            if pending is None and done is not None and done():
+                return None
+            key = pending.key if pending is not None else f"{prefix}:{len(mine)}"
+            intent = self._act(key, purpose, build, {"job_id": self.res.job_id})
+            if intent.state == "confirmed":
+                return intent
+            if intent.state == "expired":
+                continue  # forgotten: it can never commit, sign again
+            rule = self._rule(intent)
+            if done is not None and done():
+                return None
+            if rule in give_up:
+                return intent
+            if rule is None or rule != retry_rule or time.monotonic() > stop_at:
+                raise OrderError(
+                    f"{purpose}: the chain refused job {self.res.job_id}'s group "
+                    f"({rule or intent.error}); fix it and run `mob order resume`"
+                )
+            log.info("%s of job %d: %s, trying again", purpose, self.res.job_id, rule)
+            time.sleep(RETRY_S)
+
+    def _rule(self, intent: Intent) -> str | None:
+        """The contract rule that refused a failed intent (None: not a named rule)."""
+        called: dict[str, int] = {}
+        unpacker = msgpack.Unpacker(raw=False, strict_map_key=False)
+        unpacker.feed(intent.stxns)
+        for txid, stx in zip(intent.txids, unpacker, strict=False):
+            txn = stx.get("txn", {})
+            if txn.get("type") == "appl":
+                called[txid] = int(txn.get("apid", 0))
+        err = map_error(self.algod, Exception(intent.error or ""), called)
+        return err.rule if isinstance(err, RuleViolation) else None
+
+    def _inner_paid_to_me(self, intent: Intent, job_account: str) -> int:
+        """What `job_account` paid us in the inner transactions of a confirmed intent."""
+        inner: list[dict[str, Any]] = []
+
+        def walk(info: dict[str, Any]) -> None:
+            for itx in info.get("inner-txns", []) or []:
+                inner.append(itx["txn"]["txn"])
+                walk(itx)
+
+        for txid in intent.txids:
+            try:
+                walk(cast(dict[str, Any], self.algod.pending_transaction_info(txid)))
+            except AlgodHTTPError:  # no longer in algod's cache
+                continue
+        return self.buyer._paid_to_me(inner, job_account)
+
+    # -- group builders (the groups the typed clients send, stopped at the signatures) --------
+    def _build_request(self) -> list[transaction.SignedTransaction]:
+        spec = self.order.spec_bytes()
+        spec_cid = self.journal.fact("spec_cid")
+        if spec_cid is None:
+            from robot_client.ipfs.unixfs import compute_cid
+
+            if self.buyer.ipfs is not None:
+                spec_cid = self.buyer.ipfs.add(spec, name="job-spec.json").cid
+            else:
+                spec_cid = compute_cid(spec)  # robots fall back to the on-chain fields
+            self.journal.set_fact("spec_cid", spec_cid)
+        if self.follow_round is None:  # bids can only come after the request: read from here
+            self.follow_round = int(cast(dict[str, Any], self.algod.status())["last-round"]) + 1
+            self.save()
+        req = self.order.job_request(spec_cid, int(chain_now(self.algod)) + 1)
+        return _signed(self.tc.request_job_group(self.me, req))
+
+    def _build_expire(self, job: JobInfo) -> list[transaction.SignedTransaction]:
+        return self.market.template_call(
+            "expire", [job.job_id], boxes=[job_box_name(job.job_id), rep_box_name(job.client)]
+        )
+
+    def _build_close(self, job_id: int) -> list[transaction.SignedTransaction]:
+        job = self.tc.job(job_id)
+        sponsor = encode_address(cast(bytes, global_state(self.algod, job.job_app)["sponsor"]))
+        boxes = [job_box_name(job_id), rep_box_name(sponsor)]
+        if job.client != sponsor:
+            boxes.append(rep_box_name(job.client))
+        return self.market.template_call(
+            "close_job", [job_id, job.job_app, sponsor], inner=2, boxes=boxes
+        )
+
+    def _escrow(self, job_id: int) -> Signer:
+        """The escrow of this job: made once and stored *before* anything pays it."""
+        key = f"escrow:{job_id}"
+        esc = self.journal.fact(key)
+        if esc is None:
+            sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
+            esc = {"address": str(addr), "mnemonic": mnemonic.from_private_key(sk)}  # type: ignore[no-untyped-call]
+            self.journal.set_fact(key, esc)
+            _checkpoint("escrow:stored")
+        return Signer(str(esc["address"]), str(mnemonic.to_private_key(esc["mnemonic"])))  # type: ignore[no-untyped-call]
+
+    def _build_fund(self, jc: JobClient, escrow: Signer) -> list[transaction.SignedTransaction]:
+        """[pay client->escrow price + min balance + rekey fee, pay escrow rekey->Job app,
+        appl fund] as `JobClient.fund`."""
+        st = jc.state()
+        sp = suggested(self.algod)
+        amount = st.price + 100_000 + int(sp.fee)
+        atc = AtomicTransactionComposer()
+        pay = transaction.PaymentTxn(self.me.address, sp, escrow.address, amount)
+        atc.add_transaction(twsig(pay, self.me))
+        rekey = transaction.PaymentTxn(escrow.address, sp, escrow.address, 0, rekey_to=jc.address)
+        jc.add_call(atc, self.me, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address])
+        return _signed(atc)
+
+    def _build_settlement(
+        self, jc: JobClient, accept: bool, reason: str, rating: int = 5
+    ) -> list[transaction.SignedTransaction]:
+        """confirm as `JobClient.confirm` (opting us in to the NFT in the same group) or
+        reject as `JobClient.reject`."""
+        st = jc.state()
+        atc = AtomicTransactionComposer()
+        if accept:
+            if _holding(self.algod, self.me.address, st.nft) is None:
+                optin = transaction.AssetTransferTxn(
+                    self.me.address, suggested(self.algod), self.me.address, 0, st.nft
+                )
+                atc.add_transaction(twsig(optin, self.me))
+            refs = jc._settle_refs(st, self.me.address, pioneer=True)
+            jc.add_call(atc, self.me, "confirm", [rating], inner=INNER["confirm"], **refs)
+        else:
+            refs = jc._settle_refs(st, self.me.address, pioneer=False)
+            jc.add_call(
+                atc, self.me, "reject", [reason[:250] or "rejected"], inner=INNER["reject"], **refs
+            )
+        return _signed(atc)
+
+    def _build_collect(self, jc: JobClient) -> list[transaction.SignedTransaction]:
+        """[opt in (if needed), appl collect_nft] as `JobClient.collect_nft`."""
+        st = jc.state()
+        atc = AtomicTransactionComposer()
+        if _holding(self.algod, self.me.address, st.nft) is None:
+            optin = transaction.AssetTransferTxn(
+                self.me.address, suggested(self.algod), self.me.address, 0, st.nft
+            )
+            atc.add_transaction(twsig(optin, self.me))
+        jc.add_call(
+            atc,
+            self.me,
+            "collect_nft",
+            [],
+            inner=INNER["collect"],
+            st=st,
+            accounts=[st.provider],
+            assets=[st.nft],
+        )
+        return _signed(atc)
+
+    # -- reads ---------------------------------------------------------------------------------
+    def _job(self, job_id: int) -> JobInfo | None:
+        try:
+            return self.tc.job(job_id)
+        except NotFoundError:  # expired, cancelled or closed: the box is gone
+            return None
+
+    def _job_state(self, jc: JobClient) -> JobState | None:
+        try:
+            return jc.state()
+        except AlgodHTTPError:  # deleted by close_job
+            return None
+
+    # -- the steps -----------------------------------------------------------------------------
+    def drive(self) -> OrderResult:
+        if self.done:
+            return self.res
+        settled = self.journal.settle(self.algod)  # identical bytes of what was pending
+        for i in settled:
+            if i.state == "expired":
+                self.journal.forget_expired(i.key)
+        if settled:
+            log.info("order %s: settled %d pending intents", self.rec.name, len(settled))
+        job_id = self._request()
+        job = self._job(job_id)
+        if job is None:
+            return self._gone()
+        if job.status == Status.OPEN:
+            self._announce(job)
+            job = self._watch(job)
+            if job is None:
+                return self._gone()
+        if job.status == Status.OPEN and job.bid_count == 0:
+            return self._expire(job)
+        self.res.winner, self.res.price_microalgo = job.best_bidder, job.best_price
+        self.res.collateral_microalgo = job.best_collateral
+        if not job.job_app:
+            self._award(job)
+            job = self.tc.job(job_id)
+        if not self.res.job_app:
+            self.res.job_app = job.job_app
+            self.mark("awarded")
+        jc = JobClient(self.algod, job.job_app)
+        st = self._job_state(jc)
+        if st is None:
+            return self._gone()
+        if st.status == Status.AWARDED:
+            st = self._fund(jc, st)
+        if st.escrow and not self.res.escrow:
+            self.res.escrow = st.escrow
+            self.mark("funded")
+        st = self._wait_delivery(jc)
+        if st.status == Status.DELIVERED:
+            st = self._settle(jc, st)
+        if st.nft and not self.res.asset_id:
+            self.res.asset_id = st.nft
+            self.save()
+        if st.status == Status.SETTLED:
+            self._collect(jc, st)
+        return self._finish(st.status.name.lower())
+
+    def _request(self) -> int:
+        """The job id of this order's request: posted once, whatever happens."""
+        known = self.journal.fact("job_id")
+        if known:
+            return int(known)
+        tries = 0
+        while True:
+            mine = self.journal.intents(purpose="request")
+            intent = next((i for i in mine if i.state == "confirmed"), None)
+            if intent is not None:
+                break
+            pending = next((i for i in mine if i.state == "pending"), None)
+            key = pending.key if pending is not None else f"request:{len(mine)}"
+            intent = self._act(key, "request", self._build_request)
+            if intent.state == "confirmed":
+                break
+            if intent.state == "expired":
+                continue  # never committed and now never can: sign it again
+            # refused, so it can never commit: a new request (fresh counter, fresh deadlines)
+            # is safe; bounded, since a refusal other than a taken job id may well repeat
+            tries += 1
+            if tries >= REQUEST_ATTEMPTS:
+                raise OrderError(
+                    f"request: the chain refused the job request "
+                    f"({self._rule(intent) or intent.error}); fix it and run `mob order resume`"
+                )
+            why = (
+                "job ids taken by other clients"
+                if job_id_taken(intent.error or "")
+                else (self._rule(intent) or intent.error)
+            )
+            log.info("order %s: request refused (%s), requesting again", self.rec.name, why)
+        job_id = self._requested_job_id(intent)
+        self.journal.set_fact("job_id", job_id)
+        self.res.job_id = job_id
+        self.mark("requested")
+        return job_id
+
+    def _requested_job_id(self, intent: Intent) -> int:
+        """From the JobRequested event of the confirmed request (algod's pending-transaction
+        info, or the block it was confirmed in once algod has forgotten it)."""
+        events = self.market.events(intent)
+        if not events and intent.confirmed_round:
+            from robot_client.daemon.follower import EventFollower
+
+            follower = EventFollower(self.algod, self.tc.app_id, intent.confirmed_round)
+            spec_hash = hashlib.sha256(self.order.spec_bytes()).digest()
+            events = [e for e in follower.poll(max_blocks=1) if e.get("spec_hash") == spec_hash]
+        for ev in events:
+            if ev["event"] == "JobRequested" and ev["client"] == self.me.address:
+                return int(ev["job_id"])
+        raise OrderError(f"request: no JobRequested event in round {intent.confirmed_round}")
+
+    def _announce(self, job: JobInfo) -> None:
+        if self.journal.fact("announced") or self.buyer.mesh is None:
+            return
+        self.buyer._announce(job.job_id, self.order, job.bid_deadline, job.spec_cid)
+        self.journal.set_fact("announced", True)
+
+    def _watch(self, job: JobInfo) -> JobInfo | None:
+        """Follow the auction to its deadline, every bid journalled with the next block to
+        read, so a restarted order lists each bid once."""
+        watch = BidWatch(self.algod, self.tc.app_id, job.job_id, self.follow_round)
+        cur: JobInfo | None = job
+        while cur is not None:
+            seen = watch.poll(cur)
+            self.res.bids.extend(seen)
+            if seen or watch.next_round != self.follow_round:
+                self.follow_round = watch.next_round
+                self.save()
+            for _ in seen:
+                if self.progress:
+                    self.progress("bid", self.res)
+            if chain_now(self.algod) >= cur.bid_deadline + 0.5 or cur.status != Status.OPEN:
+                break
+            time.sleep(POLL_S)
+            cur = self._job(job.job_id)
+        known = {(b.bidder, b.price_microalgo) for b in self.res.bids if b.source == "mesh"}
+        for b in self.buyer.mesh_bids(job.job_id):
+            if (b.bidder, b.price_microalgo) not in known:
+                self.res.bids.append(b)
+        self.save()
+        return cur if cur is None else self._job(job.job_id)
+
+    def _expire(self, job: JobInfo) -> OrderResult:
+        def gone() -> bool:
+            j = self._job(job.job_id)
+            return j is None or j.status != Status.OPEN
+
+        try:
+            self._attempt(
+                f"expire:{job.job_id}",
+                "expire",
+                lambda: self._build_expire(job),
+                done=gone,
+                retry_rule="expire_after_deadline",
+            )
+        except OrderError as exc:
+            log.info("job %d: expire refused: %s", job.job_id, exc)
+        return self._finish("no_bids", "expired")
+
+    def _award(self, job: JobInfo) -> None:
+        def awarded() -> bool:
+            j = self._job(job.job_id)
+            return j is None or j.status != Status.OPEN
+
+        self._attempt(
+            f"award:{job.job_id}",
+            "award",
+            lambda: self.market.build_award(job.job_id),
+            done=awarded,  # e.g. the winner awarded itself first
+            retry_rule="award_after_deadline",
+        )
+
+    def _fund(self, jc: JobClient, st: JobState) -> JobState:
+        escrow = self._escrow(st.job_id)
+
+        def funded() -> bool:
+            s = self._job_state(jc)
+            return s is None or s.status != Status.AWARDED
+
+        self._attempt(
+            f"fund:{st.job_id}", "fund", lambda: self._build_fund(jc, escrow), done=funded
+        )
+        return jc.state()
+
+    def _wait_delivery(self, jc: JobClient) -> JobState:
+        """Until DELIVERED or final; liquidates once the execution deadline has passed."""
+
+        def moved(status: Status) -> Callable[[], bool]:
+            return lambda: jc.state().status != status
+
+        while True:
+            st = jc.state()
+            if st.status == Status.DELIVERED or st.status in FINAL_STATUSES:
+                return st
+            if chain_now(self.algod) > st.exec_deadline + 1:
+                intent = self._attempt(
+                    f"liquidate:{st.job_id}",
+                    "liquidate",
+                    lambda: self.market.build_liquidate(jc, jc.state()),
+                    done=moved(st.status),  # delivered in the same instant
+                    retry_rule="liquidate_after_deadline",
+                )
+                if intent is not None:
+                    self.res.collateral_received_microalgo = self._inner_paid_to_me(
+                        intent, jc.address
+                    )
+                    self.save()
+                continue
+            time.sleep(POLL_S)
+
+    def _settle(self, jc: JobClient, st: JobState) -> JobState:
+        """Verify, decide once (the decision is journalled before its group is signed), then
+        confirm or reject."""
+        if not self.res.asset_id:
+            self.res.asset_id = st.nft
+            self.mark("delivered")
+        key = f"decision:{st.job_id}"
+        dec = self.journal.fact(key)
+        if dec is None:
+            report = self.buyer.verify(st, self.order)
+            self.res.verify_ok, self.res.failed_checks = bool(report.ok), list(report.failed)
+            self.mark("verified")
+            accept, reason = self._decision(report)
+            dec = {"accept": accept, "reason": reason}
+            self.journal.set_fact(key, dec)
+            _checkpoint("decision:stored")
+        accept, reason = bool(dec["accept"]), str(dec["reason"])
+        self.res.reason = reason
+        purpose = "confirm" if accept else "reject"
+        intent = self._attempt(
+            f"{purpose}:{st.job_id}",
+            purpose,
+            lambda: self._build_settlement(jc, accept, reason),
+            done=lambda: jc.state().status != Status.DELIVERED,
+            give_up=frozenset({"confirm_in_window", "reject_in_window"}),
+        )
+        if intent is not None and intent.state == "failed":
+            # our review window is over: the provider claims (and we collect the NFT)
+            log.warning("job %d: review window over; waiting for the claim", st.job_id)
+            while jc.state().status == Status.DELIVERED:
+                time.sleep(POLL_S)
+        elif intent is not None and not accept:
+            self.res.collateral_received_microalgo = self._inner_paid_to_me(intent, jc.address)
+        return jc.state()
+
+    def _decision(self, report: Any) -> tuple[bool, str]:
+        policy = self.rec.policy
+        if policy is Policy.ACCEPT:
+            return True, ""
+        if policy is Policy.REJECT:
+            return False, "client policy: reject every delivery"
+        if policy is Policy.VERIFY:
+            ok = bool(report.ok)
+            return ok, "" if ok else "verification failed: " + ", ".join(report.failed)
+        if self.decide is None:
+            raise OrderError("policy: give --auto (a policy) or a decide callback")
+        return self.decide(self.res, report)
+
+    def _collect(self, jc: JobClient, st: JobState) -> None:
+        """Settled by the provider's claim: the NFT waits in the Job until we pull it."""
+        if not st.nft or _holding(self.algod, self.me.address, st.nft) == 1:
+            return
+        if _holding(self.algod, jc.address, st.nft) != 1:
+            return
+        self._attempt(
+            f"collect:{st.job_id}",
+            "collect",
+            lambda: self._build_collect(jc),
+            done=lambda: _holding(self.algod, self.me.address, st.nft) == 1,
+        )
+
+    def _gone(self) -> OrderResult:
+        """The job box is deleted (closed, expired or cancelled) before we saw the end."""
+        final = {s.name.lower() for s in FINAL_STATUSES} | {"no_bids"}
+        outcome = self.res.outcome if self.res.outcome in final else "closed"
+        mine = self.res.asset_id and _holding(self.algod, self.me.address, self.res.asset_id)
+        if outcome == "closed" and mine == 1:
+            outcome = "settled"  # confirmed, then closed by someone before we looked
+        return self._finish(outcome)
+
+    def _tidy(self, job_id: int) -> None:
+        """Close the finished job (MBRs credited to us) and withdraw what we are owed."""
+        try:
+            if self.tc.job_exists(job_id):
+                self._attempt(
+                    f"close:{job_id}",
+                    "close",
+                    lambda: self._build_close(job_id),
+                    done=lambda: not self.tc.job_exists(job_id),
+                )
+        except (OrderError, ContractsError) as exc:
+            log.info("job %d: close refused: %s", job_id, exc)
+
+        def refundable() -> int:
+            rep = self.tc.reputation(self.me.address)
+            return 0 if rep is None else rep.refundable
+
+        if refundable() > 0:
+            try:
+                self._attempt(
+                    f"withdraw:{job_id}",
+                    "withdraw",
+                    self.market.build_withdraw,
+                    done=lambda: refundable() == 0,  # another order withdrew it first
+                )
+            except OrderError as exc:
+                log.info("withdraw refused: %s", exc)

@@ -90,3 +90,7 @@ class OrderError(RobotClientError, ValueError):
 
 class DemoError(RobotClientError, RuntimeError):
     """The market demo could not bring a component up or a step did not finish in time."""
+
+
+class ResaleError(RobotClientError, ValueError):
+    """A resale request that cannot be made (asset not registered / not held / not listed)."""

@@ -235,7 +235,7 @@ class TxnJournal:
             msg = str(exc)
             if "already in ledger" not in msg:
                 self._mark(intent.key, "failed", error=msg)
-                log.warning("intent %s failed: %s", intent.key, msg)
+                log.info("intent %s failed: %s", intent.key, msg)
                 return cast(Intent, self.get(intent.key))
         try:
             info = transaction.wait_for_confirmation(algod, intent.txids[0], wait_rounds)

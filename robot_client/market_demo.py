@@ -5,7 +5,10 @@ the first six Table 4.7 robots as separate daemon processes (each with its own o
 journal and state directory) on a ring around the lander; a client orders five tasks (mapping
 and imaging) on cells near the lander; the robots bid in the descending auctions, the winners
 drive and map in the simulation, pin and mint their maps and deliver the NFTs; the client
-verifies each NFT and pays. The run ends with a summary - who won what at what price, distance
+verifies each NFT and pays. Then the make-or-buy "buy" path: the client lists one of its new
+maps on the Template's resale market and a second client orders the same cell; the robots price
+the listed map below driving there, the winner buys it (the pioneer earns its commission) and
+delivers it. The run ends with a summary - who won what at what price, distance
 driven, NFTs minted, money flows - and stops every process it started, also on failure or
 Ctrl-C.
 """
@@ -59,6 +62,12 @@ class DemoOptions(BaseModel):
     review_window_s: int = Field(default=15, ge=3)
     lander: tuple[float, float] = DEFAULT_LANDER
     timeout_s: float = Field(default=170.0, gt=0)
+    resale: bool = Field(
+        default=True,
+        description="after the five orders, the client lists a map and a second client orders "
+        "the same cell: a robot buys the existing map instead of making one",
+    )
+    resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
 
 
 def _free_port() -> int:
@@ -264,6 +273,9 @@ def run_market_demo(
     """Run the demo under `root` (wiped first: it is the demo's own scratch space)."""
     opts = opts or DemoOptions()
     t0 = time.monotonic()
+    # the client's award retries while the chain's clock catches up with the bid deadline are
+    # expected; the robots' journals log them in their own daemon.log
+    logging.getLogger("robot_client.journal").setLevel(logging.ERROR)
     if root.exists():
         shutil.rmtree(root)
     root.mkdir(parents=True)
@@ -288,13 +300,13 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
     algod, disp, ipfs_api, router = demo.start_infra()
     tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
     say(f"Template deployed: app {tc.app_id}")
-    people = demo.fund(algod, disp, [ROBOT_FUNDS] * opts.robots + [CLIENT_FUNDS])
-    owners, client = people[:-1], people[-1]
+    people = demo.fund(algod, disp, [ROBOT_FUNDS] * opts.robots + [CLIENT_FUNDS] * 2)
+    owners, client, client2 = people[:-2], people[-2], people[-1]
     dirs = demo.start_robots(algod, tc.app_id, owners, ipfs_api, router)
     say(f"started {len(dirs)} robot daemons: {', '.join(demo.procs)}")
     demo.wait_robots(dirs)
     say("all robots are following the market")
-    parties = [o.address for o in owners] + [client.address]
+    parties = [o.address for o in owners] + [client.address, client2.address]
     before = _balances(algod, parties)
     buyer = Buyer(
         algod, tc.app_id, client, ipfs=demo.ipfs, mesh=demo.open_mesh(router, client.private_key)
@@ -302,9 +314,14 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
     plan = task_plan(opts)
     name = demo.names.get
 
+    shown: dict[int, int] = {}
+
     def progress(step: str, r: OrderResult) -> None:
         if step == "bid":
             b = r.bids[-1]
+            if shown.get(r.job_id) == b.price_microalgo:
+                return  # the same bid seen twice (block and signed Zenoh notice)
+            shown[r.job_id] = b.price_microalgo
             say(f"job {r.job_id}: best bid {b.price_microalgo / 1e6:.3f} Algo by {name(b.bidder)}")
         elif step == "awarded":
             say(
@@ -320,11 +337,8 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
         elif step != "requested":
             say(f"job {r.job_id}: {step}")
 
-    def order(i: int) -> OrderResult:
-        kind, cell = plan[i]
-        time.sleep(1.5 * i)  # clients do not post all at once (thesis: 20-60 s gaps, scaled)
-        say(f"client orders {kind.value} of cell {cell}")
-        req = OrderRequest(
+    def request(kind: TaskKind, cell: str) -> OrderRequest:
+        return OrderRequest(
             kind=kind,
             cell=cell,
             reserve_microalgo=RESERVE,
@@ -332,20 +346,101 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
             exec_window_s=opts.exec_window_s,
             review_window_s=opts.review_window_s,
         )
-        return buyer.run(req, policy=Policy.VERIFY, progress=progress)
+
+    def order(i: int) -> OrderResult:
+        kind, cell = plan[i]
+        time.sleep(1.5 * i)  # clients do not post all at once (thesis: 20-60 s gaps, scaled)
+        say(f"client orders {kind.value} of cell {cell}")
+        return buyer.run(request(kind, cell), policy=Policy.VERIFY, progress=progress)
 
     with ThreadPoolExecutor(max_workers=len(plan)) as pool:
         futures = [pool.submit(order, i) for i in range(len(plan))]
         remaining = opts.timeout_s - (time.monotonic() - t0)
         results = [f.result(timeout=max(1.0, remaining)) for f in futures]
+    resale: dict[str, Any] | None = None
+    if opts.resale:
+        resale = _resale(demo, algod, tc, buyer, client2, router, results, request, progress, opts)
+        if resale is not None:
+            results.append(resale.pop("result"))
     time.sleep(opts.bid_window_s / 2 + 1)  # robots withdraw their refunds
     robots = [read_status(d) for d in dirs]
     after = _balances(algod, parties)
-    summary = _summary(demo, algod, tc, results, robots, before, after, client.address)
+    clients = [client.address, client2.address]
+    summary = _summary(demo, algod, tc, results, robots, before, after, clients)
+    summary["resale"] = resale
     summary["elapsed_s"] = round(time.monotonic() - t0, 1)
     summary["seed"] = opts.seed
     say(f"market demo finished in {summary['elapsed_s']} s")
     return summary
+
+
+def _resale(
+    demo: MarketDemo,
+    algod: AlgodClient,
+    tc: TemplateClient,
+    buyer: Buyer,
+    client2: Signer,
+    router: str,
+    results: list[OrderResult],
+    request: Callable[[TaskKind, str], OrderRequest],
+    progress: Callable[[str, OrderResult], None],
+    opts: DemoOptions,
+) -> dict[str, Any] | None:
+    """Make or *buy*: the first client lists a map it paid for; a second client orders the
+    same cell, and the robots price buying that map against driving there."""
+    import h3
+
+    say, name = demo.say, demo.names.get
+    done = next((r for r in results if r.outcome == "settled" and r.kind == "map"), None)
+    if done is None:
+        say("resale skipped: no settled mapping job to resell")
+        return None
+    cell_int = int(h3.str_to_int(done.cell))
+    price = int(opts.resale_price_algo * 1e6)
+    tc.list_nft(buyer.client, done.asset_id, cell_int, 0, price)
+    say(
+        f"client lists map NFT {done.asset_id} of cell {done.cell} for {price / 1e6:.3f} Algo "
+        f"(pioneer {name(done.winner or '')} earns {tc.params().commission_bps / 100:g} %)"
+    )
+    say(f"second client orders map of cell {done.cell}")
+    from robot_client.transport import MeshConfig, MeshTransport
+
+    # its own Zenoh session: announcements are signed by the client that posts the job
+    with MeshTransport(MeshConfig(connect=[router]), client2.private_key) as mesh:
+        second = Buyer(algod, tc.app_id, client2, ipfs=demo.ipfs, mesh=mesh)
+        res = second.run(request(TaskKind.MAP, done.cell), policy=Policy.VERIFY, progress=progress)
+    sold = [e for e in _template_events(algod, tc, "Sold") if e["asset"] == done.asset_id]
+    return {
+        "result": res,
+        "asset": done.asset_id,
+        "cell": done.cell,
+        "pioneer": name(done.winner or "", ""),
+        "list_price_algo": price / 1e6,
+        "bought_by": name(sold[-1]["buyer"], "") if sold else "",
+        "commission_algo": int(sold[-1]["commission"]) / 1e6 if sold else 0.0,
+        "job": res.job_id,
+        "outcome": res.outcome,
+        "delivered_same_nft": res.asset_id == done.asset_id,
+    }
+
+
+def _template_events(algod: AlgodClient, tc: TemplateClient, event: str) -> list[dict[str, Any]]:
+    """`event`s the Template logged over the demo's chain (it is short: a few hundred rounds)."""
+    from robot_client.audit.indexer import AuditIndex
+
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"mob-demo-events-{os.getpid()}.sqlite"
+    index = AuditIndex(path)
+    try:
+        index.sync(algod)
+        rows = index.rows(
+            "SELECT args FROM events WHERE app_id = ? AND name = ? ORDER BY round",
+            [tc.app_id, event],
+        )
+        return [json.loads(r["args"]) for r in rows]
+    finally:
+        index.close()
+        for suffix in ("", "-wal", "-shm"):
+            Path(str(path) + suffix).unlink(missing_ok=True)
 
 
 def _summary(
@@ -356,7 +451,7 @@ def _summary(
     robots: list[RobotStatusFile],
     before: dict[str, int],
     after: dict[str, int],
-    client: str,
+    clients: list[str],
 ) -> dict[str, Any]:
     names = demo.names
     jobs = []
@@ -370,6 +465,7 @@ def _summary(
                 "cell": r.cell,
                 "outcome": r.outcome,
                 "winner": names.get(r.winner or "", ""),
+                "mode": rec.mode if rec else "",
                 "price_algo": r.price_microalgo / 1e6,
                 "bids": len([b for b in r.bids if b.source == "chain"]),
                 "distance_m": round(rec.distance_m, 1) if rec else 0.0,
@@ -392,7 +488,7 @@ def _summary(
             }
         )
     money: dict[str, Any] = {
-        "client_net_algo": (after[client] - before[client]) / 1e6,
+        "client_net_algo": sum(after[c] - before[c] for c in clients) / 1e6,
         "robots_net_algo": sum(after[s.address] - before[s.address] for s in robots) / 1e6,
     }
     money.update(_audit_balance(algod))
@@ -400,7 +496,8 @@ def _summary(
         "app_id": tc.app_id,
         "jobs": jobs,
         "robots": fleet,
-        "nfts_minted": sum(1 for r in results if r.asset_id),
+        # a bought map is delivered again, not minted again
+        "nfts_minted": len({r.asset_id for r in results if r.asset_id}),
         "settled": sum(1 for r in results if r.outcome == "settled"),
         "money": money,
         "logs": str(demo.root / "robots"),

@@ -14,6 +14,7 @@ import base64
 import hashlib
 import json
 import logging
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal
 
@@ -255,6 +256,49 @@ def verify_asset(
         kind=p.kind,
         provider=p.provider,
         creator=creator,
+    )
+
+
+def verify_delivered(
+    asset_id: int,
+    *,
+    algod: AlgodClient,
+    ipfs: IpfsClient,
+    spec: MapJobSpec,
+    provider: str,
+    job_app_id: int,
+    registered_asset: Callable[[], int | None],
+    timeout: float = 10.0,
+) -> VerifyReport:
+    """Verify what a Job received: a map its provider *made* for this job (the metadata names
+    the provider and the Job app), or one it *bought* - the cell's registered map, minted by
+    the pioneer for an earlier job. A bought map is checked against the same spec, plus
+    `lineage.registered`: the Template's pioneer registry records exactly this asset for the
+    job's (cell, kind) (`registered_asset` reads it; the Job contract checks the same on chain
+    for maps the provider did not mint, the client re-checks rather than trusts)."""
+    # A map made for this job cannot be registered yet (the registry records a pioneer at
+    # settlement), so a registered asset is one made for an earlier job and bought (or bought
+    # back) on the resale market.
+    registered = registered_asset()
+    if registered != asset_id:
+        made = spec.model_copy(update={"provider": provider, "job_app_id": job_app_id})
+        return verify_asset(asset_id, algod=algod, ipfs=ipfs, spec=made, timeout=timeout)
+    rep = verify_asset(asset_id, algod=algod, ipfs=ipfs, spec=spec, timeout=timeout)
+    r = _Report()
+    r.checks = list(rep.checks)
+    r.add(
+        "lineage.registered",
+        registered == asset_id,
+        f"bought map: registry records asset {registered} for {spec.cell} ({spec.kind})",
+    )
+    return _finish(
+        asset_id,
+        r,
+        metadata_cid=rep.metadata_cid,
+        cell=rep.cell,
+        kind=rep.kind,
+        provider=rep.provider,
+        creator=rep.creator,
     )
 
 

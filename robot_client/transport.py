@@ -71,7 +71,7 @@ class BidNotice(_Body):
 
 class RobotStatus(_Body):
     market: int = Field(ge=1)
-    state: Literal["idle", "bidding", "driving", "mapping", "delivering", "offline"]
+    state: Literal["idle", "bidding", "driving", "mapping", "buying", "delivering", "offline"]
     lat: float = Field(ge=-90, le=90)
     lon: float = Field(ge=-180, le=180)
     job_id: int | None = None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,11 +62,54 @@ def _market_report(
     no_sync: bool,
     as_json: bool,
     title: str,
+    render: Callable[[Any], None] | None = None,
 ) -> None:
     """Open (and sync) the index, run `report(index, template, arg)`, print it."""
     with cli_errors():
         _, idx, template = _open_market(index, app_id, no_sync, as_json)
-        emit(report(idx, template, arg), as_json, title=title)
+        emit(report(idx, template, arg), as_json, title=title, render=render)
+
+
+def _short(addr: str | None) -> str:
+    return f"{addr[:10]}…" if addr else "-"
+
+
+def _render_cell(rep: dict[str, Any]) -> None:
+    """Pioneer line, then one lineage table per NFT of the cell: mint, every transfer, sale
+    and delivery in round order."""
+    from rich.table import Table
+
+    p = rep["pioneer"]
+    console.print(
+        f"cell {rep['cell']:x}: jobs {rep['jobs']}; pioneer "
+        + (f"{p['provider']} with asset {p['asset']} (round {p['round']})" if p else "none yet")
+    )
+    for nft in rep["nfts"]:
+        t = Table(title=f"asset {nft['asset']}: commissions {nft['commissions_microalgo']:,} µAlgo")
+        for col in ("round", "event", "from", "to", "details"):
+            t.add_column(col)
+        rows: list[tuple[int, str, str, str, str]] = []
+        if nft["minted"]:
+            m = nft["minted"]
+            rows.append((m["round"], "minted", _short(m["sender"]), "", ""))
+        for x in nft["transfers"]:
+            rows.append(
+                (x["round"], "transfer", _short(x["sender"]), _short(x["asset_receiver"]), "")
+            )
+        for x in nft["sales"]:
+            rows.append(
+                (x["round"], "sold", _short(x["seller"]), _short(x["buyer"]),
+                 f"{x['price']:,} µAlgo, pioneer commission {x['commission']:,}")
+            )  # fmt: skip
+        for x in nft["deliveries"]:
+            rows.append(
+                (x["round"], f"delivered ({x['origin']})", _short(x["provider"]), "",
+                 f"job {x['job_id']}")
+            )  # fmt: skip
+        order = {"minted": 0, "sold": 1, "transfer": 2}
+        for r in sorted(rows, key=lambda r: (r[0], order.get(r[1], 3))):
+            t.add_row(str(r[0]), r[1], r[2], r[3], r[4])
+        console.print(t)
 
 
 @app.command()
@@ -149,7 +193,9 @@ def cell(
         cell_int = int(cell) if cell.isdigit() else int(cell, 16)
     except ValueError:
         fail(f"CELL: {cell!r} is neither an H3 hex index nor an integer")
-    _market_report(cell_report, cell_int, index, app_id, no_sync, as_json, f"cell {cell}")
+    _market_report(
+        cell_report, cell_int, index, app_id, no_sync, as_json, f"cell {cell}", _render_cell
+    )
 
 
 @app.command()

@@ -23,9 +23,16 @@ def register(app: typer.Typer) -> None:
         robots: int = typer.Option(6, "--robots", help="Table 4.7 robots to start (1-9)."),
         tasks: int = typer.Option(5, "--tasks", help="Tasks the client orders."),
         time_scale: float = typer.Option(40.0, "--time-scale", help="Simulated s per wall s."),
+        resale: bool = typer.Option(
+            True,
+            "--resale/--no-resale",
+            help="Then resell one map: a second client orders the same cell and a robot buys "
+            "the existing map instead of making one (make or buy).",
+        ),
         as_json: bool = JsonOpt,
     ) -> None:
-        """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders."""
+        """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
+        then one resale (a robot buys an existing map instead of making one)."""
         from localnet.settings import mob_home
 
         out = err_console if as_json else console
@@ -36,7 +43,9 @@ def register(app: typer.Typer) -> None:
         from robot_client.market_demo import DemoOptions, run_market_demo
 
         with cli_errors():
-            opts = DemoOptions(seed=seed, robots=robots, tasks=tasks, time_scale=time_scale)
+            opts = DemoOptions(
+                seed=seed, robots=robots, tasks=tasks, time_scale=time_scale, resale=resale
+            )
             out.print(f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x)")
             result = run_market_demo(base / "market", lambda m: out.print(f"[cyan]•[/] {m}"), opts)
         emit(result, as_json, render=_render_market)
@@ -51,6 +60,7 @@ def _render_market(result: Any) -> None:
         "kind",
         "cell",
         "winner",
+        "mode",
         "Algo",
         "bids",
         "driven m",
@@ -65,6 +75,7 @@ def _render_market(result: Any) -> None:
             j["kind"],
             j["cell"],
             j["winner"],
+            j.get("mode", ""),
             f"{j['price_algo']:.3f}",
             str(j["bids"]),
             f"{j['distance_m']:.1f}",
@@ -87,6 +98,14 @@ def _render_market(result: Any) -> None:
             f"{x['net_algo']:+.3f}",
         )
     console.print(r)
+    rs = result.get("resale")
+    if rs:
+        console.print(
+            f"make or buy: map NFT {rs['asset']} of cell {rs['cell']} (pioneer {rs['pioneer']}) "
+            f"listed at {rs['list_price_algo']:.3f} Algo, bought by {rs['bought_by'] or '-'} "
+            f"for job {rs['job']} (pioneer commission {rs['commission_algo']:.3f} Algo), "
+            f"same NFT delivered: {rs['delivered_same_nft']}, {rs['outcome']}"
+        )
     m = result["money"]
     console.print(
         f"NFTs minted {result['nfts_minted']}, settled {result['settled']}/{len(result['jobs'])}; "

@@ -107,3 +107,31 @@ def fund(
     with cli_errors():
         result = fund_address(_dir(data_dir), address, amount, key)
     emit(result, as_json, title="funded")
+
+
+@app.command()
+def account(
+    key_file: Path = typer.Argument(..., help="Where to write the account's 25-word mnemonic."),
+    fund_amount: int = typer.Option(
+        0, "--fund", min=0, help="Then pay it this many µAlgo from the dispenser (0: don't)."
+    ),
+    data_dir: Path | None = DataDirOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Create an account key file (mode 0600) for a robot owner or a client; an existing file
+    is kept, never overwritten, so scripts can run this again safely."""
+    from algosdk import account as sdk_account
+
+    from localnet.funding import fund_address
+    from localnet.keys import load_key, write_key
+
+    with cli_errors():
+        created = not key_file.exists()
+        if created:
+            sk, _ = sdk_account.generate_account()  # type: ignore[no-untyped-call]
+            write_key(key_file, str(sk))
+        address = load_key(key_file).address
+        out: dict[str, object] = {"key_file": str(key_file), "address": address, "created": created}
+        if fund_amount:
+            out["funded"] = fund_address(_dir(data_dir), address, fund_amount)["amount"]
+    emit(out, as_json, title="account")

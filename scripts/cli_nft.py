@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from scripts.common import JsonOpt, cli_errors, console, emit, err_console, print_json
 
-app = typer.Typer(help="Map NFTs (ARC-3): show and verify.", no_args_is_help=True)
+if TYPE_CHECKING:
+    from contracts.template_client import TemplateClient
+
+app = typer.Typer(
+    help="Map NFTs (ARC-3): show and verify; sell, buy and delist registered maps on the "
+    "Template's resale market.",
+    no_args_is_help=True,
+)
 
 
 @app.command()
@@ -78,3 +86,91 @@ def verify(
         console.print(table)
     if not report.ok:
         raise typer.Exit(1)
+
+
+# -- resale market: buy an existing map instead of making one ----------------------------------
+KeyOpt = typer.Option(None, "--key", help="Mnemonic file of the account (or $MOB_KEY_FILE).")
+AppOpt = typer.Option(None, "--app-id", help="Template (default: deployed).")
+
+
+def _tc(app_id: int | None) -> TemplateClient:
+    from contracts.template_client import TemplateClient
+    from scripts.cli_order import _market
+
+    algod, app = _market(app_id)
+    return TemplateClient(algod, app)
+
+
+@app.command()
+def sell(
+    asset_id: int = typer.Argument(..., help="ASA id of a registered map you hold."),
+    price: float = typer.Option(..., "--price", help="Asking price, Algo."),
+    key: Path | None = KeyOpt,
+    app_id: int | None = AppOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """List a cell's registered map for resale (the pioneer earns its commission on the sale)."""
+    from robot_client import resale
+    from scripts.cli_order import client_signer
+
+    with cli_errors():
+        out = resale.sell(_tc(app_id), client_signer(key), asset_id, round(price * 1e6))
+    emit(out, as_json, title="listed")
+
+
+@app.command()
+def buy(
+    asset_id: int = typer.Argument(..., help="ASA id of a listed map."),
+    key: Path | None = KeyOpt,
+    app_id: int | None = AppOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Buy a listed map at its price (opt-in, payment and transfer in one group)."""
+    from robot_client import resale
+    from scripts.cli_order import client_signer
+
+    with cli_errors():
+        out = resale.buy(_tc(app_id), client_signer(key), asset_id)
+    emit(out, as_json, title="bought")
+
+
+@app.command()
+def delist(
+    asset_id: int = typer.Argument(..., help="ASA id you listed."),
+    key: Path | None = KeyOpt,
+    app_id: int | None = AppOpt,
+    as_json: bool = JsonOpt,
+) -> None:
+    """Take your map off the market (NFT and listing deposit back)."""
+    from robot_client import resale
+    from scripts.cli_order import client_signer
+
+    with cli_errors():
+        out = resale.delist(_tc(app_id), client_signer(key), asset_id)
+    emit(out, as_json, title="delisted")
+
+
+@app.command()
+def listings(app_id: int | None = AppOpt, as_json: bool = JsonOpt) -> None:
+    """Maps for sale on the Template's resale market."""
+    from robot_client import resale
+    from scripts.common import make_table
+
+    with cli_errors():
+        rows = resale.listings(_tc(app_id))
+    if as_json:
+        print_json(rows)
+        return
+    cols = ["asset", "cell", "kind", "price Algo", "active", "seller", "pioneer"]
+    t = make_table("resale listings", cols, left=("cell", "kind", "seller", "pioneer"))
+    for r in rows:
+        t.add_row(
+            str(r["asset"]),
+            r["cell"],
+            r["kind"],
+            f"{r['price_microalgo'] / 1e6:.3f}",
+            str(r["active"]),
+            r["seller"],
+            r["pioneer"] or "",
+        )
+    console.print(t)

@@ -1,16 +1,44 @@
-"""`mob order ...`: a client's procurement on chain (logic in robot_client.client_order)."""
+"""`mob order ...`: a client's procurement on chain (logic in robot_client.client_order).
+
+Every order is journalled in its state directory (`$MOB_HOME/orders/<name>` unless
+`--state-dir`): a killed `mob order run` is continued by `mob order resume <name>`.
+"""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
+from pydantic import ValidationError
 
 from scripts.common import JsonOpt, cli_errors, emit, err_console, fail
 
-app = typer.Typer(help="Order a task from the robots (thesis Algorithm 2).", no_args_is_help=True)
+if TYPE_CHECKING:
+    from robot_client.client_order import Buyer
+
+app = typer.Typer(
+    help=(
+        "Order a task from the robots (thesis Algorithm 2). Every step of an order is "
+        "journalled in its state directory ($MOB_HOME/orders/NAME) before it is sent, so an "
+        "order whose process died is continued with `mob order resume NAME`."
+    ),
+    no_args_is_help=True,
+)
+
+# OrderRequest field -> the flag that sets it (validation errors name the flag)
+FLAGS = {
+    "kind": "--kind",
+    "cell": "--cell",
+    "reserve_microalgo": "--reserve",
+    "bid_window_s": "--bid-window",
+    "exec_window_s": "--exec-window",
+    "review_window_s": "--review-window",
+    "metres_per_pixel": "--resolution",
+}
+RESUME_HINT = "mob order resume"
 
 
 def client_signer(key: Path | None) -> Any:
@@ -44,6 +72,21 @@ def _market(app_id: int | None) -> tuple[Any, int]:
     return algod, app_id
 
 
+def orders_root() -> Path:
+    from localnet.settings import mob_home
+
+    return mob_home() / "orders"
+
+
+def _policy(text: str) -> Any:
+    from robot_client.client_order import Policy
+
+    try:
+        return Policy(text.lower())
+    except ValueError:
+        fail(f"--policy: must be one of {', '.join(p.value for p in Policy)} (got {text!r})")
+
+
 def bids_table(res: Any) -> Any:
     from rich.table import Table
 
@@ -58,6 +101,55 @@ def bids_table(res: Any) -> Any:
         )
     t.caption = " → ".join(res.timeline_s)
     return t
+
+
+def _decide(res: Any, report: Any) -> tuple[bool, str]:
+    err_console.print(
+        f"asset {res.asset_id}: verification {'passed' if report.ok else 'FAILED'}"
+        f" {', '.join(report.failed)}"
+    )
+    if typer.confirm("confirm and pay?", default=bool(report.ok), err=True):
+        return True, ""
+    return False, str(typer.prompt("reason for rejecting", err=True))
+
+
+def _open_buyer(
+    app: int, algod: Any, key: Path | None, ipfs_api: str | None, connect: list[str]
+) -> Buyer:
+    from robot_client.client_order import Buyer
+    from robot_client.ipfs.client import IpfsClient
+
+    signer = client_signer(key)
+    mesh = None
+    if connect:
+        from robot_client.transport import MeshConfig, MeshTransport
+
+        mesh = MeshTransport(MeshConfig(connect=connect), signer.private_key)
+    return Buyer(algod, app, signer, ipfs=IpfsClient(ipfs_api), mesh=mesh)
+
+
+def _drive(buyer: Buyer, call: Callable[[Any], Any], as_json: bool, name: str, sdir: Path) -> Any:
+    """Run `call(progress)` with the live bids table (unless --json); on Ctrl-C say how to
+    continue; always close the buyer's mesh session and IPFS client."""
+    err_console.print(f"order {name}: journal in {sdir} (continue it with `{RESUME_HINT} {name}`)")
+    try:
+        if as_json:
+            return call(None)
+        from rich.live import Live
+
+        with Live(console=err_console, refresh_per_second=4, transient=False) as live:
+            return call(lambda step, r: live.update(bids_table(r)))
+    except KeyboardInterrupt:
+        err_console.print(
+            f"interrupted: order {name} is journalled in {sdir}; continue it with "
+            f"`{RESUME_HINT} {name}`"
+        )
+        raise typer.Exit(130) from None
+    finally:
+        if buyer.mesh is not None:
+            buyer.mesh.close()
+        if buyer.ipfs is not None:
+            buyer.ipfs.close()
 
 
 @app.command("run")
@@ -76,62 +168,182 @@ def run_order(
     connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
     auto: bool = typer.Option(False, "--auto", help="Decide with --policy, do not ask."),
     policy: str = typer.Option("verify", "--policy", help="verify | accept | reject (--auto)."),
+    name: str | None = typer.Option(
+        None,
+        "--name",
+        help="Name of the order (default KIND-CELL-YYYYmmdd-HHMMSS); its journal lives in "
+        "$MOB_HOME/orders/NAME.",
+    ),
+    state_dir: Path | None = typer.Option(
+        None,
+        "--state-dir",
+        help="Journal directory of this order (default $MOB_HOME/orders/NAME); must not hold "
+        "another order.",
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Request a task, watch the auction, award, fund by rekey, verify the NFT, pay or reject."""
-    from robot_client.client_order import Buyer, OrderRequest, Policy, cell_at
+    """Request a task, watch the auction, award, fund by rekey, verify the NFT, pay or reject.
+
+    Every step is journalled before it is sent: if this process dies (kill -9, power loss),
+    `mob order resume NAME` continues the same order without posting a second job, funding
+    twice or paying twice.
+    """
+    from robot_client.client_order import (
+        OrderRequest,
+        cell_at,
+        check_order_name,
+        default_order_name,
+        read_order,
+    )
     from robot_client.daemon.config import parse_latlon
-    from robot_client.ipfs.client import IpfsClient
+    from robot_client.errors import OrderError
     from robot_client.task import TaskKind
 
     if (cell is None) == (at is None):
         fail("give exactly one of --cell H3 or --at LAT,LON")
     with cli_errors():
-        pol = Policy(policy) if auto else None
+        pol = _policy(policy) if auto else None
         target = cell if cell is not None else cell_at(*parse_latlon(str(at), "--at"))
-        order = OrderRequest(
-            kind=TaskKind.parse(kind),
-            cell=target,
-            reserve_microalgo=round(reserve * 1_000_000),
-            bid_window_s=bid_window,
-            exec_window_s=exec_window,
-            review_window_s=review_window,
-            metres_per_pixel=resolution,
-        )
-        algod, app = _market(app_id)
-        signer = client_signer(key)
-        mesh = None
-        if connect:
-            from robot_client.transport import MeshConfig, MeshTransport
-
-            mesh = MeshTransport(MeshConfig(connect=connect), signer.private_key)
-        ipfs = IpfsClient(ipfs_api)
-        buyer = Buyer(algod, app, signer, ipfs=ipfs, mesh=mesh)
-
-        def decide(res: Any, report: Any) -> tuple[bool, str]:
-            err_console.print(
-                f"asset {res.asset_id}: verification {'passed' if report.ok else 'FAILED'}"
-                f" {', '.join(report.failed)}"
+        try:
+            order = OrderRequest(
+                kind=TaskKind.parse(kind),
+                cell=target,
+                reserve_microalgo=round(reserve * 1_000_000),
+                bid_window_s=bid_window,
+                exec_window_s=exec_window,
+                review_window_s=review_window,
+                metres_per_pixel=resolution,
             )
-            if typer.confirm("confirm and pay?", default=bool(report.ok), err=True):
-                return True, ""
-            return False, typer.prompt("reason for rejecting", err=True)
-
-        if as_json:
-            res = buyer.run(order, policy=pol, decide=decide)
-        else:
-            from rich.live import Live
-
-            with Live(console=err_console, refresh_per_second=4, transient=False) as live:
-
-                def progress(step: str, r: Any) -> None:
-                    live.update(bids_table(r))
-
-                res = buyer.run(order, policy=pol, decide=decide, progress=progress)
-        if mesh is not None:
-            mesh.close()
-        ipfs.close()
+        except ValidationError as exc:
+            fail(
+                "; ".join(
+                    f"{FLAGS.get(str(e['loc'][0]), str(e['loc'][0])) if e['loc'] else 'input'}: "
+                    f"{e['msg']}"
+                    for e in exc.errors()
+                )
+            )
+        try:
+            order_name = check_order_name(name or default_order_name(order))
+        except OrderError as exc:
+            fail(f"--{exc}")
+        sdir = (state_dir or orders_root() / order_name).expanduser()
+        if sdir.exists() and not sdir.is_dir():
+            fail(f"--state-dir: {sdir} is not a directory")
+        held = read_order(sdir)
+        if held is not None and held.done:
+            fail(
+                f"--state-dir: {sdir} holds the finished order {held.name!r} (job "
+                f"{held.job_id}, {held.outcome}); choose another --name or --state-dir"
+            )
+        if held is not None:
+            fail(
+                f"--state-dir: {sdir} already holds order {held.name!r} (job {held.job_id}, "
+                f"step {held.step}); continue it with `{RESUME_HINT} --state-dir {sdir}` or "
+                "choose another --name"
+            )
+        algod, app = _market(app_id)
+        buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+        res = _drive(
+            buyer,
+            lambda progress: buyer.run(
+                order,
+                policy=pol,
+                decide=_decide,
+                progress=progress,
+                state_dir=sdir,
+                name=order_name,
+            ),
+            as_json,
+            order_name,
+            sdir,
+        )
     emit(res, as_json, render=_render_result)
+
+
+@app.command("resume")
+def resume_order(
+    name: str | None = typer.Argument(
+        None, help="Order name: its journal is in $MOB_HOME/orders/NAME (`mob order list`)."
+    ),
+    state_dir: Path | None = typer.Option(
+        None, "--state-dir", help="Journal directory of the order (instead of NAME)."
+    ),
+    key: Path | None = typer.Option(None, "--key", help="Client's mnemonic file (the same)."),
+    ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
+    connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
+    auto: bool = typer.Option(
+        False, "--auto", help="Decide with --policy (default: as the order was run)."
+    ),
+    policy: str | None = typer.Option(
+        None, "--policy", help="verify | accept | reject (default: the recorded one)."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Continue an order whose `mob order run` (or resume) process died.
+
+    Settles the groups the journal holds as pending (resending their identical bytes), then
+    continues from the chain's state: the same job, the same escrow key, the recorded accept /
+    reject decision. The Template and the order's parameters come from the journal; the key
+    must be the one that placed the order. A finished order just prints its result.
+    """
+    from robot_client.client_order import Policy, read_order
+
+    if (name is None) == (state_dir is None):
+        fail("give the order NAME or --state-dir DIR (exactly one)")
+    with cli_errors():
+        sdir = (state_dir or orders_root() / str(name)).expanduser()
+        info = read_order(sdir)
+        if info is None:
+            what = "--state-dir" if state_dir is not None else "NAME"
+            fail(f"{what}: no order journal in {sdir} (`mob order list` shows the orders)")
+        assert info is not None
+        if info.done and info.result is not None:
+            emit(info.result, as_json, render=_render_result)
+            return
+        pol = None
+        if policy is not None:
+            pol = _policy(policy)
+        elif auto and info.record.policy is None:
+            pol = Policy.VERIFY
+        algod, app = _market(info.record.app_id)
+        buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+        res = _drive(
+            buyer,
+            lambda progress: buyer.resume(sdir, policy=pol, decide=_decide, progress=progress),
+            as_json,
+            info.name,
+            sdir,
+        )
+    emit(res, as_json, render=_render_result)
+
+
+@app.command("list")
+def list_cmd(
+    root: Path | None = typer.Option(
+        None, "--root", help="Directory of the order journals (default $MOB_HOME/orders)."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """The journalled orders: job, step reached, outcome, whether anything is pending."""
+    from robot_client.client_order import list_orders
+
+    with cli_errors():
+        orders = list_orders((root or orders_root()).expanduser())
+    if as_json:
+        emit([o.model_dump(mode="json", exclude={"result"}) for o in orders], True)
+        return
+    from scripts.common import console, make_table
+
+    t = make_table(
+        "orders",
+        ("name", "job", "step", "outcome", "pending", "state dir"),
+        left=("name", "step", "outcome", "state dir"),
+    )
+    for o in orders:
+        t.add_row(
+            o.name, str(o.job_id or "-"), o.step, o.outcome, str(o.pending_intents), o.state_dir
+        )
+    console.print(t)
 
 
 def _render_result(res: Any) -> None:
@@ -152,6 +364,7 @@ def _render_result(res: Any) -> None:
             "verified": res.verify_ok if not res.failed_checks else res.failed_checks,
             "reason": res.reason or "-",
             "timeline s": ", ".join(f"{k} {v}" for k, v in res.timeline_s.items()),
+            "journal (resumes)": f"{res.state_dir or '-'} ({res.resumes})",
         },
     )
 

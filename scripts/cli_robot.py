@@ -115,7 +115,18 @@ def _render(s: object) -> None:
         f"dropped messages {s.dropped_messages}"
     )
     t = Table(show_header=True)
-    for col in ("job", "kind", "cell", "decision", "last bid µAlgo", "floor", "outcome", "asset"):
+    cols = (
+        "job",
+        "kind",
+        "cell",
+        "decision",
+        "mode",
+        "last bid µAlgo",
+        "floor",
+        "outcome",
+        "asset",
+    )
+    for col in cols:
         t.add_column(col)
     for j in sorted(s.jobs.values(), key=lambda j: j.job_id):
         t.add_row(
@@ -123,6 +134,7 @@ def _render(s: object) -> None:
             j.kind,
             j.cell,
             j.decision,
+            j.mode,
             f"{j.last_bid_microalgo:,}" if j.last_bid_microalgo else "",
             f"{j.floor_microalgo:,}" if j.floor_microalgo else "",
             j.outcome,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -14,8 +15,11 @@ from pydantic import BaseModel, ValidationError
 from rich.console import Console
 from rich.table import Table
 
-console = Console()
-err_console = Console(stderr=True)
+# Piped or logged output (CI, `make demo | tee`) gets no terminal width; rich would then wrap
+# every table at 80 columns and elide the H3 cells and addresses that matter. COLUMNS wins.
+_WIDTH = None if os.environ.get("COLUMNS") else 160
+console = Console(width=_WIDTH if not sys.stdout.isatty() else None)
+err_console = Console(stderr=True, width=_WIDTH if not sys.stderr.isatty() else None)
 
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON instead of tables.")
 

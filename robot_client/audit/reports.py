@@ -157,32 +157,50 @@ def cell_report(index: AuditIndex, template: int, cell: int) -> dict[str, Any]:
     ]
     apps = job_apps(index, template)
     assets: set[int] = {int(p["asset"]) for p in pioneers}
+    deliveries: dict[int, list[dict[str, Any]]] = {}
     for j in jobs:
         if j in apps:
             for e in _events(index, "app_id = ? AND name = 'Delivered'", [apps[j]]):
-                assets.add(int(e["args"]["asset"]))
+                a = int(e["args"]["asset"])
+                assets.add(a)
+                who = index.rows(
+                    "SELECT sender FROM txns WHERE txid = ? AND path = ''", [e["txid"]]
+                )
+                deliveries.setdefault(a, []).append(
+                    {
+                        "job_id": j,
+                        "round": e["round"],
+                        "provider": who[0]["sender"] if who else None,
+                    }
+                )
     lineage = []
     for a in sorted(assets):
         created = index.rows(
             "SELECT round, sender, asset_params FROM txns WHERE created_asset = ?", [a]
-        )
-        transfers = index.rows(
-            "SELECT round, sender, asset_sender, asset_receiver, asset_amount, asset_close_to FROM txns "
-            "WHERE type = 'axfer' AND asset_id = ? AND (asset_amount > 0 OR asset_close_to IS NOT NULL) "
-            "ORDER BY round, intra, path",
-            [a],
         )
         sales = [
             e["args"] | {"round": e["round"]}
             for e in _events(index, "app_id = ? AND name = 'Sold'", [template])
             if int(e["args"]["asset"]) == a
         ]
+        for dv in deliveries.get(a, []):
+            # buy: the provider delivered the registered map it had bought on the resale
+            # market (a pioneer may buy back its own); make: it minted the map for the job
+            bought = any(s["buyer"] == dv["provider"] and s["round"] <= dv["round"] for s in sales)
+            dv["origin"] = "bought" if bought else "made"
+        transfers = index.rows(
+            "SELECT round, sender, asset_sender, asset_receiver, asset_amount, asset_close_to FROM txns "
+            "WHERE type = 'axfer' AND asset_id = ? AND (asset_amount > 0 OR asset_close_to IS NOT NULL) "
+            "ORDER BY round, intra, path",
+            [a],
+        )
         lineage.append(
             {
                 "asset": a,
                 "minted": created[0] if created else None,
                 "transfers": transfers,
                 "sales": sales,
+                "deliveries": deliveries.get(a, []),
                 "commissions_microalgo": sum(int(s.get("commission", 0)) for s in sales),
             }
         )

@@ -20,15 +20,26 @@ from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
 from contracts.client_base import Signer, suggested, twsig
+from contracts.constants import TaskKind as ChainKind
 from contracts.constants import job_box_name, rep_box_name
 from contracts.events import decode_event
 from contracts.job_client import INNER, JobClient, JobState
-from contracts.template_client import ASSET_OPTIN_MBR, JobInfo, TemplateClient, collateral_for
+from contracts.template_client import JobInfo, TemplateClient, collateral_for
 from robot_client.journal import Intent, TxnJournal
+from robot_client.task import TaskKind
 
 log = logging.getLogger(__name__)
 
 SignedGroup = list[transaction.SignedTransaction]
+
+#: task kinds of the robots' engine <-> the contracts' kind codes
+CHAIN_KIND = {
+    TaskKind.MAP: ChainKind.MAP,
+    TaskKind.IMAGE: ChainKind.IMAGE,
+    TaskKind.PROCESS: ChainKind.PROCESS,
+    TaskKind.RELAY: ChainKind.RELAY,
+}
+KINDS = {chain: kind for kind, chain in CHAIN_KIND.items()}
 
 
 def _signed(atc: AtomicTransactionComposer) -> SignedGroup:
@@ -56,7 +67,7 @@ class Market:
         self.journal = journal
 
     # -- group builders ------------------------------------------------------------------------
-    def _template_call(
+    def template_call(
         self,
         method: str,
         args: list[Any],
@@ -92,13 +103,13 @@ class Market:
         boxes = [job_box_name(job.job_id), rep_box_name(self.me.address)]
         if job.best_bidder is not None and job.best_bidder != self.me.address:
             boxes.append(rep_box_name(job.best_bidder))
-        return self._template_call(
+        return self.template_call(
             "bid", [self._pay(amount, self.tc.address), job.job_id, price], boxes=boxes
         )
 
     def build_award(self, job_id: int) -> SignedGroup:
         """The winner awards itself when the client does not (it then sponsors the Job MBR)."""
-        return self._template_call(
+        return self.template_call(
             "award",
             [self._pay(self.tc.award_mbr(), self.tc.address), job_id],
             inner=2,
@@ -106,18 +117,19 @@ class Market:
         )
 
     def build_withdraw(self) -> SignedGroup:
-        return self._template_call("withdraw", [], inner=1, boxes=[rep_box_name(self.me.address)])
+        return self.template_call("withdraw", [], inner=1, boxes=[rep_box_name(self.me.address)])
 
     def build_deliver(self, jc: JobClient, st: JobState, asset_id: int) -> SignedGroup:
         """[pay opt-in MBR, appl prepare_delivery, axfer NFT, appl deliver] as `JobClient`."""
         atc = AtomicTransactionComposer()
-        sp = suggested(self.algod)
-        mbr = transaction.PaymentTxn(self.me.address, sp, jc.address, ASSET_OPTIN_MBR)
-        jc.add_call(
-            atc, self.me, "prepare_delivery", [twsig(mbr, self.me), asset_id], inner=1, st=st
-        )
-        xfer = transaction.AssetTransferTxn(self.me.address, sp, jc.address, 1, asset_id)
-        jc.add_call(atc, self.me, "deliver", [twsig(xfer, self.me)], st=st, assets=[asset_id])
+        jc.add_delivery(atc, self.me, asset_id, st)
+        return _signed(atc)
+
+    def build_buy(self, asset_id: int) -> SignedGroup:
+        """[axfer opt-in (if needed), pay price, appl buy] as `TemplateClient.buy`: the
+        registered map of a cell, bought to deliver it instead of making one."""
+        atc = AtomicTransactionComposer()
+        self.tc.add_buy(atc, self.me, asset_id)
         return _signed(atc)
 
     def _job_settlement(

@@ -12,8 +12,10 @@ DEFAULT_LANDER = (-43.3, -11.2)
 
 #: Deliberate misbehaviour for the fault tests: `never-deliver` bids (at `floor_margin`, which
 #: may be negative, i.e. below cost) and then never executes; `crash-after-funded` exits hard
-#: (as a kill -9 would) when its job is funded.
-Fault = Literal["none", "never-deliver", "crash-after-funded"]
+#: (as a kill -9 would) when its job is funded; `crash-after-buy` exits hard once per job right
+#: after its purchase of a listed map confirmed, before it noted the asset anywhere but in the
+#: journal.
+Fault = Literal["none", "never-deliver", "crash-after-funded", "crash-after-buy"]
 
 
 class DaemonConfig(BaseModel):

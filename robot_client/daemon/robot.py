@@ -39,24 +39,19 @@ from contracts.errors import ContractsError, NotFoundError
 from contracts.job_client import JobClient, JobState
 from contracts.template_client import JobInfo, min_step
 from robot_client.cost_model import CostModel, CostParams, PricingPolicy
-from robot_client.daemon.chain import Market, chain_now
+from robot_client.daemon.chain import KINDS, Market, chain_now
 from robot_client.daemon.config import DaemonConfig
 from robot_client.daemon.executor import DriveResult, Frame, build_artifact, execute_task
+from robot_client.daemon.map_registry import ChainMapRegistry
 from robot_client.daemon.state import JobRecord, RobotState, RobotStatusFile, write_status
 from robot_client.datasheet import Datasheet, get_datasheet
 from robot_client.errors import DaemonError
 from robot_client.journal import TxnJournal
-from robot_client.make_or_buy import Bid, MakeOrBuyBidder, NoBid, RebidPolicy
+from robot_client.make_or_buy import Bid, MakeOrBuyBidder, NoBid, RebidPolicy, check_capability
 from robot_client.task import Task, TaskKind, TaskSpec
 
 log = logging.getLogger(__name__)
 
-KINDS = {
-    ChainKind.MAP: TaskKind.MAP,
-    ChainKind.IMAGE: TaskKind.IMAGE,
-    ChainKind.PROCESS: TaskKind.PROCESS,
-    ChainKind.RELAY: TaskKind.RELAY,
-}
 BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
 STATUS_EVERY_S = 1.0
 
@@ -117,6 +112,7 @@ class RobotDaemon:
             cost_fn=CostModel(CostParams(pricing=pricing)),
             rebid_policy=RebidPolicy(floor_margin=max(0.0, cfg.floor_margin)),
             respect_reserve=True,
+            registry=ChainMapRegistry(self.tc, self.me.address, self._ipfs_client),
         )
         self.stop_event = threading.Event()
         self.wake = threading.Event()
@@ -314,6 +310,10 @@ class RobotDaemon:
             return
         assert isinstance(decision, Bid)
         rec.decision, rec.cost_usd = "bid", decision.cost_usd
+        main = decision.components[0]
+        rec.mode = main.mode
+        if main.mode == "buy" and main.quote is not None and main.quote.asset_id:
+            rec.buy_asset = main.quote.asset_id
         rec.my_best_microalgo, rec.floor_microalgo = (
             decision.price_microalgo,
             decision.floor_microalgo,
@@ -324,10 +324,11 @@ class RobotDaemon:
             low = max(1, int(cost * (1 + self.cfg.floor_margin)))
             rec.my_best_microalgo, rec.floor_microalgo = min(low, job.reserve), low
         log.info(
-            "job %d (%s %s): cost $%.3f, first bid %d µAlgo, floor %d",
+            "job %d (%s %s): %s, cost $%.3f, first bid %d µAlgo, floor %d",
             job.job_id,
             rec.kind,
             rec.cell,
+            f"buy listed asset {rec.buy_asset}" if rec.mode == "buy" else "make",
             decision.cost_usd,
             rec.my_best_microalgo,
             rec.floor_microalgo,
@@ -462,6 +463,42 @@ class RobotDaemon:
     def _execute(self, job_id: int, rec: JobRecord, jc: JobClient, st: JobState) -> None:
         cell = h3.int_to_str(st.cell)
         kind = KINDS[ChainKind(st.kind)]
+        asset_id = int(self.journal.fact(f"asset:{job_id}", 0))
+        if not asset_id and rec.mode == "buy":
+            bought = self._buy(job_id, rec, st)
+            if bought == "pending":
+                return  # the purchase is in flight: the next tick settles it
+            if bought is None:
+                if check_capability(self.ds, Task(task_id=str(job_id), kind=kind, cell=cell)):
+                    log.error("job %d: the map is gone and %s cannot make it", job_id, self.ds.name)
+                    return  # the client liquidates and takes the collateral
+                log.warning("job %d: the listed map is gone, making it instead", job_id)
+                rec.mode = "make"
+                self._save_record(rec)
+            else:
+                asset_id = int(bought)
+        if not asset_id:
+            if not self._drive(job_id, cell, kind, rec):
+                return
+            self._state("mapping", job_id)
+            asset_id = self._publish(job_id, cell, kind, st)
+        rec.asset_id = asset_id
+        self._state("delivering", job_id)
+        intent = self.market.send(
+            f"deliver:{job_id}", "deliver", lambda: self.market.build_deliver(jc, st, asset_id)
+        )
+        delivered = [e for e in self.market.events(intent) if e["event"] == "Delivered"]
+        log.info(
+            "job %d: delivered asset %d (%s%s)",
+            job_id,
+            asset_id,
+            intent.state,
+            f", cid {delivered[-1]['cid']}" if delivered else "",
+        )
+
+    def _drive(self, job_id: int, cell: str, kind: TaskKind, rec: JobRecord) -> bool:
+        """Drive to the cell and cover it in the simulation, once (a journal fact); False when
+        interrupted by a stop (the drive is then redone from the start position)."""
         done = self.journal.fact(f"exec:{job_id}")
         if done is None:
             if self.cfg.fault == "crash-after-funded":
@@ -481,7 +518,7 @@ class RobotDaemon:
                 stop=self.stop_event.is_set,
             )
             if self.stop_event.is_set():
-                return  # interrupted: the drive is redone from the start position
+                return False
             self.journal.set_fact(f"exec:{job_id}", result.model_dump(mode="json"))
             self.status.distance_m += result.distance_m
             self.journal.set_fact("distance_m", self.status.distance_m)
@@ -489,21 +526,43 @@ class RobotDaemon:
             self.journal.set_fact("pos", self.pos)
             done = result.model_dump(mode="json")
         rec.distance_m = DriveResult(**done).distance_m
-        self._state("mapping", job_id)
-        asset_id = self._publish(job_id, cell, kind, st)
-        rec.asset_id = asset_id
-        self._state("delivering", job_id)
+        return True
+
+    def _buy(self, job_id: int, rec: JobRecord, st: JobState) -> int | str | None:
+        """Buy the listed map this bid was priced on: its asset id, "pending" while the
+        journalled purchase is in flight, None when it cannot be bought any more (sold to
+        someone else, delisted, or relisted above what this job pays)."""
+        self._state("buying", job_id)
+        key = f"buy:{job_id}"
+        if self.journal.get(key) is None:
+            listing = self.tc.listing(rec.buy_asset)
+            if listing is None or not listing.active or listing.seller == self.me.address:
+                return None
+            if listing.price >= st.price:
+                log.warning("job %d: map relisted at %d >= price", job_id, listing.price)
+                return None
         intent = self.market.send(
-            f"deliver:{job_id}", "deliver", lambda: self.market.build_deliver(jc, st, asset_id)
+            key, "buy", lambda: self.market.build_buy(rec.buy_asset), {"asset": rec.buy_asset}
         )
-        delivered = [e for e in self.market.events(intent) if e["event"] == "Delivered"]
+        if intent.state == "pending":
+            return "pending"
+        if intent.state != "confirmed":
+            log.warning("job %d: purchase %s (%s)", job_id, intent.state, intent.error)
+            return None
+        if self.cfg.fault == "crash-after-buy" and not self.journal.fact(f"fault:{key}"):
+            self.journal.set_fact(f"fault:{key}", True)  # once: the restart must finish the job
+            log.error("fault injection: crashing right after buying for job %d", job_id)
+            os._exit(137)
+        sold = [e for e in self.market.events(intent) if e["event"] == "Sold"]
         log.info(
-            "job %d: delivered asset %d (%s%s)",
+            "job %d: bought map asset %d for %s µAlgo (pioneer commission %s)",
             job_id,
-            asset_id,
-            intent.state,
-            f", cid {delivered[-1]['cid']}" if delivered else "",
+            rec.buy_asset,
+            sold[-1]["price"] if sold else "?",
+            sold[-1]["commission"] if sold else "?",
         )
+        self.journal.set_fact(f"asset:{job_id}", rec.buy_asset)
+        return rec.buy_asset
 
     def _publish(self, job_id: int, cell: str, kind: TaskKind, st: JobState) -> int:
         known = self.journal.fact(f"asset:{job_id}")

@@ -19,7 +19,9 @@ from robot_client.errors import DaemonError
 
 STATUS_FILE = "status.json"
 
-RobotState = Literal["starting", "idle", "bidding", "driving", "mapping", "delivering", "offline"]
+RobotState = Literal[
+    "starting", "idle", "bidding", "driving", "mapping", "buying", "delivering", "offline"
+]
 
 
 class JobRecord(BaseModel):
@@ -29,6 +31,8 @@ class JobRecord(BaseModel):
     kind: str = ""
     cell: str = ""
     decision: str = ""  # bid | declined:<reason> | lost | won
+    mode: str = ""  # make | buy: how the bid was priced (buy: a listed registered map)
+    buy_asset: int = 0  # the listed map a buy bid will purchase
     cost_usd: float | None = None
     floor_microalgo: int | None = None
     my_best_microalgo: int | None = None  # first (highest) price it would bid

@@ -109,6 +109,17 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert mob("robot", job.provider.address, "--app", str(template))["jobs_won"] == [job.job_id]
     assert mob("cell", str(job.cell), "--app", str(template))["pioneer"]["asset"] == job.nft
     assert mob("balance")["balanced"] is True
+    table = subprocess.run(
+        [sys.executable, "-m", "scripts.cli", "audit", "cell", str(job.cell), "--app",
+         str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
+        env={**env, "COLUMNS": "150"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert table.returncode == 0, table.stderr
+    assert f"asset {job.nft}" in table.stdout and "minted" in table.stdout
+    assert "delivered (made)" in table.stdout and f"job {job.job_id}" in table.stdout
     bad = subprocess.run(
         [sys.executable, "-m", "scripts.cli", "audit", "robot", "nope"],
         env=env,

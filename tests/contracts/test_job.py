@@ -342,12 +342,15 @@ def test_fail_nft_no_clawback(market: Market, shared_funded_job: Job) -> None:
     _deliver_bad(market, shared_funded_job, "nft_no_clawback", clawback=c.address)
 
 
-def test_fail_nft_created_by_provider(market: Market, shared_funded_job: Job) -> None:
+def test_fail_map_registered(market: Market, shared_funded_job: Job) -> None:
+    """An NFT the provider did not mint passes only as the cell's registered (bought) map:
+    someone else's unregistered token with the right shape and unit name is refused by the
+    Template's registry check, called from the Job."""
     job = shared_funded_job
     jc, _, provider, _ = _parts(job)
     (other,) = market.accounts(1)
     nft = market.mint(other, job.cell)
-    # give the provider the NFT so only the creator rule can object
+    # give the provider the NFT so only the origin rule can object
     optin = transaction.AssetTransferTxn(
         provider.address, suggested(market.algod), provider.address, 0, nft
     )
@@ -358,8 +361,9 @@ def test_fail_nft_created_by_provider(market: Market, shared_funded_job: Job) ->
     atc.add_transaction(twsig(optin, provider))
     atc.add_transaction(twsig(xfer, other))
     execute(market.algod, atc)
-    with fails("nft_created_by_provider"):
+    with fails("map_registered"):
         jc.deliver(provider, nft)
+    assert jc.state().nft == 0 and jc.state().status == Status.FUNDED
 
 
 def test_fail_deliver_before_deadline(market: Market) -> None:

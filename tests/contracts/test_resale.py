@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
-from contracts.constants import LISTING_BOX, box_mbr, listing_box_name, pioneer_box_name
+from contracts.constants import LISTING_BOX, Status, box_mbr, listing_box_name, pioneer_box_name
 from contracts.template_client import ASSET_OPTIN_MBR
 from tests.contracts.conftest import Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
@@ -124,3 +126,115 @@ def test_fail_pay_price_and_not_seller(market: Market, settled: Job) -> None:
             inner=2,
             boxes=boxes,
         )
+
+
+def test_pass_deliver_bought_map(market: Market, settled: Job, deltas) -> None:  # type: ignore[no-untyped-def]
+    """Buy instead of make: the winner of a second job on the same cell buys the registered
+    map on the resale market and delivers it; the second client ends up with the pioneer's
+    NFT, the registry keeps the pioneer, and every µAlgo is where it should be."""
+    tc = market.tc
+    nft, pioneer = settled.nft, settled.provider
+    assert pioneer is not None
+    list_price = 2_000_000
+    tc.list_nft(settled.client, nft, settled.cell, 0, list_price)
+    job = market.funded_job(cell=settled.cell)
+    jc, client2, reseller = job.app, job.client, job.provider
+    assert jc is not None and reseller is not None and reseller.address != pioneer.address
+    tc.buy(reseller, nft)
+    st = jc.state()
+
+    d = deltas(reseller.address, jc.address, tc.address)
+    res = jc.deliver(reseller, nft)
+    # opt-in MBR in; 4 outer fees + prepare_delivery paying its 2 inner (opt-in, check_map)
+    assert d() == {
+        reseller.address: -ASSET_OPTIN_MBR - 6 * MIN_FEE,
+        jc.address: ASSET_OPTIN_MBR,
+        tc.address: 0,
+    }
+    calls = [t for t in res.inner_txns if t["type"] == "appl"]
+    assert len(calls) == 1 and calls[0]["apid"] == tc.app_id  # the registry check
+    assert jc.state().status == Status.DELIVERED and jc.state().nft == nft
+
+    d = deltas(client2.address, reseller.address, settled.client.address)
+    res = jc.confirm(client2, rating=5)
+    assert d() == {
+        client2.address: ASSET_OPTIN_MBR - 8 * MIN_FEE,  # escrow min balance back; 2 txns
+        reseller.address: st.price + st.collateral + ASSET_OPTIN_MBR,
+        settled.client.address: 0,
+    }
+    assert market.asset_amount(client2.address, nft) == 1
+    assert market.asset_amount(reseller.address, nft) == 0
+    record = tc.pioneer(settled.cell, 0)
+    assert record is not None and (record.provider, record.asset) == (pioneer.address, nft)
+    assert sorted(e["event"] for e in res.events) == ["JobReported", "Settled"]
+    rep = tc.reputation(reseller.address)
+    assert rep is not None and (rep.completed, rep.earned) == (1, st.price)
+
+
+def test_fail_map_registered_other_kind(market: Market, settled: Job) -> None:
+    """The registry entry is per (cell, kind): the cell's *map* NFT does not pass as its
+    imaging product."""
+    from contracts.constants import TaskKind
+
+    tc = market.tc
+    tc.list_nft(settled.client, settled.nft, settled.cell, 0, 1_000_000)
+    job = market.funded_job(cell=settled.cell, kind=TaskKind.IMAGE)
+    assert job.app is not None and job.provider is not None
+    tc.buy(job.provider, settled.nft)
+    with fails("map_registered"):
+        job.app.deliver(job.provider, settled.nft)
+
+
+def test_check_map_read(market: Market, settled: Job) -> None:
+    """`check_map` as a plain call answers for anyone (read-only, changes nothing)."""
+    tc = market.tc
+    (anyone,) = market.accounts(1)
+    box = [pioneer_box_name(settled.cell, 0)]
+    tc.call(anyone, "check_map", [settled.nft, settled.cell, 0], boxes=box)
+    with fails("map_registered"):
+        tc.call(anyone, "check_map", [settled.nft + 1, settled.cell, 0], boxes=box)
+
+
+def test_cli_sell_listings_buy_delist(market: Market, settled: Job, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """`mob nft sell|listings|buy|delist`: the resale market by hand, errors naming the field."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from localnet.keys import write_key
+    from scripts.cli import app
+
+    tc = market.tc
+    (buyer,) = market.accounts(1)
+    seller_key = write_key(tmp_path / "seller.key", settled.client.private_key)
+    buyer_key = write_key(tmp_path / "buyer.key", buyer.private_key)
+    env = {"ALGOD_SERVER": market.ln.algod_server, "ALGOD_TOKEN": market.ln.token}
+    app_args = ["--app-id", str(tc.app_id)]
+
+    def mob(*args: str) -> Any:
+        out = CliRunner().invoke(app, [*args, *app_args, "--json"], env=env)
+        return out.exit_code, (json.loads(out.stdout) if out.exit_code == 0 else out.output)
+
+    code, err = mob(
+        "nft", "sell", str(settled.nft + 10_000), "--price", "3", "--key", str(seller_key)
+    )
+    assert code == 2 and "asset_id" in err and "not a registered map" in err
+    code, err = mob("nft", "sell", str(settled.nft), "--price", "3", "--key", str(buyer_key))
+    assert code == 2 and "does not hold" in err
+    code, listed = mob("nft", "sell", str(settled.nft), "--price", "3", "--key", str(seller_key))
+    assert code == 0 and listed["price_microalgo"] == 3_000_000 and listed["kind"] == "map"
+    code, rows = mob("nft", "listings")
+    row = next(r for r in rows if r["asset"] == settled.nft)
+    assert row["active"] and row["pioneer"] == settled.provider.address  # type: ignore[union-attr]
+    code, bought = mob("nft", "buy", str(settled.nft), "--key", str(buyer_key))
+    assert code == 0 and bought["commission_microalgo"] == 3_000_000 * 500 // 10_000
+    assert market.asset_amount(buyer.address, settled.nft) == 1
+    code, err = mob("nft", "delist", str(settled.nft), "--key", str(seller_key))
+    assert code == 2 and "not listed" in err
+    # the buyer can resell it in turn and take it back
+    code, relisted = mob("nft", "sell", str(settled.nft), "--price", "4", "--key", str(buyer_key))
+    assert code == 0 and relisted["seller"] == buyer.address
+    assert market.asset_amount(buyer.address, settled.nft) == 0  # escrowed by the Template
+    code, delisted = mob("nft", "delist", str(settled.nft), "--key", str(buyer_key))
+    assert code == 0 and delisted["asset"] == settled.nft
+    assert market.asset_amount(buyer.address, settled.nft) == 1

@@ -249,6 +249,31 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
             [*mob, "localnet", "fund", "nope", "1"], env=env, capture_output=True, text=True
         )
         assert bad.returncode == 2 and "address" in bad.stderr
+        # a key file for a new owner, funded; a second run keeps the file (never overwrites)
+        key = tmp_path / "owner.key"
+        made = [
+            json.loads(
+                subprocess.run(
+                    [*mob, "localnet", "account", str(key), "--fund", "250000", "--json"],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout
+            )
+            for _ in range(2)
+        ]
+        assert made[0]["created"] is True and made[1]["created"] is False
+        assert made[0]["address"] == made[1]["address"]
+        assert oct(key.stat().st_mode & 0o777) == "0o600"
+        out = subprocess.run(
+            [*mob, "localnet", "fund", made[0]["address"], "1", "--json"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert json.loads(out.stdout)["balance"] == 2 * 250000 + 1
     finally:
         subprocess.run(
             [*mob, "localnet", "stop", "--json"], env=env, capture_output=True, check=True

@@ -179,7 +179,11 @@ def test_client_rejecting_valid_work_shows_in_its_reputation(
         "reject",
         "--json",
     ]
-    env = {"ALGOD_SERVER": localnet.algod_server, "ALGOD_TOKEN": localnet.token}
+    env = {
+        "ALGOD_SERVER": localnet.algod_server,
+        "ALGOD_TOKEN": localnet.token,
+        "MOB_HOME": str(tmp_path / "mob"),  # the order's journal lives here, not in ~
+    }
     out = CliRunner().invoke(app, args, env=env)
     assert out.exit_code == 0, out.output
     res = json.loads(out.stdout)

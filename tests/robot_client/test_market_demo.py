@@ -33,9 +33,18 @@ def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout)
-    assert [j["outcome"] for j in result["jobs"]] == ["settled", "settled"]
-    assert result["nfts_minted"] == 2 and all(j["verified"] for j in result["jobs"])
-    assert all(j["distance_m"] > 0 for j in result["jobs"])
+    assert [j["outcome"] for j in result["jobs"]] == ["settled"] * 3
+    assert all(j["verified"] for j in result["jobs"])
+    made, bought = result["jobs"][:2], result["jobs"][2]
+    assert all(j["distance_m"] > 0 and j["mode"] == "make" for j in made)
+    # make or buy: the third order is of a cell already mapped, whose map is listed for
+    # less than driving there costs - the winner buys that NFT and delivers it again
+    assert bought["mode"] == "buy" and bought["distance_m"] == 0
+    assert bought["asset"] in {j["asset"] for j in made}
+    assert result["nfts_minted"] == 2
+    rs = result["resale"]
+    assert rs["delivered_same_nft"] and rs["outcome"] == "settled" and rs["bought_by"]
+    assert rs["commission_algo"] == pytest.approx(rs["list_price_algo"] * 0.05)
     winners = {j["winner"] for j in result["jobs"]}
     assert winners <= {"a200_0001", "j100_0002", "j100_0003"}
     money = result["money"]

@@ -1,0 +1,98 @@
+"""The resale market of registered maps (the "buy" side a client or robot can use by hand).
+
+Only a map the Template's pioneer registry records can be listed (the contract's
+`list_registered_nft` rule); its (cell, kind) is found in the registry, so a seller names just
+the asset. Proceeds go to the seller minus the pioneer's commission, credited to the pioneer.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import h3
+
+from contracts.client_base import Signer
+from contracts.constants import TaskKind as ChainKind
+from contracts.template_client import TemplateClient
+from robot_client.errors import ResaleError
+
+
+def sell(tc: TemplateClient, seller: Signer, asset_id: int, price_microalgo: int) -> dict[str, Any]:
+    """List `asset_id` (held by `seller`) at `price_microalgo`; the NFT is escrowed by the
+    Template until it is bought or delisted."""
+    if price_microalgo <= 0:
+        raise ResaleError(f"price: must be positive, got {price_microalgo} µAlgo")
+    entry = tc.registry_entry(asset_id)
+    if entry is None:
+        raise ResaleError(
+            f"asset_id: {asset_id} is not a registered map of Template {tc.app_id} "
+            "(only a cell's pioneer map can be resold)"
+        )
+    if not _holds(tc, seller.address, asset_id):
+        raise ResaleError(f"asset_id: {seller.address} does not hold asset {asset_id}")
+    cell, kind = entry
+    res = tc.list_nft(seller, asset_id, cell, kind, price_microalgo)
+    return {
+        "asset": asset_id,
+        "cell": h3.int_to_str(cell),
+        "kind": ChainKind(kind).name.lower(),
+        "seller": seller.address,
+        "price_microalgo": price_microalgo,
+        "txids": res.txids,
+        "round": res.round,
+    }
+
+
+def buy(tc: TemplateClient, buyer: Signer, asset_id: int) -> dict[str, Any]:
+    listing = tc.listing(asset_id)
+    if listing is None or not listing.active:
+        raise ResaleError(f"asset_id: {asset_id} is not listed on Template {tc.app_id}")
+    res = tc.buy(buyer, asset_id)
+    sold = next((e for e in res.events if e["event"] == "Sold"), {})
+    return {
+        "asset": asset_id,
+        "seller": listing.seller,
+        "buyer": buyer.address,
+        "price_microalgo": listing.price,
+        "commission_microalgo": int(sold.get("commission", 0)),
+        "txids": res.txids,
+        "round": res.round,
+    }
+
+
+def delist(tc: TemplateClient, seller: Signer, asset_id: int) -> dict[str, Any]:
+    listing = tc.listing(asset_id)
+    if listing is None:
+        raise ResaleError(f"asset_id: {asset_id} is not listed on Template {tc.app_id}")
+    if listing.seller != seller.address:
+        raise ResaleError(f"asset_id: listed by {listing.seller}, not by {seller.address}")
+    res = tc.delist(seller, asset_id)
+    return {"asset": asset_id, "seller": seller.address, "txids": res.txids, "round": res.round}
+
+
+def listings(tc: TemplateClient) -> list[dict[str, Any]]:
+    """Every listing with the map's cell, kind and pioneer."""
+    pioneers = {(c, k): p for c, k, p in tc.registry()}
+    out = []
+    for asset, ls in sorted(tc.listings().items()):
+        p = pioneers.get((ls.cell, ls.kind))
+        out.append(
+            {
+                "asset": asset,
+                "cell": h3.int_to_str(ls.cell),
+                "kind": ChainKind(ls.kind).name.lower(),
+                "seller": ls.seller,
+                "price_microalgo": ls.price,
+                "active": ls.active,
+                "pioneer": p.provider if p else None,
+            }
+        )
+    return out
+
+
+def _holds(tc: TemplateClient, address: str, asset_id: int) -> bool:
+    try:
+        info: Any = tc.algod.account_asset_info(address, asset_id)
+    except Exception:  # algod: 404 when not opted in
+        return False
+    return int(info["asset-holding"]["amount"]) == 1

@@ -1,0 +1,77 @@
+"""The project standard, enforced: every named rule of the committed TEAL (a `// <rule>`
+comment directly above an `assert`) has a test that proves the contract refuses the attack -
+a `test_fail_<rule>` function or a `fails("<rule>")` block somewhere in tests/contracts/ -
+unless it is listed in EXEMPT with the reason no outside group can reach it."""
+
+from __future__ import annotations
+
+import re
+from itertools import pairwise
+from pathlib import Path
+
+from contracts.client_base import BUILD_DIR
+
+TESTS = Path(__file__).parent
+APPS = ("MobTemplate", "MobJob")
+
+# rule -> why no group sent from outside can make it fail (defence in depth); each one is
+# still an `assert`, so a later change that makes it reachable needs a test, not an entry here
+EXEMPT: dict[str, str] = {
+    "pay_type": "the ABI router asserts the argument's type (pay) before the method body runs "
+    "(test_router_checks_txn_argument_type)",
+    "collateral_type": "the ABI router asserts the argument's type (pay) before the method body "
+    "runs (test_router_checks_txn_argument_type)",
+    "mbr_type": "the ABI router asserts the argument's type (pay) before the method body runs "
+    "(test_router_checks_txn_argument_type)",
+    "escrow_auth_is_app": "implied: the rekey argument is the transaction just before the call, "
+    "rekey_to_app makes it rekey to the Job and escrow_fresh excludes a rekey to itself",
+    "report_once": "behind report_by_job: only the Job recorded at award can report, and a Job "
+    "reports once (every settlement leaves a non-final status it asserts)",
+    "report_outcome": "behind report_by_job: the Job reports only the constants SETTLED, "
+    "REJECTED, LIQUIDATED or LAPSED",
+}
+
+
+def named_rules() -> dict[str, set[str]]:
+    """rule -> apps whose committed approval TEAL has `// rule` directly above an `assert`."""
+    out: dict[str, set[str]] = {}
+    for app in APPS:
+        lines = (BUILD_DIR / app / "approval.teal").read_text().splitlines()
+        for above, line in pairwise(lines):
+            m = re.fullmatch(r"//\s*(\S+)", above.strip())
+            if m and line.strip().startswith("assert"):
+                out.setdefault(m.group(1), set()).add(app)
+    return out
+
+
+def rules_with_tests() -> set[str]:
+    """Rules named by a `test_fail_<rule>` function or a `fails("<rule>")` in tests/contracts."""
+    found: set[str] = set()
+    for path in TESTS.glob("*.py"):
+        src = path.read_text()
+        found.update(re.findall(r"^\s*def (?:test_fail_)(\w+)\s*\(", src, re.MULTILINE))
+        found.update(re.findall(r"\bfails\(\s*[\"'](\w+)[\"']\s*\)", src))
+    return found
+
+
+def test_rule_parsing_sees_both_programs() -> None:
+    rules = named_rules()
+    assert {"call_rekey_to_zero", "fee_bound"} <= set(rules)
+    assert rules["call_rekey_to_zero"] == set(APPS)
+    assert len(rules) > 100
+
+
+def test_every_rule_has_a_failing_test() -> None:
+    rules = named_rules()
+    missing = sorted(r for r in rules if r not in rules_with_tests() and r not in EXEMPT)
+    assert not missing, (
+        "named rules without a test_fail_<rule> or fails('<rule>') in tests/contracts/ "
+        f"(add the attack test, or an EXEMPT entry saying why it is unreachable): {missing}"
+    )
+
+
+def test_exemptions_are_current() -> None:
+    """An exemption for a rule that no longer exists, or that now has a test, is stale."""
+    rules, tested = named_rules(), rules_with_tests()
+    assert not sorted(r for r in EXEMPT if r not in rules), "exempt rules not in the TEAL"
+    assert not sorted(r for r in EXEMPT if r in tested), "exempt rules that have a test now"
