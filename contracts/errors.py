@@ -25,6 +25,10 @@ class NotFoundError(ContractsError, LookupError):
     """An app, box or deployment record does not exist."""
 
 
+class PriceError(ContractsError, ValueError):
+    """A client-side price bound would be exceeded (nothing was signed)."""
+
+
 class TransactionRejected(ContractsError, RuntimeError):
     """algod refused a group for a reason other than a named rule (fee, balance, protocol)."""
 

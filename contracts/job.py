@@ -150,6 +150,18 @@ def release_nft(to: Expr) -> Expr:
     )
 
 
+def nft_back_to() -> Expr:
+    """Where a returned NFT goes: the provider while it can receive it, else the asset's
+    creator. A creator can never opt out of its own asset, so this transfer cannot fail; a
+    provider that *bought* the map could opt out and so block reject / liquidate if the NFT
+    had to go to it (the creator of a made map is the provider: no difference there)."""
+    return If(
+        exists(AssetHolding.balance(state.provider.get(), state.nft.get())),
+        state.provider.get(),
+        val(AssetParam.creator(state.nft.get())),
+    )
+
+
 def refund_held_mbr() -> Expr:
     return Seq(
         If(state.held_mbr.get() > Int(0)).Then(
@@ -447,8 +459,8 @@ def collect_nft() -> Expr:
 @app.external
 def reject(reason: abi.String) -> Expr:
     """Group: [appl reject(reason)] by the client within the review window.
-    NFT back to the provider (who made or bought it), escrow closed to the client, collateral to the
-    client as compensation (thesis 4.4.3); both reputations updated so abuse is visible.
+    NFT back to the provider (who made or bought it; to its creator if the provider opted out),
+    escrow closed to the client, collateral to the client as compensation (thesis 4.4.3); both reputations updated so abuse is visible.
     Should fail if: caller is not the client; status is not DELIVERED; window over; reason
     longer than 256 bytes."""
     return Seq(
@@ -458,7 +470,7 @@ def reject(reason: abi.String) -> Expr:
         rule(state.review_deadline.get() >= NOW, "reject_in_window"),
         rule(Len(reason.get()) <= Int(MAX_REASON_LEN), "reason_length"),
         state.status.set(Int(Status.REJECTED.value)),
-        release_nft(state.provider.get()),
+        release_nft(nft_back_to()),
         close_escrow(),
         pay(state.client.get(), state.collateral.get()),
         report_to_template(Int(Status.REJECTED.value), Int(0)),
@@ -507,7 +519,8 @@ def liquidate() -> Expr:
 
 
 def release_nft_empty() -> Expr:
+    """Close the Job's empty holding (prepared, never delivered), see `nft_back_to`."""
     return Seq(
-        asset_send(state.nft.get(), state.provider.get(), Int(0), close_to=state.provider.get()),
+        asset_send(state.nft.get(), nft_back_to(), Int(0), close_to=nft_back_to()),
         refund_held_mbr(),
     )

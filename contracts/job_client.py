@@ -137,10 +137,15 @@ class JobClient(AppClient):
         self.add_call(atc, who, method, args, **kw)
         return execute(self.algod, atc)
 
-    def _settle_refs(self, st: JobState, sender: str, *, pioneer: bool) -> dict[str, Any]:
+    def settle_refs(self, st: JobState, sender: str, *, pioneer: bool) -> dict[str, Any]:
         """References of a settlement (<= 8 per txn in AVM v8): the parties except the sender,
-        the escrow, the NFT, the Template and its job / reputation (/ pioneer) boxes."""
-        accounts = [a for a in (st.client, st.provider, st.escrow) if a and a != sender]
+        the escrow, the NFT, the Template and its job / reputation (/ pioneer) boxes - and the
+        NFT's creator when a returned NFT must go to it (a provider that bought the map and
+        opted out of it can no longer receive it; see the Job's `nft_back_to`)."""
+        parties = [st.client, st.provider, st.escrow]
+        if st.nft and not _opted_in(self.algod, st.provider, st.nft):
+            parties.append(asset_creator(self.algod, st.nft))
+        accounts = list(dict.fromkeys(a for a in parties if a and a != sender))
         boxes = [job_box_name(st.job_id), rep_box_name(st.provider), rep_box_name(st.client)]
         if pioneer:
             boxes.append(pioneer_box_name(st.cell, st.kind))
@@ -210,7 +215,7 @@ class JobClient(AppClient):
             "confirm",
             [rating],
             inner=INNER["confirm"],
-            **self._settle_refs(st, client.address, pioneer=True),
+            **self.settle_refs(st, client.address, pioneer=True),
         )
         return execute(self.algod, atc)
 
@@ -221,7 +226,7 @@ class JobClient(AppClient):
             "claim",
             [],
             inner=INNER["claim"],
-            **self._settle_refs(st, provider.address, pioneer=True),
+            **self.settle_refs(st, provider.address, pioneer=True),
         )
 
     def reject(self, client: Signer, reason: str) -> CallResult:
@@ -231,7 +236,7 @@ class JobClient(AppClient):
             "reject",
             [reason],
             inner=INNER["reject"],
-            **self._settle_refs(st, client.address, pioneer=False),
+            **self.settle_refs(st, client.address, pioneer=False),
         )
 
     def liquidate(self, who: Signer) -> CallResult:
@@ -241,7 +246,7 @@ class JobClient(AppClient):
             "liquidate",
             [],
             inner=INNER["liquidate"],
-            **self._settle_refs(st, who.address, pioneer=False),
+            **self.settle_refs(st, who.address, pioneer=False),
         )
 
     def collect_nft(self, client: Signer) -> CallResult:

@@ -45,7 +45,7 @@ from contracts.constants import (
     rep_box_name,
     unit_name_bytes,
 )
-from contracts.errors import NotFoundError, TransactionRejected
+from contracts.errors import NotFoundError, PriceError, TransactionRejected
 
 log = logging.getLogger(__name__)
 
@@ -543,18 +543,33 @@ class TemplateClient(AppClient):
         )
         return execute(self.algod, atc)
 
-    def buy(self, buyer: Signer, asset_id: int) -> CallResult:
+    def buy(self, buyer: Signer, asset_id: int, *, max_price: int | None = None) -> CallResult:
         """Opt in (if needed), pay the listing price and receive the NFT atomically."""
         atc = AtomicTransactionComposer()
-        self.add_buy(atc, buyer, asset_id)
+        self.add_buy(atc, buyer, asset_id, max_price=max_price)
         return execute(self.algod, atc)
 
-    def add_buy(self, atc: AtomicTransactionComposer, buyer: Signer, asset_id: int) -> Listing:
+    def add_buy(
+        self,
+        atc: AtomicTransactionComposer,
+        buyer: Signer,
+        asset_id: int,
+        *,
+        max_price: int | None = None,
+    ) -> Listing:
         """[axfer opt-in (if needed), pay price, appl buy(pay, nft, seller)] into `atc`;
-        returns the listing it answers (NotFoundError when not actively listed)."""
+        returns the listing it answers (NotFoundError when not actively listed, PriceError
+        when listed above `max_price`). The payment is for the price read here and the
+        contract requires exactly the listing's price, so a relisting in between is refused
+        on chain rather than paid."""
         listing = self.listing(asset_id)
         if listing is None or not listing.active:
             raise NotFoundError(f"asset {asset_id} is not listed on Template {self.app_id}")
+        if max_price is not None and listing.price > max_price:
+            raise PriceError(
+                f"max_price: asset {asset_id} is listed at {listing.price} µAlgo, "
+                f"above the {max_price} allowed"
+            )
         if not _opted_in(self.algod, buyer.address, asset_id):
             optin = transaction.AssetTransferTxn(
                 buyer.address, suggested(self.algod), buyer.address, 0, asset_id

@@ -71,6 +71,7 @@ from robot_client.task import TaskKind
 log = logging.getLogger(__name__)
 
 POLL_S = 0.25
+CLAIM_WAIT_S = 60.0  # after our review window: how long to wait for the provider's claim
 
 
 class Policy(StrEnum):
@@ -937,10 +938,10 @@ class OrderRun:
                     self.me.address, suggested(self.algod), self.me.address, 0, st.nft
                 )
                 atc.add_transaction(twsig(optin, self.me))
-            refs = jc._settle_refs(st, self.me.address, pioneer=True)
+            refs = jc.settle_refs(st, self.me.address, pioneer=True)
             jc.add_call(atc, self.me, "confirm", [rating], inner=INNER["confirm"], **refs)
         else:
-            refs = jc._settle_refs(st, self.me.address, pioneer=False)
+            refs = jc.settle_refs(st, self.me.address, pioneer=False)
             jc.add_call(
                 atc, self.me, "reject", [reason[:250] or "rejected"], inner=INNER["reject"], **refs
             )
@@ -1209,7 +1210,14 @@ class OrderRun:
         if intent is not None and intent.state == "failed":
             # our review window is over: the provider claims (and we collect the NFT)
             log.warning("job %d: review window over; waiting for the claim", st.job_id)
+            until = time.monotonic() + CLAIM_WAIT_S
             while jc.state().status == Status.DELIVERED:
+                if time.monotonic() > until:
+                    raise OrderError(
+                        f"review: the window of job {st.job_id} is over and the provider has "
+                        f"not claimed yet; `mob order resume {self.rec.name}` collects the NFT "
+                        "once it has"
+                    )
                 time.sleep(POLL_S)
         elif intent is not None and not accept:
             self.res.collateral_received_microalgo = self._inner_paid_to_me(intent, jc.address)

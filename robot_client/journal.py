@@ -223,6 +223,13 @@ class TxnJournal:
             return cast(Intent, self.get(intent.key))
         last_round = int(cast(dict[str, Any], algod.status())["last-round"])
         if last_round > intent.last_valid:
+            # algod's pending-transaction info is a cache that forgets confirmed txns; before
+            # calling an intent dead (and letting the caller sign a replacement), look for it
+            # in the blocks of its validity window, the ledger's own record
+            found = _find_in_blocks(algod, intent)
+            if found:
+                self._mark(intent.key, "confirmed", found)
+                return cast(Intent, self.get(intent.key))
             self._mark(
                 intent.key,
                 "expired",
@@ -253,3 +260,27 @@ def _confirmed_round(algod: AlgodClient, txid: str) -> int | None:
         return None
     rnd = info.get("confirmed-round")
     return int(rnd) if rnd else None
+
+
+def _find_in_blocks(algod: AlgodClient, intent: Intent) -> int | None:
+    """Round of the block holding the intent's first txn, scanning its validity window."""
+    import msgpack
+
+    from robot_client.audit.indexer import block_txid
+
+    first = msgpack.Unpacker(raw=False, strict_map_key=False, unicode_errors="surrogateescape")
+    first.feed(intent.stxns)
+    txn = next(iter(first))["txn"]
+    start, end = int(txn.get("fv", 1)), int(txn.get("lv", intent.last_valid))
+    for rnd in range(max(1, start), end + 1):
+        try:
+            raw = algod.block_info(rnd, response_format="msgpack")
+        except AlgodHTTPError:  # not kept by this node (archival nodes keep every block)
+            continue
+        block = msgpack.unpackb(
+            cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
+        )["block"]
+        for stib in block.get("txns", []) or []:
+            if block_txid(stib, str(block.get("gen", "")), bytes(block["gh"])) == intent.txids[0]:
+                return rnd
+    return None

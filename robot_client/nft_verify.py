@@ -276,11 +276,15 @@ def verify_delivered(
     `lineage.registered`: the Template's pioneer registry records exactly this asset for the
     job's (cell, kind) (`registered_asset` reads it; the Job contract checks the same on chain
     for maps the provider did not mint, the client re-checks rather than trusts)."""
-    # A map made for this job cannot be registered yet (the registry records a pioneer at
-    # settlement), so a registered asset is one made for an earlier job and bought (or bought
-    # back) on the resale market.
+    # Made for this job: minted by the provider and not registered yet (the registry records a
+    # pioneer at settlement). Anything else claims to be the cell's registered map - minted by
+    # someone else, or by the provider for an earlier job and bought back - and must be it.
     registered = registered_asset()
-    if registered != asset_id:
+    try:
+        creator = str(asset_params(algod, asset_id).get("creator", ""))
+    except NftError:
+        creator = provider  # verify_asset reports the missing asset
+    if creator == provider and registered != asset_id:
         made = spec.model_copy(update={"provider": provider, "job_app_id": job_app_id})
         return verify_asset(asset_id, algod=algod, ipfs=ipfs, spec=made, timeout=timeout)
     rep = verify_asset(asset_id, algod=algod, ipfs=ipfs, spec=spec, timeout=timeout)

@@ -12,6 +12,7 @@ from typing import Any
 import h3
 
 from contracts.client_base import Signer
+from contracts.constants import MAX_PRICE
 from contracts.constants import TaskKind as ChainKind
 from contracts.template_client import TemplateClient
 from robot_client.errors import ResaleError
@@ -20,8 +21,8 @@ from robot_client.errors import ResaleError
 def sell(tc: TemplateClient, seller: Signer, asset_id: int, price_microalgo: int) -> dict[str, Any]:
     """List `asset_id` (held by `seller`) at `price_microalgo`; the NFT is escrowed by the
     Template until it is bought or delisted."""
-    if price_microalgo <= 0:
-        raise ResaleError(f"price: must be positive, got {price_microalgo} µAlgo")
+    if not 0 < price_microalgo <= MAX_PRICE:
+        raise ResaleError(f"price: must be 1..{MAX_PRICE} µAlgo, got {price_microalgo}")
     entry = tc.registry_entry(asset_id)
     if entry is None:
         raise ResaleError(
@@ -43,11 +44,18 @@ def sell(tc: TemplateClient, seller: Signer, asset_id: int, price_microalgo: int
     }
 
 
-def buy(tc: TemplateClient, buyer: Signer, asset_id: int) -> dict[str, Any]:
+def buy(
+    tc: TemplateClient, buyer: Signer, asset_id: int, max_price: int | None = None
+) -> dict[str, Any]:
+    """Buy a listed map; `max_price` (µAlgo) refuses a listing that costs more."""
     listing = tc.listing(asset_id)
     if listing is None or not listing.active:
         raise ResaleError(f"asset_id: {asset_id} is not listed on Template {tc.app_id}")
-    res = tc.buy(buyer, asset_id)
+    if max_price is not None and listing.price > max_price:
+        raise ResaleError(
+            f"max_price: asset {asset_id} costs {listing.price} µAlgo, above {max_price}"
+        )
+    res = tc.buy(buyer, asset_id, max_price=listing.price)  # exactly what was shown
     sold = next((e for e in res.events if e["event"] == "Sold"), {})
     return {
         "asset": asset_id,

@@ -93,6 +93,16 @@ KeyOpt = typer.Option(None, "--key", help="Mnemonic file of the account (or $MOB
 AppOpt = typer.Option(None, "--app-id", help="Template (default: deployed).")
 
 
+def _microalgo(algo: float, flag: str) -> int:
+    import math
+
+    from scripts.common import fail
+
+    if not math.isfinite(algo) or algo <= 0:
+        fail(f"{flag}: must be a positive number of Algo, got {algo}")
+    return round(algo * 1e6)
+
+
 def _tc(app_id: int | None) -> TemplateClient:
     from contracts.template_client import TemplateClient
     from scripts.cli_order import _market
@@ -114,13 +124,16 @@ def sell(
     from scripts.cli_order import client_signer
 
     with cli_errors():
-        out = resale.sell(_tc(app_id), client_signer(key), asset_id, round(price * 1e6))
+        out = resale.sell(_tc(app_id), client_signer(key), asset_id, _microalgo(price, "--price"))
     emit(out, as_json, title="listed")
 
 
 @app.command()
 def buy(
     asset_id: int = typer.Argument(..., help="ASA id of a listed map."),
+    max_price: float | None = typer.Option(
+        None, "--max-price", help="Refuse if it is listed above this many Algo."
+    ),
     key: Path | None = KeyOpt,
     app_id: int | None = AppOpt,
     as_json: bool = JsonOpt,
@@ -130,7 +143,8 @@ def buy(
     from scripts.cli_order import client_signer
 
     with cli_errors():
-        out = resale.buy(_tc(app_id), client_signer(key), asset_id)
+        limit = None if max_price is None else _microalgo(max_price, "--max-price")
+        out = resale.buy(_tc(app_id), client_signer(key), asset_id, limit)
     emit(out, as_json, title="bought")
 
 

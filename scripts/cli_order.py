@@ -286,11 +286,13 @@ def resume_order(
     reject decision. The Template and the order's parameters come from the journal; the key
     must be the one that placed the order. A finished order just prints its result.
     """
-    from robot_client.client_order import Policy, read_order
+    from robot_client.client_order import Policy, check_order_name, read_order
 
     if (name is None) == (state_dir is None):
         fail("give the order NAME or --state-dir DIR (exactly one)")
     with cli_errors():
+        if name is not None:
+            name = check_order_name(name)  # a name, never a path out of $MOB_HOME/orders
         sdir = (state_dir or orders_root() / str(name)).expanduser()
         info = read_order(sdir)
         if info is None:

@@ -183,11 +183,14 @@ def cell_report(index: AuditIndex, template: int, cell: int) -> dict[str, Any]:
             for e in _events(index, "app_id = ? AND name = 'Sold'", [template])
             if int(e["args"]["asset"]) == a
         ]
+        minter = created[0]["sender"] if created else None
         for dv in deliveries.get(a, []):
-            # buy: the provider delivered the registered map it had bought on the resale
-            # market (a pioneer may buy back its own); make: it minted the map for the job
+            # bought: the provider delivered the registered map it had bought on the resale
+            # market (a pioneer may buy back its own); made: it minted the map itself;
+            # transferred: it got someone else's map off the market (no pioneer commission)
             bought = any(s["buyer"] == dv["provider"] and s["round"] <= dv["round"] for s in sales)
-            dv["origin"] = "bought" if bought else "made"
+            made = dv["provider"] == minter
+            dv["origin"] = "bought" if bought else ("made" if made else "transferred")
         transfers = index.rows(
             "SELECT round, sender, asset_sender, asset_receiver, asset_amount, asset_close_to FROM txns "
             "WHERE type = 'axfer' AND asset_id = ? AND (asset_amount > 0 OR asset_close_to IS NOT NULL) "

@@ -125,18 +125,19 @@ class Market:
         jc.add_delivery(atc, self.me, asset_id, st)
         return _signed(atc)
 
-    def build_buy(self, asset_id: int) -> SignedGroup:
+    def build_buy(self, asset_id: int, max_price: int) -> SignedGroup:
         """[axfer opt-in (if needed), pay price, appl buy] as `TemplateClient.buy`: the
-        registered map of a cell, bought to deliver it instead of making one."""
+        registered map of a cell, bought to deliver it instead of making one (refused when
+        listed above `max_price`; the contract takes exactly the price signed for)."""
         atc = AtomicTransactionComposer()
-        self.tc.add_buy(atc, self.me, asset_id)
+        self.tc.add_buy(atc, self.me, asset_id, max_price=max_price)
         return _signed(atc)
 
     def _job_settlement(
         self, jc: JobClient, st: JobState, method: str, *, pioneer: bool
     ) -> SignedGroup:
         atc = AtomicTransactionComposer()
-        refs = jc._settle_refs(st, self.me.address, pioneer=pioneer)
+        refs = jc.settle_refs(st, self.me.address, pioneer=pioneer)
         jc.add_call(atc, self.me, method, [], inner=INNER[method], **refs)
         return _signed(atc)
 

@@ -30,15 +30,24 @@ log = logging.getLogger(__name__)
 #: call the delivery of a bought map pays (the Job's registry check)
 BUY_FEES_MICROALGO = 6 * 1_000
 BUY_TIME_S = 5.0  # a couple of blocks, against minutes of driving
+#: on top of the price: the NFT opt-in's minimum balance, the fees, and the collateral's margin
+BUY_RESERVE_MICROALGO = 300_000
 
 
 class ChainMapRegistry:
     """`MapRegistry` over one Template: the registered, listed, spec-conforming map of a cell."""
 
-    def __init__(self, tc: TemplateClient, me: str, ipfs: Callable[[], Any | None]) -> None:
+    def __init__(
+        self,
+        tc: TemplateClient,
+        me: str,
+        ipfs: Callable[[], Any | None],
+        reserved: Callable[[], set[int]] = set,
+    ) -> None:
         self.tc = tc
         self.me = me
         self.ipfs = ipfs  # the daemon's lazily opened IPFS client (None: no node)
+        self.reserved = reserved  # maps its open buy bids already count on (one NFT, one job)
         self._reviewed: dict[tuple[int, str], bool] = {}
 
     def offers(self, task: Task) -> Sequence[Quote]:
@@ -53,6 +62,11 @@ class ChainMapRegistry:
             return ()
         if pioneer is None or listing is None or not listing.active or listing.seller == self.me:
             return ()
+        if pioneer.asset in self.reserved():
+            return ()  # another job of ours will buy this very NFT: it can be delivered once
+        if self._spendable() < listing.price + BUY_RESERVE_MICROALGO:
+            log.info("cannot afford listed asset %d (%d µAlgo)", pioneer.asset, listing.price)
+            return ()
         if not self._review(pioneer.asset, task):
             return ()
         return (
@@ -65,6 +79,10 @@ class ChainMapRegistry:
                 asset_id=pioneer.asset,
             ),
         )
+
+    def _spendable(self) -> int:
+        info: Any = self.tc.algod.account_info(self.me, exclude="all")
+        return int(info["amount"]) - int(info.get("min-balance", 0))
 
     def _review(self, asset_id: int, task: Task) -> bool:
         """Verify the listed map against the job's spec (cached per asset and spec)."""

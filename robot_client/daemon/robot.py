@@ -42,7 +42,7 @@ from robot_client.cost_model import CostModel, CostParams, PricingPolicy
 from robot_client.daemon.chain import KINDS, Market, chain_now
 from robot_client.daemon.config import DaemonConfig
 from robot_client.daemon.executor import DriveResult, Frame, build_artifact, execute_task
-from robot_client.daemon.map_registry import ChainMapRegistry
+from robot_client.daemon.map_registry import BUY_FEES_MICROALGO, ChainMapRegistry
 from robot_client.daemon.state import JobRecord, RobotState, RobotStatusFile, write_status
 from robot_client.datasheet import Datasheet, get_datasheet
 from robot_client.errors import DaemonError
@@ -54,6 +54,7 @@ log = logging.getLogger(__name__)
 
 BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
 STATUS_EVERY_S = 1.0
+CREDIT_CHECK_S = 15.0  # idle robots look for credited commissions / refunds this often
 
 
 class _ZeroClock:
@@ -112,7 +113,9 @@ class RobotDaemon:
             cost_fn=CostModel(CostParams(pricing=pricing)),
             rebid_policy=RebidPolicy(floor_margin=max(0.0, cfg.floor_margin)),
             respect_reserve=True,
-            registry=ChainMapRegistry(self.tc, self.me.address, self._ipfs_client),
+            registry=ChainMapRegistry(
+                self.tc, self.me.address, self._ipfs_client, self._reserved_maps
+            ),
         )
         self.stop_event = threading.Event()
         self.wake = threading.Event()
@@ -134,6 +137,7 @@ class RobotDaemon:
         self.follower = EventFollower(self.algod, app_id, self.journal.fact("follow_round"))
         self.mesh: Any = None
         self._last_status = 0.0
+        self._last_credit_check = 0.0
         self._ipfs: Any = None
         self._pub_journal: Any = None
 
@@ -222,7 +226,21 @@ class RobotDaemon:
             self.handle(job_id, now)
         if not self._committed():
             self._state("idle")
+            self._collect_credits(now)
         self._publish_status()
+
+    def _collect_credits(self, now: float) -> None:
+        """While idle, now and then withdraw what the Template credited us outside our own
+        jobs' ends - a pioneer's resale commissions arrive whenever someone buys its map."""
+        if now - self._last_credit_check < CREDIT_CHECK_S:
+            return
+        self._last_credit_check = now
+        rep = self.tc.reputation(self.me.address)
+        if rep is not None and rep.refundable > 0:
+            intent = self.market.send(
+                f"withdraw:idle:{int(now)}", "withdraw", self.market.build_withdraw
+            )
+            log.info("withdrew %d µAlgo of credits (%s)", rep.refundable, intent.state)
 
     def handle(self, job_id: int, now: float) -> None:
         rec = self._record(job_id)
@@ -314,6 +332,7 @@ class RobotDaemon:
         rec.mode = main.mode
         if main.mode == "buy" and main.quote is not None and main.quote.asset_id:
             rec.buy_asset = main.quote.asset_id
+            rec.buy_price = main.quote.price_microalgo - BUY_FEES_MICROALGO
         rec.my_best_microalgo, rec.floor_microalgo = (
             decision.price_microalgo,
             decision.floor_microalgo,
@@ -538,11 +557,17 @@ class RobotDaemon:
             listing = self.tc.listing(rec.buy_asset)
             if listing is None or not listing.active or listing.seller == self.me.address:
                 return None
-            if listing.price >= st.price:
-                log.warning("job %d: map relisted at %d >= price", job_id, listing.price)
+            if listing.price > rec.buy_price:
+                # relisted dearer after the bid was priced on it: making may now be cheaper
+                log.warning(
+                    "job %d: map relisted at %d > %d priced", job_id, listing.price, rec.buy_price
+                )
                 return None
         intent = self.market.send(
-            key, "buy", lambda: self.market.build_buy(rec.buy_asset), {"asset": rec.buy_asset}
+            key,
+            "buy",
+            lambda: self.market.build_buy(rec.buy_asset, rec.buy_price),
+            {"asset": rec.buy_asset, "max_price": rec.buy_price},
         )
         if intent.state == "pending":
             return "pending"
@@ -616,6 +641,18 @@ class RobotDaemon:
             if won or (r.decision == "bid" and self._leading(r.job_id)):
                 n += 1
         return n
+
+    def _reserved_maps(self) -> set[int]:
+        """Listed maps an open buy bid or won buy job of ours will purchase."""
+        return {
+            r.buy_asset
+            for r in self.status.jobs.values()
+            if r.job_id in self.tracked
+            and r.mode == "buy"
+            and r.buy_asset
+            and not r.outcome
+            and r.decision in ("bid", "won")
+        }
 
     def _leading(self, job_id: int) -> bool:
         try:

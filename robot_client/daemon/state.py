@@ -33,6 +33,7 @@ class JobRecord(BaseModel):
     decision: str = ""  # bid | declined:<reason> | lost | won
     mode: str = ""  # make | buy: how the bid was priced (buy: a listed registered map)
     buy_asset: int = 0  # the listed map a buy bid will purchase
+    buy_price: int = 0  # its listing price when the bid was priced: never pay more
     cost_usd: float | None = None
     floor_microalgo: int | None = None
     my_best_microalgo: int | None = None  # first (highest) price it would bid

@@ -398,7 +398,7 @@ def test_fail_confirm_by_client(market: Market) -> None:
     (mallory,) = market.accounts(1)
     st = jc.state()
     with fails("confirm_by_client"):  # same references as the client's call, other signer
-        jc.call(mallory, "confirm", [5], inner=6, **jc._settle_refs(st, st.client, pioneer=True))
+        jc.call(mallory, "confirm", [5], inner=6, **jc.settle_refs(st, st.client, pioneer=True))
     with fails("confirm_by_client"):
         jc.confirm(provider, 5)
 
@@ -493,7 +493,7 @@ def test_fail_fee_drain_settlement(market: Market, deltas) -> None:  # type: ign
     execute(market.algod, execute_atc)
     with rejected("fee"):
         jc.call(
-            client, "confirm", [5], fee=MIN_FEE, **jc._settle_refs(st, client.address, pioneer=True)
+            client, "confirm", [5], fee=MIN_FEE, **jc.settle_refs(st, client.address, pioneer=True)
         )
     assert d() == {jc.address: 0, escrow.address: 0}
 

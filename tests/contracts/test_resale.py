@@ -6,6 +6,7 @@ from typing import Any
 
 import pytest
 
+from contracts.client_base import Signer
 from contracts.constants import LISTING_BOX, Status, box_mbr, listing_box_name, pioneer_box_name
 from contracts.template_client import ASSET_OPTIN_MBR
 from tests.contracts.conftest import Job, Market
@@ -226,6 +227,12 @@ def test_cli_sell_listings_buy_delist(market: Market, settled: Job, tmp_path) ->
     code, rows = mob("nft", "listings")
     row = next(r for r in rows if r["asset"] == settled.nft)
     assert row["active"] and row["pioneer"] == settled.provider.address  # type: ignore[union-attr]
+    code, err = mob("nft", "buy", str(settled.nft), "--max-price", "2.5", "--key", str(buyer_key))
+    assert (
+        code == 2 and "max_price" in err and market.asset_amount(buyer.address, settled.nft) is None
+    )
+    code, err = mob("nft", "sell", str(settled.nft), "--price", "nan", "--key", str(seller_key))
+    assert code == 2 and "--price" in err
     code, bought = mob("nft", "buy", str(settled.nft), "--key", str(buyer_key))
     assert code == 0 and bought["commission_microalgo"] == 3_000_000 * 500 // 10_000
     assert market.asset_amount(buyer.address, settled.nft) == 1
@@ -238,3 +245,94 @@ def test_cli_sell_listings_buy_delist(market: Market, settled: Job, tmp_path) ->
     code, delisted = mob("nft", "delist", str(settled.nft), "--key", str(buyer_key))
     assert code == 0 and delisted["asset"] == settled.nft
     assert market.asset_amount(buyer.address, settled.nft) == 1
+
+
+def _opt_out(market: Market, who: Signer, nft: int, to: str) -> None:
+    from algosdk import transaction
+    from algosdk.atomic_transaction_composer import AtomicTransactionComposer
+
+    from contracts.client_base import execute, suggested, twsig
+
+    atc = AtomicTransactionComposer()
+    out = transaction.AssetTransferTxn(
+        who.address, suggested(market.algod), to, 0, nft, close_assets_to=to
+    )
+    atc.add_transaction(twsig(out, who))
+    execute(market.algod, atc)
+
+
+def _bought_and_funded(market: Market, settled: Job) -> tuple[Job, Signer]:
+    """A funded job on the settled job's cell whose winner bought the registered map."""
+    market.tc.list_nft(settled.client, settled.nft, settled.cell, 0, 1_000_000)
+    job = market.funded_job(cell=settled.cell)
+    assert job.provider is not None
+    market.tc.buy(job.provider, settled.nft)
+    return job, job.provider
+
+
+def test_pass_reject_bought_map_after_provider_opted_out(
+    market: Market, settled: Job, deltas
+) -> None:  # type: ignore[no-untyped-def]
+    """A reseller that opts out of the map after delivering cannot block the client's reject:
+    the NFT goes back to its creator (the pioneer) instead, the client gets the collateral."""
+    job, reseller = _bought_and_funded(market, settled)
+    jc = job.app
+    assert jc is not None and settled.provider is not None
+    jc.deliver(reseller, settled.nft)
+    pioneer = settled.provider.address
+    _opt_out(market, reseller, settled.nft, pioneer)  # holds 0 now: closing frees its MBR
+    assert market.asset_amount(reseller.address, settled.nft) is None
+    st = jc.state()
+    held_by_pioneer = market.asset_amount(pioneer, settled.nft) or 0
+    assert st.escrow is not None
+    escrow = market.balance(st.escrow)  # the price + its minimum balance, closed back
+    d = deltas(job.client.address, reseller.address, jc.address)
+    res = jc.reject(job.client, "wrong resolution")
+    assert d() == {
+        job.client.address: st.collateral + escrow - MIN_FEE * 6,  # call + 5 inner
+        reseller.address: ASSET_OPTIN_MBR,  # its opt-in MBR back; no NFT, no collateral
+        jc.address: -(st.collateral + ASSET_OPTIN_MBR),
+    }
+    assert market.asset_amount(pioneer, settled.nft) == held_by_pioneer + 1
+    assert jc.state().status == Status.REJECTED
+    first = res.inner_txns[0]
+    assert first["type"] == "axfer" and first["arcv"] == pioneer and first["aclose"] == pioneer
+
+
+def test_pass_liquidate_prepared_bought_map_after_provider_opted_out(
+    market: Market, settled: Job
+) -> None:
+    """prepare_delivery alone, then the reseller gives the map away and opts out: liquidation
+    still closes the Job's empty holding (to the creator) and pays the client."""
+    from algosdk import transaction
+    from algosdk.atomic_transaction_composer import AtomicTransactionComposer
+
+    from contracts.client_base import execute, suggested, twsig
+    from tests.contracts.conftest import EXEC_WINDOW
+
+    job, reseller = _bought_and_funded(market, settled)
+    jc = job.app
+    assert jc is not None and settled.provider is not None
+    st = jc.state()
+    atc = AtomicTransactionComposer()
+    mbr = transaction.PaymentTxn(
+        reseller.address, suggested(market.algod), jc.address, ASSET_OPTIN_MBR
+    )
+    jc.add_call(
+        atc,
+        reseller,
+        "prepare_delivery",
+        [twsig(mbr, reseller), settled.nft],
+        inner=2,
+        st=st,
+        template_boxes=[pioneer_box_name(st.cell, st.kind)],
+    )
+    execute(market.algod, atc)
+    pioneer = settled.provider.address
+    _opt_out(market, reseller, settled.nft, pioneer)  # the unit goes to the pioneer
+    market.ln.advance_time(EXEC_WINDOW + 5)
+    before = market.balance(job.client.address)
+    jc.liquidate(job.client)
+    assert jc.state().status == Status.LIQUIDATED
+    assert market.asset_amount(jc.address, settled.nft) is None  # holding closed
+    assert market.balance(job.client.address) - before > st.collateral  # + escrow back

@@ -953,7 +953,7 @@ def test_fail_client_opted_in(market: Market, delivered: Job) -> None:
             "confirm",
             [5],
             inner=INNER["confirm"],
-            **jc._settle_refs(st, delivered.client.address, pioneer=True),
+            **jc.settle_refs(st, delivered.client.address, pioneer=True),
         )
     _assert_delivered(delivered)
 
@@ -966,7 +966,7 @@ def test_fail_claim_by_provider(market: Market, delivered: Job, mallory: Signer)
     with fails("claim_by_provider"):
         jc.claim(delivered.client)
     st = jc.state()
-    refs = jc._settle_refs(st, mallory.address, pioneer=True)
+    refs = jc.settle_refs(st, mallory.address, pioneer=True)
     refs["accounts"] = [st.client, st.provider]  # a stranger's call: 8 references at most
     with fails("claim_by_provider"):
         jc.call(mallory, "claim", [], inner=INNER["claim"], **refs)

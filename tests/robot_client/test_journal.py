@@ -93,6 +93,30 @@ def test_expired_intent_is_never_resent_and_can_be_replaced(
     )
 
 
+def test_confirmed_intent_past_its_window_is_found_in_the_blocks(
+    localnet: LocalnetHandle, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real algod forgets a confirmed txn's pending info after a while; a restart long after
+    must still see it as confirmed (the blocks say so), never as expired - which would let the
+    caller sign a second payment / request."""
+    import robot_client.journal as journal_mod
+
+    sk, a = localnet.new_account(5_000_000)
+    _, b = account.generate_account()
+    algod = localnet.algod()
+    last = int(algod.status()["last-round"])
+    stxn = _payment(localnet, sk, a, b, 250_000, first=last, last=last + 2)
+    j = TxnJournal(tmp_path / "j.sqlite")
+    j.record("pay:sent", "payment", [stxn])
+    sent = transaction.wait_for_confirmation(algod, algod.send_transaction(stxn), 5)  # then crash
+    for _ in range(3):
+        localnet.fund(a, 1)  # the window closes
+    monkeypatch.setattr(journal_mod, "_confirmed_round", lambda algod, txid: None)  # forgotten
+    [done] = j.settle(algod)
+    assert done.state == "confirmed" and done.confirmed_round == sent["confirmed-round"]
+    assert algod.account_info(b)["amount"] == 250_000
+
+
 def test_rejected_intent_is_marked_failed_with_the_reason(
     localnet: LocalnetHandle, tmp_path: Path
 ) -> None:

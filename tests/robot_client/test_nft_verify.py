@@ -283,3 +283,42 @@ def test_block_walk_mode(
     with TamperingBlocks(str(ipfs_node.api), res.preview_cid) as liar:
         bad = _verify(localnet, liar, res.asset_id, method="blocks")
     assert bad.failed == ["file.preview.cid"]
+
+
+def test_delivered_map_made_or_bought(
+    published, localnet: LocalnetHandle, ipfs: IpfsClient
+) -> None:  # type: ignore[no-untyped-def]
+    """`verify_delivered`: a map made for the job must name its provider and Job app; one the
+    provider did not mint passes only as the registry's map of the cell (`lineage.registered`)."""
+    from algosdk import account
+
+    from robot_client.nft_verify import verify_delivered
+
+    res, sk = published
+    minter = str(account.address_from_private_key(sk))
+    _, someone = account.generate_account()  # type: ignore[no-untyped-call]
+    spec = MapJobSpec(cell=CELL, kind="map", metres_per_pixel=0.1)
+    algod = localnet.algod()
+
+    def check(provider: str, registered: int | None) -> VerifyReport:
+        return verify_delivered(
+            res.asset_id,
+            algod=algod,
+            ipfs=ipfs,
+            spec=spec,
+            provider=provider,
+            job_app_id=0,  # published outside a job
+            registered_asset=lambda: registered,
+            timeout=3.0,
+        )
+
+    made = check(minter, None)
+    assert made.ok, made.failed
+    assert "lineage.registered" not in {c.name for c in made.checks}
+    bought = check(someone, res.asset_id)  # the registry names it: a bought map
+    assert bought.ok, bought.failed
+    assert "lineage.registered" in {c.name for c in bought.checks}
+    stray = check(someone, res.asset_id + 1)  # someone else's map the registry does not name
+    assert not stray.ok and stray.failed == ["lineage.registered"]
+    own_again = check(minter, res.asset_id)  # the pioneer bought its own map back
+    assert own_again.ok and "lineage.registered" in {c.name for c in own_again.checks}
