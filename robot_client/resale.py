@@ -51,11 +51,10 @@ def buy(
     listing = tc.listing(asset_id)
     if listing is None or not listing.active:
         raise ResaleError(f"asset_id: {asset_id} is not listed on Template {tc.app_id}")
-    if max_price is not None and listing.price > max_price:
-        raise ResaleError(
-            f"max_price: asset {asset_id} costs {listing.price} µAlgo, above {max_price}"
-        )
-    res = tc.buy(buyer, asset_id, max_price=listing.price)  # exactly what was shown
+    # never more than the limit, nor than the price just read (a relisting in between is
+    # refused before signing: contracts.errors.PriceError names max_price)
+    limit = listing.price if max_price is None else min(max_price, listing.price)
+    res = tc.buy(buyer, asset_id, max_price=limit)
     sold = next((e for e in res.events if e["event"] == "Sold"), {})
     return {
         "asset": asset_id,
