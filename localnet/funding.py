@@ -60,3 +60,18 @@ def _address_of(sk: str) -> str:
     from algosdk import account
 
     return str(account.address_from_private_key(sk))
+
+
+def top_up(data_dir: Path, address: str, target: int) -> dict[str, Any]:
+    """Pay `address` from the dispenser what it lacks to hold `target` µAlgo (nothing when it
+    already does), so a set-up script can run again without paying twice."""
+    st = read_status(data_dir)
+    if not st.running:
+        raise NodeStateError(
+            f"no localnet runs in {data_dir} (start one with `mob localnet start`)"
+        )
+    client = AlgodClient(st.token, st.algod_server)
+    balance = int(cast(dict[str, Any], client.account_info(address))["amount"])
+    if balance >= target:
+        return {"to": address, "amount": 0, "balance": balance}
+    return fund_address(data_dir, address, target - balance)

@@ -113,16 +113,19 @@ def fund(
 def account(
     key_file: Path = typer.Argument(..., help="Where to write the account's 25-word mnemonic."),
     fund_amount: int = typer.Option(
-        0, "--fund", min=0, help="Then pay it this many µAlgo from the dispenser (0: don't)."
+        0,
+        "--fund",
+        min=0,
+        help="Top it up from the dispenser to hold at least this many µAlgo (0: don't).",
     ),
     data_dir: Path | None = DataDirOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Create an account key file (mode 0600) for a robot owner or a client; an existing file
-    is kept, never overwritten, so scripts can run this again safely."""
+    is kept, never overwritten, and --fund only tops up, so scripts can run this again."""
     from algosdk import account as sdk_account
 
-    from localnet.funding import fund_address
+    from localnet.funding import top_up
     from localnet.keys import load_key, write_key
 
     with cli_errors():
@@ -133,5 +136,6 @@ def account(
         address = load_key(key_file).address
         out: dict[str, object] = {"key_file": str(key_file), "address": address, "created": created}
         if fund_amount:
-            out["funded"] = fund_address(_dir(data_dir), address, fund_amount)["amount"]
+            paid = top_up(_dir(data_dir), address, fund_amount)
+            out["funded"], out["balance"] = paid["amount"], paid["balance"]
     emit(out, as_json, title="account")

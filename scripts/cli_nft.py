@@ -89,7 +89,12 @@ def verify(
 
 
 # -- resale market: buy an existing map instead of making one ----------------------------------
-KeyOpt = typer.Option(None, "--key", help="Mnemonic file of the account (or $MOB_KEY_FILE).")
+KeyOpt = typer.Option(
+    None,
+    "--key",
+    help="Mnemonic file of the account (or $MOB_KEY_FILE; on the embedded localnet with neither, "
+    "its dispenser).",
+)
 AppOpt = typer.Option(None, "--app-id", help="Template (default: deployed).")
 
 

@@ -167,7 +167,9 @@ def run_order(
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
     connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
     auto: bool = typer.Option(False, "--auto", help="Decide with --policy, do not ask."),
-    policy: str = typer.Option("verify", "--policy", help="verify | accept | reject (--auto)."),
+    policy: str | None = typer.Option(
+        None, "--policy", help="verify | accept | reject, with --auto (default verify)."
+    ),
     name: str | None = typer.Option(
         None,
         "--name",
@@ -202,7 +204,9 @@ def run_order(
     if (cell is None) == (at is None):
         fail("give exactly one of --cell H3 or --at LAT,LON")
     with cli_errors():
-        pol = _policy(policy) if auto else None
+        if policy is not None and not auto:
+            fail("--policy: only applies with --auto (without it you are asked)")
+        pol = _policy(policy or "verify") if auto else None
         target = cell if cell is not None else cell_at(*parse_latlon(str(at), "--at"))
         try:
             order = OrderRequest(

@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 
 BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
 STATUS_EVERY_S = 1.0
-CREDIT_CHECK_S = 15.0  # idle robots look for credited commissions / refunds this often
+CREDIT_CHECK_S = 5.0  # idle robots look for credited commissions / refunds this often
 
 
 class _ZeroClock:

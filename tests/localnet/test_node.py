@@ -266,14 +266,9 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         assert made[0]["created"] is True and made[1]["created"] is False
         assert made[0]["address"] == made[1]["address"]
         assert oct(key.stat().st_mode & 0o777) == "0o600"
-        out = subprocess.run(
-            [*mob, "localnet", "fund", made[0]["address"], "1", "--json"],
-            env=env,
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        assert json.loads(out.stdout)["balance"] == 2 * 250000 + 1
+        # --fund tops up: the second run paid nothing
+        assert (made[0]["funded"], made[1]["funded"]) == (250000, 0)
+        assert made[1]["balance"] == 250000
     finally:
         subprocess.run(
             [*mob, "localnet", "stop", "--json"], env=env, capture_output=True, check=True
