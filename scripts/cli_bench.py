@@ -342,3 +342,45 @@ def bench_allocation(
                   f"{sr.mb_cost_over_ort:.3f}")  # fmt: skip
     console.print(s)
     console.print(f"reproduce: {report.command}")
+
+
+@app.command("market")
+def bench_market(
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of message contents and notes."),
+    messages: int = typer.Option(300, "--messages", min=10, help="Messages per mesh row."),
+    payments: int = typer.Option(30, "--payments", min=3, help="Payments per journal row."),
+    as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
+) -> None:
+    """Cost of the market's safety layers: signed Zenoh messages vs raw puts, journalled vs
+    direct payments (each against its baseline measured in the same run)."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    from robot_client.market_bench import run_market_bench
+    from scripts.common import console, err_console, make_table, print_json
+
+    cmd = f"mob bench market --seed {seed} --messages {messages} --payments {payments}"
+    with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=err_console) as bar:
+        task = bar.add_task(f"market bench (seed {seed})")
+        report = run_market_bench(
+            seed, messages, payments, progress=lambda m: bar.update(task, description=m)
+        )
+    if as_json:
+        print_json({"command": cmd, **report.model_dump()})
+        return
+    table = make_table(
+        f"market safety layers (seed {seed})",
+        ("case", "n", "p50 ms", "p95 ms", "per s", "x baseline p50", "baseline"),
+        left=("case", "baseline"),
+    )
+    for r in report.rows:
+        table.add_row(
+            r.case,
+            str(r.n),
+            f"{r.p50_ms:.3f}",
+            f"{r.p95_ms:.3f}",
+            f"{r.per_s:.0f}",
+            f"{r.ratio:.2f}",
+            r.baseline,
+        )
+    console.print(table)
+    console.print(f"reproduce: {cmd}")
