@@ -318,6 +318,19 @@ def box_value(algod: AlgodClient, app_id: int, name: bytes) -> bytes | None:
     return base64.b64decode(resp["value"])  # type: ignore[index, call-overload]
 
 
+def asset_holding(algod: AlgodClient, address: str, asset_id: int) -> int | None:
+    """Units of `asset_id` that `address` holds; None when it is not opted in (algod's 404)."""
+    if asset_id == 0:
+        return None
+    try:
+        info: Any = algod.account_asset_info(address, asset_id)
+    except AlgodHTTPError as exc:
+        if exc.code == 404:
+            return None
+        raise
+    return int(info["asset-holding"]["amount"])
+
+
 def global_state(algod: AlgodClient, app_id: int) -> dict[str, int | bytes]:
     info = algod.application_info(app_id)
     out: dict[str, int | bytes] = {}

@@ -12,6 +12,7 @@ import logging
 import os
 from pathlib import Path
 
+from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel
 
 from contracts.client_base import Signer
@@ -40,7 +41,7 @@ def deployment_path() -> Path:
     return mob_home() / "contracts" / "deployment.json"
 
 
-def _signer(key: Path | None) -> Signer:
+def signer_from_key(key: Path | None) -> Signer:
     """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
     from localnet.keys import KEY_FILE_ENV, load_key
     from localnet.settings import AlgodSettings
@@ -64,7 +65,7 @@ def deploy(key: Path | None = None, params: TemplateParams | None = None) -> Dep
     from localnet.settings import AlgodSettings, algod_client
 
     algod = algod_client()
-    signer = _signer(key)
+    signer = signer_from_key(key)
     tc = TemplateClient.deploy(algod, signer, params)
     server, _ = AlgodSettings().resolve()
     dep = Deployment(
@@ -95,3 +96,8 @@ def load_deployment(genesis_hash: str | None = None) -> Deployment:
             f"deployment in {path} is for genesis {dep.genesis_hash}, not {genesis_hash}"
         )
     return dep
+
+
+def deployed_app_id(algod: AlgodClient) -> int:
+    """The Template recorded by `mob deploy` for the chain `algod` serves (by genesis hash)."""
+    return load_deployment(str(algod.suggested_params().gh)).app_id

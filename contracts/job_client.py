@@ -15,6 +15,7 @@ from contracts.client_base import (
     AppClient,
     CallResult,
     Signer,
+    asset_holding,
     execute,
     global_state,
     suggested,
@@ -143,7 +144,7 @@ class JobClient(AppClient):
         NFT's creator when a returned NFT must go to it (a provider that bought the map and
         opted out of it can no longer receive it; see the Job's `nft_back_to`)."""
         parties = [st.client, st.provider, st.escrow]
-        if st.nft and not _opted_in(self.algod, st.provider, st.nft):
+        if st.nft and asset_holding(self.algod, st.provider, st.nft) is None:
             parties.append(asset_creator(self.algod, st.nft))
         accounts = list(dict.fromkeys(a for a in parties if a and a != sender))
         boxes = [job_box_name(st.job_id), rep_box_name(st.provider), rep_box_name(st.client)]
@@ -160,17 +161,28 @@ class JobClient(AppClient):
     def fund(self, client: Signer, escrow: Signer, amount: int | None = None) -> CallResult:
         """Fund a fresh escrow with price + its min balance (+ the rekey fee) and rekey it to
         the Job app in the same group."""
-        st = self.state()
+        atc = AtomicTransactionComposer()
+        self.add_fund(atc, client, escrow, self.state(), amount)
+        return execute(self.algod, atc)
+
+    def add_fund(
+        self,
+        atc: AtomicTransactionComposer,
+        client: Signer,
+        escrow: Signer,
+        st: JobState,
+        amount: int | None = None,
+    ) -> None:
+        """[pay client->escrow (skipped for amount 0), pay escrow->escrow 0 rekey_to the Job,
+        appl fund] into `atc`."""
         sp = suggested(self.algod)
         if amount is None:
             amount = st.price + 100_000 + sp.fee  # type: ignore[operator]
-        atc = AtomicTransactionComposer()
         if amount > 0:
             pay = transaction.PaymentTxn(client.address, sp, escrow.address, amount)
             atc.add_transaction(twsig(pay, client))
         rekey = transaction.PaymentTxn(escrow.address, sp, escrow.address, 0, rekey_to=self.address)
         self.add_call(atc, client, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address])
-        return execute(self.algod, atc)
 
     def deliver(self, provider: Signer, asset_id: int) -> CallResult:
         """Opt the Job in to the NFT (provider pays the MBR) and transfer it, one group."""
@@ -203,21 +215,23 @@ class JobClient(AppClient):
 
     def confirm(self, client: Signer, rating: int = 5) -> CallResult:
         """Accept the delivery (opting the client in to the NFT in the same group if needed)."""
-        st = self.state()
         atc = AtomicTransactionComposer()
-        if not _opted_in(self.algod, client.address, st.nft):
+        self.add_confirm(atc, client, self.state(), rating)
+        return execute(self.algod, atc)
+
+    def add_confirm(
+        self, atc: AtomicTransactionComposer, client: Signer, st: JobState, rating: int = 5
+    ) -> None:
+        self._add_opt_in(atc, client, st)
+        refs = self.settle_refs(st, client.address, pioneer=True)
+        self.add_call(atc, client, "confirm", [rating], inner=INNER["confirm"], **refs)
+
+    def _add_opt_in(self, atc: AtomicTransactionComposer, client: Signer, st: JobState) -> None:
+        """The client's opt-in to the NFT, unless it is opted in already."""
+        if asset_holding(self.algod, client.address, st.nft) is None:
             sp = suggested(self.algod)
             optin = transaction.AssetTransferTxn(client.address, sp, client.address, 0, st.nft)
             atc.add_transaction(twsig(optin, client))
-        self.add_call(
-            atc,
-            client,
-            "confirm",
-            [rating],
-            inner=INNER["confirm"],
-            **self.settle_refs(st, client.address, pioneer=True),
-        )
-        return execute(self.algod, atc)
 
     def claim(self, provider: Signer) -> CallResult:
         st = self.state()
@@ -230,14 +244,15 @@ class JobClient(AppClient):
         )
 
     def reject(self, client: Signer, reason: str) -> CallResult:
-        st = self.state()
-        return self.call(
-            client,
-            "reject",
-            [reason],
-            inner=INNER["reject"],
-            **self.settle_refs(st, client.address, pioneer=False),
-        )
+        atc = AtomicTransactionComposer()
+        self.add_reject(atc, client, self.state(), reason)
+        return execute(self.algod, atc)
+
+    def add_reject(
+        self, atc: AtomicTransactionComposer, client: Signer, st: JobState, reason: str
+    ) -> None:
+        refs = self.settle_refs(st, client.address, pioneer=False)
+        self.add_call(atc, client, "reject", [reason], inner=INNER["reject"], **refs)
 
     def liquidate(self, who: Signer) -> CallResult:
         st = self.state()
@@ -250,13 +265,15 @@ class JobClient(AppClient):
         )
 
     def collect_nft(self, client: Signer) -> CallResult:
-        st = self.state()
-        before: list[TransactionWithSigner] = []
-        if not _opted_in(self.algod, client.address, st.nft):
-            sp = suggested(self.algod)
-            optin = transaction.AssetTransferTxn(client.address, sp, client.address, 0, st.nft)
-            before.append(twsig(optin, client))
-        return self.call(
+        atc = AtomicTransactionComposer()
+        self.add_collect(atc, client, self.state())
+        return execute(self.algod, atc)
+
+    def add_collect(self, atc: AtomicTransactionComposer, client: Signer, st: JobState) -> None:
+        """[opt in (if needed), appl collect_nft] into `atc`."""
+        self._add_opt_in(atc, client, st)
+        self.add_call(
+            atc,
             client,
             "collect_nft",
             [],
@@ -264,18 +281,7 @@ class JobClient(AppClient):
             st=st,
             accounts=[st.provider],
             assets=[st.nft],
-            before=before,
         )
-
-
-def _opted_in(algod: AlgodClient, address: str, asset_id: int) -> bool:
-    if asset_id == 0:
-        return False
-    try:
-        algod.account_asset_info(address, asset_id)
-    except Exception:  # algod answers 404 when the account is not opted in
-        return False
-    return True
 
 
 def asset_creator(algod: AlgodClient, asset_id: int) -> str:

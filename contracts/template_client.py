@@ -22,6 +22,7 @@ from contracts.client_base import (
     CallResult,
     Program,
     Signer,
+    asset_holding,
     box_value,
     execute,
     global_state,
@@ -570,7 +571,7 @@ class TemplateClient(AppClient):
                 f"max_price: asset {asset_id} is listed at {listing.price} µAlgo, "
                 f"above the {max_price} allowed"
             )
-        if not _opted_in(self.algod, buyer.address, asset_id):
+        if asset_holding(self.algod, buyer.address, asset_id) is None:
             optin = transaction.AssetTransferTxn(
                 buyer.address, suggested(self.algod), buyer.address, 0, asset_id
             )
@@ -595,13 +596,3 @@ class TemplateClient(AppClient):
 
     def set_params(self, admin: Signer, params: TemplateParams) -> CallResult:
         return self.call(admin, "set_params", params.args())  # type: ignore[arg-type]
-
-
-def _opted_in(algod: AlgodClient, address: str, asset_id: int) -> bool:
-    try:
-        algod.account_asset_info(address, asset_id)
-    except Exception as exc:  # 404 when not opted in
-        if "404" in str(exc) or "not" in str(exc).lower():
-            return False
-        raise TransactionRejected(str(exc)) from exc
-    return True

@@ -52,10 +52,15 @@ from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from contracts.client_base import Signer, global_state, map_error, suggested, twsig
+from contracts.client_base import (
+    Signer,
+    asset_holding,
+    global_state,
+    map_error,
+)
 from contracts.constants import FINAL_STATUSES, Status, job_box_name, rep_box_name
 from contracts.errors import ContractsError, NotFoundError, RuleViolation
-from contracts.job_client import INNER, JobClient, JobState
+from contracts.job_client import JobClient, JobState
 from contracts.template_client import (
     REQUEST_ATTEMPTS,
     JobInfo,
@@ -686,17 +691,6 @@ def _signed(atc: AtomicTransactionComposer) -> list[transaction.SignedTransactio
     return cast(list[transaction.SignedTransaction], list(atc.gather_signatures()))
 
 
-def _holding(algod: AlgodClient, address: str, asset_id: int) -> int | None:
-    """How many units of `asset_id` `address` holds (None: not opted in)."""
-    if asset_id == 0:
-        return None
-    try:
-        info: Any = algod.account_asset_info(address, asset_id)
-    except AlgodHTTPError:
-        return None
-    return int(info["asset-holding"]["amount"])
-
-
 class OrderRun:
     """One order driven through its journal; every chain action is a recorded intent."""
 
@@ -913,59 +907,24 @@ class OrderRun:
         return Signer(str(esc["address"]), str(mnemonic.to_private_key(esc["mnemonic"])))  # type: ignore[no-untyped-call]
 
     def _build_fund(self, jc: JobClient, escrow: Signer) -> list[transaction.SignedTransaction]:
-        """[pay client->escrow price + min balance + rekey fee, pay escrow rekey->Job app,
-        appl fund] as `JobClient.fund`."""
-        st = jc.state()
-        sp = suggested(self.algod)
-        amount = st.price + 100_000 + int(sp.fee)
         atc = AtomicTransactionComposer()
-        pay = transaction.PaymentTxn(self.me.address, sp, escrow.address, amount)
-        atc.add_transaction(twsig(pay, self.me))
-        rekey = transaction.PaymentTxn(escrow.address, sp, escrow.address, 0, rekey_to=jc.address)
-        jc.add_call(atc, self.me, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address])
+        jc.add_fund(atc, self.me, escrow, jc.state())
         return _signed(atc)
 
     def _build_settlement(
         self, jc: JobClient, accept: bool, reason: str, rating: int = 5
     ) -> list[transaction.SignedTransaction]:
-        """confirm as `JobClient.confirm` (opting us in to the NFT in the same group) or
-        reject as `JobClient.reject`."""
-        st = jc.state()
+        """confirm (opting us in to the NFT in the same group) or reject."""
         atc = AtomicTransactionComposer()
         if accept:
-            if _holding(self.algod, self.me.address, st.nft) is None:
-                optin = transaction.AssetTransferTxn(
-                    self.me.address, suggested(self.algod), self.me.address, 0, st.nft
-                )
-                atc.add_transaction(twsig(optin, self.me))
-            refs = jc.settle_refs(st, self.me.address, pioneer=True)
-            jc.add_call(atc, self.me, "confirm", [rating], inner=INNER["confirm"], **refs)
+            jc.add_confirm(atc, self.me, jc.state(), rating)
         else:
-            refs = jc.settle_refs(st, self.me.address, pioneer=False)
-            jc.add_call(
-                atc, self.me, "reject", [reason[:250] or "rejected"], inner=INNER["reject"], **refs
-            )
+            jc.add_reject(atc, self.me, jc.state(), reason[:250] or "rejected")
         return _signed(atc)
 
     def _build_collect(self, jc: JobClient) -> list[transaction.SignedTransaction]:
-        """[opt in (if needed), appl collect_nft] as `JobClient.collect_nft`."""
-        st = jc.state()
         atc = AtomicTransactionComposer()
-        if _holding(self.algod, self.me.address, st.nft) is None:
-            optin = transaction.AssetTransferTxn(
-                self.me.address, suggested(self.algod), self.me.address, 0, st.nft
-            )
-            atc.add_transaction(twsig(optin, self.me))
-        jc.add_call(
-            atc,
-            self.me,
-            "collect_nft",
-            [],
-            inner=INNER["collect"],
-            st=st,
-            accounts=[st.provider],
-            assets=[st.nft],
-        )
+        jc.add_collect(atc, self.me, jc.state())
         return _signed(atc)
 
     # -- reads ---------------------------------------------------------------------------------
@@ -1238,22 +1197,22 @@ class OrderRun:
 
     def _collect(self, jc: JobClient, st: JobState) -> None:
         """Settled by the provider's claim: the NFT waits in the Job until we pull it."""
-        if not st.nft or _holding(self.algod, self.me.address, st.nft) == 1:
+        if not st.nft or asset_holding(self.algod, self.me.address, st.nft) == 1:
             return
-        if _holding(self.algod, jc.address, st.nft) != 1:
+        if asset_holding(self.algod, jc.address, st.nft) != 1:
             return
         self._attempt(
             f"collect:{st.job_id}",
             "collect",
             lambda: self._build_collect(jc),
-            done=lambda: _holding(self.algod, self.me.address, st.nft) == 1,
+            done=lambda: asset_holding(self.algod, self.me.address, st.nft) == 1,
         )
 
     def _gone(self) -> OrderResult:
         """The job box is deleted (closed, expired or cancelled) before we saw the end."""
         final = {s.name.lower() for s in FINAL_STATUSES} | {"no_bids"}
         outcome = self.res.outcome if self.res.outcome in final else "closed"
-        mine = self.res.asset_id and _holding(self.algod, self.me.address, self.res.asset_id)
+        mine = self.res.asset_id and asset_holding(self.algod, self.me.address, self.res.asset_id)
         if outcome == "closed" and mine == 1:
             outcome = "settled"  # confirmed, then closed by someone before we looked
         return self._finish(outcome)

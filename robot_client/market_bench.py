@@ -65,18 +65,11 @@ def _row(case: str, lat_s: list[float], wall_s: float, base_p50: float, baseline
     )
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def bench_mesh(messages: int, seed: int) -> list[BenchRow]:
     """Signed vs raw Zenoh messages between two sessions through a router."""
     from algosdk import account
 
+    from robot_client.ipfs.node import free_port
     from robot_client.transport import (
         BidNotice,
         MeshConfig,
@@ -89,7 +82,7 @@ def bench_mesh(messages: int, seed: int) -> list[BenchRow]:
 
     rng = random.Random(seed)
     sk, _ = account.generate_account()  # type: ignore[no-untyped-call]
-    router = f"tcp/127.0.0.1:{_free_port()}"
+    router = f"tcp/127.0.0.1:{free_port()}"
     stop = threading.Event()
     t = threading.Thread(target=run_router, args=([router], stop), daemon=True)
     t.start()

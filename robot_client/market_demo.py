@@ -22,7 +22,6 @@ import os
 import random
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -43,6 +42,7 @@ from robot_client.client_order import Buyer, OrderRequest, OrderResult, Policy
 from robot_client.daemon.config import DEFAULT_LANDER, DaemonConfig
 from robot_client.daemon.state import RobotStatusFile, read_status
 from robot_client.errors import DemoError
+from robot_client.ipfs.node import free_port
 from robot_client.task import TaskKind
 
 log = logging.getLogger(__name__)
@@ -68,12 +68,6 @@ class DemoOptions(BaseModel):
         "the same cell: a robot buys the existing map instead of making one",
     )
     resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def task_plan(opts: DemoOptions) -> list[tuple[TaskKind, str]]:
@@ -120,6 +114,17 @@ class MarketDemo:
         self.mesh: Any = None
         self.ipfs: Any = None
         self.names: dict[str, str] = {}
+        self._index: Any = None
+
+    def audit_index(self) -> Any:
+        """The demo's own audit index (a temp file, removed by `close`): synced incrementally,
+        so the resale lookup and the final balance read each block once."""
+        if self._index is None:
+            from robot_client.audit.indexer import AuditIndex
+
+            tmp = Path(os.environ.get("TMPDIR", "/tmp"))
+            self._index = AuditIndex(tmp / f"mob-demo-audit-{os.getpid()}.sqlite")
+        return self._index
 
     # -- infrastructure ------------------------------------------------------------------------
     def start_infra(self) -> tuple[AlgodClient, Signer, str, str]:
@@ -129,12 +134,12 @@ class MarketDemo:
         from robot_client.ipfs.node import start as start_ipfs
         from robot_client.transport import run_router
 
-        st = start_localnet(self.localnet_dir, port=_free_port())
+        st = start_localnet(self.localnet_dir, port=free_port())
         self.say(f"localnet up on {st.algod_server} (round {st.round})")
         node = start_ipfs(self.ipfs_dir, api_port=None, swarm_port=None)
         assert node.api
         self.say(f"IPFS node up at {node.api}")
-        router = f"tcp/127.0.0.1:{_free_port()}"
+        router = f"tcp/127.0.0.1:{free_port()}"
         self._router = threading.Thread(
             target=run_router, args=([router], self._router_stop), daemon=True
         )
@@ -232,6 +237,12 @@ class MarketDemo:
     def close(self) -> None:
         from localnet.process import stop as stop_localnet
         from robot_client.ipfs.node import stop as stop_ipfs
+
+        if self._index is not None:
+            path = self._index.path
+            self._index.close()
+            for suffix in ("", "-wal", "-shm"):
+                Path(str(path) + suffix).unlink(missing_ok=True)
 
         for p in self.procs.values():
             if p.poll() is None:
@@ -409,7 +420,7 @@ def _resale(
     with MeshTransport(MeshConfig(connect=[router]), client2.private_key) as mesh:
         second = Buyer(algod, tc.app_id, client2, ipfs=demo.ipfs, mesh=mesh)
         res = second.run(request(TaskKind.MAP, done.cell), policy=Policy.VERIFY, progress=progress)
-    sold = [e for e in _template_events(algod, tc, "Sold") if e["asset"] == done.asset_id]
+    sold = [e for e in _template_events(demo, algod, tc, "Sold") if e["asset"] == done.asset_id]
     return {
         "result": res,
         "asset": done.asset_id,
@@ -424,23 +435,17 @@ def _resale(
     }
 
 
-def _template_events(algod: AlgodClient, tc: TemplateClient, event: str) -> list[dict[str, Any]]:
-    """`event`s the Template logged over the demo's chain (it is short: a few hundred rounds)."""
-    from robot_client.audit.indexer import AuditIndex
-
-    path = Path(os.environ.get("TMPDIR", "/tmp")) / f"mob-demo-events-{os.getpid()}.sqlite"
-    index = AuditIndex(path)
-    try:
-        index.sync(algod)
-        rows = index.rows(
-            "SELECT args FROM events WHERE app_id = ? AND name = ? ORDER BY round",
-            [tc.app_id, event],
-        )
-        return [json.loads(r["args"]) for r in rows]
-    finally:
-        index.close()
-        for suffix in ("", "-wal", "-shm"):
-            Path(str(path) + suffix).unlink(missing_ok=True)
+def _template_events(
+    demo: MarketDemo, algod: AlgodClient, tc: TemplateClient, event: str
+) -> list[dict[str, Any]]:
+    """`event`s the Template logged so far (the index follows the chain up to now first)."""
+    index = demo.audit_index()
+    index.sync(algod)
+    rows = index.rows(
+        "SELECT args FROM events WHERE app_id = ? AND name = ? ORDER BY round",
+        [tc.app_id, event],
+    )
+    return [json.loads(r["args"]) for r in rows]
 
 
 def _summary(
@@ -491,7 +496,7 @@ def _summary(
         "client_net_algo": sum(after[c] - before[c] for c in clients) / 1e6,
         "robots_net_algo": sum(after[s.address] - before[s.address] for s in robots) / 1e6,
     }
-    money.update(_audit_balance(algod))
+    money.update(_audit_balance(demo, algod))
     return {
         "app_id": tc.app_id,
         "jobs": jobs,
@@ -504,28 +509,20 @@ def _summary(
     }
 
 
-def _audit_balance(algod: AlgodClient) -> dict[str, Any]:
+def _audit_balance(demo: MarketDemo, algod: AlgodClient) -> dict[str, Any]:
     """Money flows of the whole chain from the audit index (every µAlgo, fees included)."""
     try:
         from robot_client.audit.flows import balance_report
-        from robot_client.audit.indexer import AuditIndex
 
-        path = Path(os.environ.get("TMPDIR", "/tmp")) / f"mob-demo-audit-{os.getpid()}.sqlite"
-        index = AuditIndex(path)
-        try:
-            index.sync(algod)
-            rep = balance_report(index)
-            fees = sum(p.fees for p in rep.parties.values())
-            return {
-                "audit_rounds": [rep.first_round, rep.last_round],
-                "audit_balanced": rep.balanced,
-                "audit_total_net_microalgo": rep.total,
-                "fees_microalgo": fees,
-            }
-        finally:
-            index.close()
-            for suffix in ("", "-wal", "-shm"):
-                Path(str(path) + suffix).unlink(missing_ok=True)
+        index = demo.audit_index()
+        index.sync(algod)
+        rep = balance_report(index)
+        return {
+            "audit_rounds": [rep.first_round, rep.last_round],
+            "audit_balanced": rep.balanced,
+            "audit_total_net_microalgo": rep.total,
+            "fees_microalgo": sum(p.fees for p in rep.parties.values()),
+        }
     except Exception as exc:  # the audit index is another module; the demo still reports
         log.warning("audit summary unavailable: %s", exc)
         return {"audit_error": str(exc)}

@@ -11,7 +11,7 @@ from typing import Any
 
 import h3
 
-from contracts.client_base import Signer
+from contracts.client_base import Signer, asset_holding
 from contracts.constants import MAX_PRICE
 from contracts.constants import TaskKind as ChainKind
 from contracts.template_client import TemplateClient
@@ -29,7 +29,7 @@ def sell(tc: TemplateClient, seller: Signer, asset_id: int, price_microalgo: int
             f"asset_id: {asset_id} is not a registered map of Template {tc.app_id} "
             "(only a cell's pioneer map can be resold)"
         )
-    if not _holds(tc, seller.address, asset_id):
+    if asset_holding(tc.algod, seller.address, asset_id) != 1:
         raise ResaleError(f"asset_id: {seller.address} does not hold asset {asset_id}")
     cell, kind = entry
     res = tc.list_nft(seller, asset_id, cell, kind, price_microalgo)
@@ -95,11 +95,3 @@ def listings(tc: TemplateClient) -> list[dict[str, Any]]:
             }
         )
     return out
-
-
-def _holds(tc: TemplateClient, address: str, asset_id: int) -> bool:
-    try:
-        info: Any = tc.algod.account_asset_info(address, asset_id)
-    except Exception:  # algod: 404 when not opted in
-        return False
-    return int(info["asset-holding"]["amount"]) == 1

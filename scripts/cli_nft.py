@@ -110,9 +110,9 @@ def _microalgo(algo: float, flag: str) -> int:
 
 def _tc(app_id: int | None) -> TemplateClient:
     from contracts.template_client import TemplateClient
-    from scripts.cli_order import _market
+    from scripts.common import deployed_market
 
-    algod, app = _market(app_id)
+    algod, app = deployed_market(app_id)
     return TemplateClient(algod, app)
 
 
@@ -126,7 +126,7 @@ def sell(
 ) -> None:
     """List a cell's registered map for resale (the pioneer earns its commission on the sale)."""
     from robot_client import resale
-    from scripts.cli_order import client_signer
+    from scripts.common import client_signer
 
     with cli_errors():
         out = resale.sell(_tc(app_id), client_signer(key), asset_id, _microalgo(price, "--price"))
@@ -145,7 +145,7 @@ def buy(
 ) -> None:
     """Buy a listed map at its price (opt-in, payment and transfer in one group)."""
     from robot_client import resale
-    from scripts.cli_order import client_signer
+    from scripts.common import client_signer
 
     with cli_errors():
         limit = None if max_price is None else _microalgo(max_price, "--max-price")
@@ -162,7 +162,7 @@ def delist(
 ) -> None:
     """Take your map off the market (NFT and listing deposit back)."""
     from robot_client import resale
-    from scripts.cli_order import client_signer
+    from scripts.common import client_signer
 
     with cli_errors():
         out = resale.delist(_tc(app_id), client_signer(key), asset_id)

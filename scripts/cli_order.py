@@ -6,7 +6,6 @@ Every order is journalled in its state directory (`$MOB_HOME/orders/<name>` unle
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -14,7 +13,15 @@ from typing import TYPE_CHECKING, Any
 import typer
 from pydantic import ValidationError
 
-from scripts.common import JsonOpt, cli_errors, emit, err_console, fail
+from scripts.common import (
+    JsonOpt,
+    cli_errors,
+    client_signer,
+    deployed_market,
+    emit,
+    err_console,
+    fail,
+)
 
 if TYPE_CHECKING:
     from robot_client.client_order import Buyer
@@ -39,37 +46,6 @@ FLAGS = {
     "metres_per_pixel": "--resolution",
 }
 RESUME_HINT = "mob order resume"
-
-
-def client_signer(key: Path | None) -> Any:
-    """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
-    from contracts.client_base import Signer
-    from localnet.keys import KEY_FILE_ENV, load_key
-    from localnet.settings import AlgodSettings
-
-    if key is not None or os.environ.get(KEY_FILE_ENV):
-        k = load_key(key)
-        return Signer(k.address, k.private_key)
-    settings = AlgodSettings()
-    if settings.algod_server:
-        fail(f"--key: pass --key FILE (or set {KEY_FILE_ENV}) for ALGOD_SERVER")
-    from algosdk import account
-
-    from localnet.funding import dispenser_key
-
-    sk = dispenser_key(settings.localnet_dir)
-    return Signer(str(account.address_from_private_key(sk)), sk)
-
-
-def _market(app_id: int | None) -> tuple[Any, int]:
-    from localnet.settings import algod_client
-
-    algod = algod_client()
-    if app_id is None:
-        from contracts.deploy import load_deployment
-
-        app_id = load_deployment(str(algod.suggested_params().gh)).app_id
-    return algod, app_id
 
 
 def orders_root() -> Path:
@@ -245,7 +221,7 @@ def run_order(
                 f"step {held.step}); continue it with `{RESUME_HINT} --state-dir {sdir}` or "
                 "choose another --name"
             )
-        algod, app = _market(app_id)
+        algod, app = deployed_market(app_id)
         buyer = _open_buyer(app, algod, key, ipfs_api, connect)
         res = _drive(
             buyer,
@@ -311,7 +287,7 @@ def resume_order(
             pol = _policy(policy)
         elif auto and info.record.policy is None:
             pol = Policy.VERIFY
-        algod, app = _market(info.record.app_id)
+        algod, app = deployed_market(info.record.app_id)
         buyer = _open_buyer(app, algod, key, ipfs_api, connect)
         res = _drive(
             buyer,
@@ -386,7 +362,7 @@ def show(
     from contracts.template_client import TemplateClient
 
     with cli_errors():
-        algod, app = _market(app_id)
+        algod, app = deployed_market(app_id)
         tc = TemplateClient(algod, app)
         job = tc.job(job_id)
         # spec hashes are raw bytes: show them as hex

@@ -8,6 +8,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -108,3 +109,27 @@ def make_table(
     for col in columns:
         t.add_column(col, justify="left" if col in left else "right")
     return t
+
+
+# -- the market a command works on, and who signs -----------------------------------------
+def client_signer(key: Path | None) -> Any:
+    """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
+    from contracts.deploy import signer_from_key
+    from contracts.errors import ConfigError
+
+    try:
+        return signer_from_key(key)
+    except ConfigError as exc:
+        fail(f"--key: {str(exc).removeprefix('key: ')}")
+
+
+def deployed_market(app_id: int | None) -> tuple[Any, int]:
+    """(algod client, Template app id): --app-id, else the deployment recorded for this chain."""
+    from localnet.settings import algod_client
+
+    algod = algod_client()
+    if app_id is None:
+        from contracts.deploy import deployed_app_id
+
+        app_id = deployed_app_id(algod)
+    return algod, app_id

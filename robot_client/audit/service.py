@@ -24,11 +24,10 @@ def default_index_path(algod: AlgodClient) -> Path:
 def resolve_template(algod: AlgodClient, app: int | None) -> int:
     if app:
         return app
-    from contracts.deploy import load_deployment
+    from contracts.deploy import deployed_app_id
 
-    gh = cast(dict[str, Any], algod.suggested_params().__dict__)["gh"]
     try:
-        return int(load_deployment(gh).app_id)
+        return deployed_app_id(algod)
     except Exception as exc:
         raise AuditError(
             f"no --app given and no recorded deployment for this network: {exc}"

@@ -32,7 +32,7 @@ from typing import Any
 import h3
 from algosdk.v2client.algod import AlgodClient
 
-from contracts.client_base import Signer
+from contracts.client_base import Signer, asset_holding
 from contracts.constants import FINAL_STATUSES, Status
 from contracts.constants import TaskKind as ChainKind
 from contracts.errors import ContractsError, NotFoundError
@@ -471,11 +471,7 @@ class RobotDaemon:
         if not rec.asset_id:
             return "closed"
         for who, outcome in ((rec.client, "settled"), (self.me.address, "rejected")):
-            try:
-                held: Any = self.algod.account_asset_info(who, rec.asset_id)
-            except Exception:  # not opted in
-                continue
-            if int(held["asset-holding"]["amount"]) == 1:
+            if asset_holding(self.algod, who, rec.asset_id) == 1:
                 return outcome
         return "closed"
 
@@ -749,10 +745,9 @@ def _algod(cfg: DaemonConfig) -> AlgodClient:
 
 
 def _deployed_app(algod: AlgodClient) -> int:
-    from contracts.deploy import load_deployment
+    from contracts.deploy import deployed_app_id
 
-    gh = str(algod.suggested_params().gh)
-    return load_deployment(gh).app_id
+    return deployed_app_id(algod)
 
 
 def run_daemon(cfg: DaemonConfig) -> None:
