@@ -237,16 +237,17 @@ def _record(outer: int, inner: int, fees: int) -> None:
         m.fees += fees
 
 
-def _collect(
+def collect_logged(
     info: dict[str, Any], events: list[dict[str, Any]], inner: list[dict[str, Any]]
 ) -> None:
-    for raw in info.get("logs", []):
+    """Decoded events and inner transactions of a pending-transaction info, recursively."""
+    for raw in info.get("logs", []) or []:
         ev = decode_event(base64.b64decode(raw))
         if ev is not None:
             events.append(ev)
-    for itx in info.get("inner-txns", []):
+    for itx in info.get("inner-txns", []) or []:
         inner.append(itx["txn"]["txn"])
-        _collect(itx, events, inner)
+        collect_logged(itx, events, inner)
 
 
 def execute(algod: AlgodClient, atc: AtomicTransactionComposer) -> CallResult:
@@ -277,13 +278,13 @@ def execute(algod: AlgodClient, atc: AtomicTransactionComposer) -> CallResult:
     info: dict[str, Any] = {}
     for r in res.abi_results:
         info = r.tx_info
-        _collect(r.tx_info, events, inner)
+        collect_logged(r.tx_info, events, inner)
         if r.return_value is not None:
             ret = r.return_value
     if not res.abi_results:
         for txid in res.tx_ids:
             pinfo = algod.pending_transaction_info(txid)
-            _collect(pinfo, events, inner)  # type: ignore[arg-type]
+            collect_logged(pinfo, events, inner)  # type: ignore[arg-type]
     _record(len(group), len(inner), fees)
     return CallResult(
         txids=list(res.tx_ids),

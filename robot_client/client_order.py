@@ -50,7 +50,7 @@ from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 from algosdk.encoding import encode_address
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 
 from contracts.client_base import (
     Signer,
@@ -71,7 +71,7 @@ from contracts.template_client import (
 from robot_client.daemon.chain import CHAIN_KIND, Market, chain_now
 from robot_client.errors import JournalError, OrderError
 from robot_client.journal import Intent, TxnJournal
-from robot_client.task import TaskKind
+from robot_client.task import H3Cell, Kind, TaskKind
 
 log = logging.getLogger(__name__)
 
@@ -92,27 +92,14 @@ class OrderRequest(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    kind: TaskKind = TaskKind.MAP
-    cell: str = Field(description="H3 cell id on the Moon (res 12 ~ 3 m edge)")
+    kind: Kind = TaskKind.MAP
+    cell: H3Cell = Field(description="H3 cell id on the Moon (res 12 ~ 3 m edge)")
     reserve_microalgo: int = Field(gt=0, le=10**15)
     bid_window_s: int = Field(default=20, ge=1, le=30 * 86_400)
     exec_window_s: int = Field(default=300, ge=1, le=30 * 86_400)
     review_window_s: int = Field(default=60, ge=1, le=30 * 86_400)
     metres_per_pixel: float | None = Field(default=None, gt=0)
     sensors: tuple[str, ...] = ()
-
-    @field_validator("kind", mode="before")
-    @classmethod
-    def _kind(cls, v: object) -> object:
-        return TaskKind.parse(v) if isinstance(v, str) else v
-
-    @field_validator("cell")
-    @classmethod
-    def _cell(cls, v: str) -> str:
-        v = v.lower()
-        if not h3.is_valid_cell(v):
-            raise ValueError(f"{v!r} is not a valid H3 cell id")
-        return v
 
     def spec_bytes(self) -> bytes:
         """The canonical job spec robots read from IPFS and the verifier checks against."""
@@ -848,19 +835,7 @@ class OrderRun:
 
     def _inner_paid_to_me(self, intent: Intent, job_account: str) -> int:
         """What `job_account` paid us in the inner transactions of a confirmed intent."""
-        inner: list[dict[str, Any]] = []
-
-        def walk(info: dict[str, Any]) -> None:
-            for itx in info.get("inner-txns", []) or []:
-                inner.append(itx["txn"]["txn"])
-                walk(itx)
-
-        for txid in intent.txids:
-            try:
-                walk(cast(dict[str, Any], self.algod.pending_transaction_info(txid)))
-            except AlgodHTTPError:  # no longer in algod's cache
-                continue
-        return self.buyer._paid_to_me(inner, job_account)
+        return self.buyer._paid_to_me(self.market.inner_txns(intent), job_account)
 
     # -- group builders (the groups the typed clients send, stopped at the signatures) --------
     def _build_request(self) -> list[transaction.SignedTransaction]:

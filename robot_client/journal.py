@@ -266,7 +266,7 @@ def _find_in_blocks(algod: AlgodClient, intent: Intent) -> int | None:
     """Round of the block holding the intent's first txn, scanning its validity window."""
     import msgpack
 
-    from robot_client.audit.indexer import block_txid
+    from robot_client.audit.indexer import block_txid, fetch_block
 
     first = msgpack.Unpacker(raw=False, strict_map_key=False, unicode_errors="surrogateescape")
     first.feed(intent.stxns)
@@ -274,12 +274,9 @@ def _find_in_blocks(algod: AlgodClient, intent: Intent) -> int | None:
     start, end = int(txn.get("fv", 1)), int(txn.get("lv", intent.last_valid))
     for rnd in range(max(1, start), end + 1):
         try:
-            raw = algod.block_info(rnd, response_format="msgpack")
+            block = fetch_block(algod, rnd)
         except AlgodHTTPError:  # not kept by this node (archival nodes keep every block)
             continue
-        block = msgpack.unpackb(
-            cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
-        )["block"]
         for stib in block.get("txns", []) or []:
             if block_txid(stib, str(block.get("gen", "")), bytes(block["gh"])) == intent.txids[0]:
                 return rnd

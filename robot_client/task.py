@@ -8,9 +8,10 @@ simulation); prices are integer µAlgo.
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import Annotated
 
 import h3
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 from robot_client.errors import TaskError
 
@@ -36,6 +37,22 @@ class TaskKind(StrEnum):
             ) from None
 
 
+def _parse_kind(v: object) -> object:
+    return TaskKind.parse(v) if isinstance(v, str) else v
+
+
+def _h3_cell(v: str) -> str:
+    if not h3.is_valid_cell(v.lower()):
+        raise ValueError(f"{v!r} is not a valid H3 cell id")
+    return v.lower()
+
+
+#: field types shared by every model that names a task kind or a cell (names and codes accepted;
+#: cells lower-cased and checked to be H3 indexes)
+Kind = Annotated[TaskKind, BeforeValidator(_parse_kind)]
+H3Cell = Annotated[str, AfterValidator(_h3_cell)]
+
+
 class TaskSpec(BaseModel):
     """Quality requirements the client will verify (Table 4.5 step 8)."""
 
@@ -56,28 +73,14 @@ class Task(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     task_id: str = Field(min_length=1, max_length=64)
-    kind: TaskKind
-    cell: str | None = Field(default=None, description="H3 cell id of the task location")
+    kind: Kind
+    cell: H3Cell | None = Field(default=None, description="H3 cell id of the task location")
     spec: TaskSpec = TaskSpec()
     deadline_s: float | None = Field(default=None, description="latest completion time, s")
     reserve_microalgo: int | None = Field(default=None, ge=0, description="reserve price, µAlgo")
     client: str = ""
     # Composite jobs: parts that can be bought from others (Algorithm 1, SUBDIVIDE).
     parts: tuple[Task, ...] = ()
-
-    @field_validator("kind", mode="before")
-    @classmethod
-    def _kind(cls, v: object) -> object:
-        return TaskKind.parse(v) if isinstance(v, str) else v
-
-    @field_validator("cell")
-    @classmethod
-    def _cell(cls, v: str | None) -> str | None:
-        if v is None:
-            return v
-        if not h3.is_valid_cell(v.lower()):
-            raise ValueError(f"{v!r} is not a valid H3 cell id")
-        return v.lower()
 
     @property
     def can_split(self) -> bool:

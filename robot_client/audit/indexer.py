@@ -92,6 +92,16 @@ def _b(raw: Any) -> bytes:
     return bytes(raw)
 
 
+def fetch_block(algod: AlgodClient, rnd: int) -> dict[str, Any]:
+    """Block `rnd` as go-algorand encodes it (`GET /v2/blocks/{round}?format=msgpack`); byte
+    strings stay bytes, logs keep their raw bytes."""
+    raw = algod.block_info(rnd, response_format="msgpack")
+    data = msgpack.unpackb(
+        cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
+    )
+    return cast(dict[str, Any], data["block"])
+
+
 def block_txid(stib: dict[str, Any], genesis_id: str, genesis_hash: bytes) -> str:
     """The txid of a transaction as stored in a block (genesis fields restored)."""
     from localnet.evaluator import canonical, pack
@@ -174,13 +184,9 @@ class AuditIndex:
 
     def _fetch(self, algod: AlgodClient, rnd: int) -> dict[str, Any]:
         try:
-            raw = algod.block_info(rnd, response_format="msgpack")
+            return fetch_block(algod, rnd)
         except AlgodHTTPError as exc:
             raise AuditError(f"round {rnd}: {exc}") from exc
-        data = msgpack.unpackb(
-            cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
-        )
-        return cast(dict[str, Any], data["block"])
 
     def _set_meta(self, key: str, value: str) -> None:
         self.db.execute(

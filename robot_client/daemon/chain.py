@@ -9,7 +9,6 @@ are decoded with `contracts.events.decode_event` from the pending-transaction in
 
 from __future__ import annotations
 
-import base64
 import logging
 import time
 from typing import Any, cast
@@ -19,10 +18,9 @@ from algosdk.atomic_transaction_composer import AtomicTransactionComposer, Trans
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from contracts.client_base import Signer, suggested, twsig
+from contracts.client_base import Signer, collect_logged, suggested, twsig
 from contracts.constants import TaskKind as ChainKind
 from contracts.constants import job_box_name, rep_box_name
-from contracts.events import decode_event
 from contracts.job_client import INNER, JobClient, JobState
 from contracts.template_client import JobInfo, TemplateClient, collateral_for
 from robot_client.journal import Intent, TxnJournal
@@ -166,20 +164,19 @@ class Market:
 
     def events(self, intent: Intent) -> list[dict[str, Any]]:
         """Market events logged by a confirmed intent's transactions (and their inner calls)."""
-        out: list[dict[str, Any]] = []
+        return self._logged(intent)[0]
+
+    def inner_txns(self, intent: Intent) -> list[dict[str, Any]]:
+        """The inner transactions a confirmed intent's app calls issued."""
+        return self._logged(intent)[1]
+
+    def _logged(self, intent: Intent) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        events: list[dict[str, Any]] = []
+        inner: list[dict[str, Any]] = []
         for txid in intent.txids:
             try:
                 info = cast(dict[str, Any], self.algod.pending_transaction_info(txid))
-            except AlgodHTTPError:
+            except AlgodHTTPError:  # no longer in algod's cache
                 continue
-            _collect_events(info, out)
-        return out
-
-
-def _collect_events(info: dict[str, Any], out: list[dict[str, Any]]) -> None:
-    for raw in info.get("logs", []) or []:
-        ev = decode_event(base64.b64decode(raw))
-        if ev is not None:
-            out.append(ev)
-    for itx in info.get("inner-txns", []) or []:
-        _collect_events(itx, out)
+            collect_logged(info, events, inner)
+        return events, inner

@@ -19,9 +19,10 @@ from pydantic import BaseModel
 
 from goldberg import LocalTangentPlane, MoonGrid
 from goldberg.coverage import cell_coverage
+from robot_client.cost_model import stationary_profile
 from robot_client.datasheet import Datasheet
 from robot_client.map_artifact import MOON_RADIUS_M, MapArtifact, MapRequest, build_map
-from robot_client.task import TaskKind
+from robot_client.task import Task, TaskKind
 
 log = logging.getLogger(__name__)
 
@@ -66,14 +67,6 @@ class Frame:
         if kind is TaskKind.MAP:
             wps += [(cx + x, cy + y) for x, y in cell_coverage(cell, self.grid).waypoints]
         return wps
-
-
-def stationary_time_s(ds: Datasheet, kind: TaskKind) -> float:
-    if kind is TaskKind.IMAGE:
-        return ds.picture_time_s
-    if kind is TaskKind.PROCESS:
-        return ds.processing_time_s
-    return 0.0
 
 
 def simulate_drive(
@@ -123,7 +116,8 @@ def execute_task(
     """Drive and work in simulated time, played out at `time_scale` x real time."""
     wps = frame.task_waypoints(cell, kind)
     dist, t_drive, energy, end, simulated = simulate_drive(ds, start, wps, terrain_seed)
-    t_stat = stationary_time_s(ds, kind)
+    # the same stationary part (picture / processing time and power) the cost model priced
+    p_stat, t_stat = stationary_profile(ds, Task(task_id="exec", kind=kind, cell=cell))
     total_wall = (t_drive + t_stat) / time_scale
     t0 = time.monotonic()
     sx, sy = start
@@ -139,20 +133,12 @@ def execute_task(
     return DriveResult(
         distance_m=dist,
         time_s=t_drive,
-        energy_j=energy + t_stat * _stationary_power(ds, kind),
+        energy_j=energy + t_stat * p_stat,
         stationary_s=t_stat,
         start=start,
         end=end,
         simulated=simulated,
     )
-
-
-def _stationary_power(ds: Datasheet, kind: TaskKind) -> float:
-    if kind is TaskKind.IMAGE:
-        return ds.picture_power_w
-    if kind is TaskKind.PROCESS:
-        return ds.processing_power_w
-    return 0.0
 
 
 def build_artifact(

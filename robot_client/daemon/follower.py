@@ -12,10 +12,10 @@ from __future__ import annotations
 import logging
 from typing import Any, cast
 
-import msgpack
 from algosdk.v2client.algod import AlgodClient
 
 from contracts.events import decode_event
+from robot_client.audit.indexer import fetch_block
 
 log = logging.getLogger(__name__)
 
@@ -40,10 +40,7 @@ class EventFollower:
         out: list[dict[str, Any]] = []
         end = min(latest, self.next_round + max_blocks - 1)
         for rnd in range(self.next_round, end + 1):
-            raw = self.algod.block_info(rnd, response_format="msgpack")
-            block = msgpack.unpackb(
-                cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
-            )["block"]
+            block = fetch_block(self.algod, rnd)
             for stib in block.get("txns", []) or []:
                 self._walk(stib, rnd, out, in_market=False)
             self.next_round = rnd + 1

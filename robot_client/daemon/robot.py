@@ -235,12 +235,14 @@ class RobotDaemon:
         if now - self._last_credit_check < CREDIT_CHECK_S:
             return
         self._last_credit_check = now
+        self._withdraw(f"withdraw:idle:{int(now)}")
+
+    def _withdraw(self, key: str) -> None:
+        """Withdraw whatever the Template credited us (refunds, MBRs, commissions), if any."""
         rep = self.tc.reputation(self.me.address)
         if rep is not None and rep.refundable > 0:
-            intent = self.market.send(
-                f"withdraw:idle:{int(now)}", "withdraw", self.market.build_withdraw
-            )
-            log.info("withdrew %d µAlgo of credits (%s)", rep.refundable, intent.state)
+            intent = self.market.send(key, "withdraw", self.market.build_withdraw)
+            log.info("withdrew %d µAlgo refunds (%s)", rep.refundable, intent.state)
 
     def handle(self, job_id: int, now: float) -> None:
         rec = self._record(job_id)
@@ -616,12 +618,7 @@ class RobotDaemon:
     def _finish(self, job_id: int, rec: JobRecord) -> None:
         """Stop tracking a job; collect any refund the market credited us."""
         if rec.bids or rec.decision == "won":
-            rep = self.tc.reputation(self.me.address)
-            if rep is not None and rep.refundable > 0:
-                intent = self.market.send(
-                    f"withdraw:{job_id}", "withdraw", self.market.build_withdraw
-                )
-                log.info("withdrew %d µAlgo refunds (%s)", rep.refundable, intent.state)
+            self._withdraw(f"withdraw:{job_id}")
         self.tracked.discard(job_id)
         self._save_record(rec)
         self._save_tracking()
