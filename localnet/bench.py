@@ -21,7 +21,7 @@ from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
 from localnet.accounts import genesis_accounts
-from localnet.evaluator import Evaluator
+from localnet.evaluator import GENESIS_ID, Evaluator
 from localnet.testing import LocalnetHandle
 
 
@@ -72,7 +72,7 @@ class RawEvaluator:
             first=1,
             last=1000,
             gh=base64.b64encode(_gh()).decode(),
-            gen="algojig",
+            gen=GENESIS_ID,
             flat_fee=True,
         )
         self.i = 0

@@ -154,7 +154,8 @@ def account(
         "address": addr(address),
         "amount": amount,
         "amount-without-pending-rewards": amount,
-        "min-balance": min_balance(data) if amount else 0,
+        # algod computes the protocol minimum for every account, funded or not.
+        "min-balance": min_balance(data),
         "pending-rewards": 0,
         "rewards": int(data.get("ern", 0)),
         "reward-base": int(data.get("ebase", 0)),

@@ -30,3 +30,7 @@ class NotFoundError(LocalnetError, LookupError):
 
 class NodeStateError(LocalnetError, RuntimeError):
     """The localnet is not running, already running, or its data directory is unusable."""
+
+
+class UnauthorizedError(LocalnetError, PermissionError):
+    """A wallet password or handle token a KMD request gave is wrong or expired."""

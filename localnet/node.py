@@ -8,10 +8,10 @@ block; a group go-algorand refuses is taken out and the others still commit.
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import logging
 import os
-import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -26,24 +26,38 @@ from localnet import convert
 from localnet.accounts import GENESIS_ACCOUNTS, GenesisAccount, genesis_accounts
 from localnet.errors import BadRequestError, NodeStateError, NotFoundError, RejectedError
 from localnet.evaluator import (
+    BINARY_GENESIS_ID,
     CONSENSUS_VERSION,
     GENESIS_HASH,
     GENESIS_ID,
+    STATUS_NOT_PARTICIPATING,
     EvalResult,
     Evaluator,
     canonical,
     pack,
     unpack,
 )
+from localnet.httpapi import MAX_REQUEST_BYTES
 from localnet.state import LedgerIndex, addresses_in
 
 log = logging.getLogger(__name__)
 
 MAX_GROUP_SIZE = 16
-MAX_REQUEST_BYTES = 5 * 1024 * 1024  # one group never comes near this; refuse larger bodies
 CONFIG_FILE = "node.json"
 # Notes of the 0-µAlgo dispenser payments that make the evaluator report app accounts.
 PROBE_NOTE = "mob-localnet:probe:"
+# AlgoKit LocalNet's well-known API token for algod, KMD and the indexer. New data directories use
+# it so AlgoKit tooling works unchanged; every service listens on loopback only.
+ALGOKIT_TOKEN = "a" * 64
+# Top-level transaction fields naming accounts a transaction changes that the evaluator does not
+# report by itself (freeze target, clawback source, close-to targets): probed in the same block.
+_UNREPORTED_FIELDS = ("fadd", "asnd", "close", "aclose")
+# algod's texts where clients match on them.
+REMEMBER_PREFIX = "TransactionPool.Remember: "
+TXN_NOT_FOUND = (
+    "could not find the transaction in the transaction pool or in the last 1000 confirmed rounds"
+)
+LEDGER_LOOKUP_FAILED = "failed to retrieve information from the ledger"
 
 
 @dataclass
@@ -63,7 +77,7 @@ class NodeConfig:
             return cls(**raw)
         cfg = cls(
             seed=seed if seed is not None else "mob-localnet",
-            token=secrets.token_hex(32),
+            token=os.environ.get("MOB_LOCALNET_TOKEN") or ALGOKIT_TOKEN,
             genesis_timestamp=int(time.time()),
         )
         data_dir.mkdir(parents=True, exist_ok=True)
@@ -132,10 +146,19 @@ class LocalnetNode:
                 for acct in self.genesis:
                     db.execute(
                         "INSERT OR REPLACE INTO accounts (address, data) VALUES (?, ?)",
-                        [acct.public_key, pack({"algo": acct.balance})],
+                        [
+                            acct.public_key,
+                            pack({"algo": acct.balance, "onl": STATUS_NOT_PARTICIPATING}),
+                        ],
                     )
                 self.index.set_meta("round", "1", db)
         self.evaluator.install_binary()
+        if self.evaluator.genesis_id() == BINARY_GENESIS_ID:
+            raise NodeStateError(
+                f"the ledger in {self.data_dir} was created with genesis id "
+                f"{BINARY_GENESIS_ID!r} by an older mob; its blocks cannot be served as "
+                f"{GENESIS_ID!r}: run `mob localnet reset`"
+            )
         self._recover()
 
     def _recover(self) -> None:
@@ -227,6 +250,13 @@ class LocalnetNode:
             self._dirty.clear()
             self._last_block_time = time.time()
             created = _inner_created_apps(result.block)
+            if stxns:
+                # Every account a transaction can change must read current: any party of the
+                # block's (inner) transactions the evaluator did not report gets a probe block.
+                for stib in result.block.get("txns") or []:
+                    created.update(addresses_in(stib))
+                created -= set(result.accounts)
+                created.discard(bytes(32))
             if created:
                 # Apps created by inner transactions may have been funded in the same group, but
                 # nothing named their accounts: report them with a probe block right away.
@@ -244,6 +274,9 @@ class LocalnetNode:
         targets = set(self._dirty)
         for raw in stxns:
             txn = unpack(raw).get("txn", {})
+            for key in _UNREPORTED_FIELDS:
+                if txn.get(key):
+                    targets.add(convert.as_bytes(txn[key]))
             if txn.get("type") != "appl":
                 continue
             for app in [txn.get("apid", 0), *(txn.get("apfa") or [])]:
@@ -265,9 +298,15 @@ class LocalnetNode:
     def submit(self, body: bytes) -> str:
         """Validate one signed group (concatenated msgpack) and commit it; returns the first txid."""
         stxns, first_txid = self._decode_group(body)
-        if self.block_interval_s > 0:
-            return self._submit_batched(stxns, first_txid)
-        self._evaluate(stxns)
+        try:
+            if self.block_interval_s > 0:
+                return self._submit_batched(stxns, first_txid)
+            self._evaluate(stxns)
+        except RejectedError as exc:
+            # algod answers a refused group with the pool's error wrapped by Remember.
+            if exc.message.startswith(REMEMBER_PREFIX):
+                raise
+            raise RejectedError(REMEMBER_PREFIX + exc.message, exc.txid) from None
         return first_txid
 
     def _decode_group(self, body: bytes) -> tuple[list[bytes], str]:
@@ -518,7 +557,7 @@ class LocalnetNode:
     def pending(self, tx: str) -> dict[str, Any]:
         loc = self.index.txn_location(tx)
         if loc is None:
-            raise NotFoundError("txn does not exist")
+            raise NotFoundError(TXN_NOT_FOUND)
         rnd, idx = loc
         block = self.block(rnd)
         stib = dict(block["txns"][idx])
@@ -531,7 +570,7 @@ class LocalnetNode:
 
         loc = self.index.txn_location(tx)
         if loc is None:
-            raise NotFoundError("txn does not exist")
+            raise NotFoundError(TXN_NOT_FOUND)
         rnd, idx = loc
         stib = dict(self.block(rnd)["txns"][idx])
         stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
@@ -550,16 +589,56 @@ class LocalnetNode:
     def block(self, rnd: int) -> dict[str, Any]:
         raw = self.evaluator.block_raw(rnd)
         if raw is None:
-            raise NotFoundError(f"failed to retrieve information from the ledger: round {rnd}")
+            raise NotFoundError(LEDGER_LOOKUP_FAILED)
         return dict(unpack(raw))
 
     def block_msgpack(self, rnd: int) -> bytes:
         """algod's `GET /v2/blocks/{round}?format=msgpack`: {"block": Block, "cert": {}}."""
         raw = self.evaluator.block_raw(rnd)
         if raw is None:
-            raise NotFoundError(f"failed to retrieve information from the ledger: round {rnd}")
+            raise NotFoundError(LEDGER_LOOKUP_FAILED)
         # Splice the stored bytes in unchanged so hashes computed by clients stay valid.
         return b"\x82" + msgpack.packb("block") + raw + msgpack.packb("cert") + b"\x80"
+
+    def block_hash(self, rnd: int) -> dict[str, Any]:
+        """algod's `GET /v2/blocks/{round}/hash`: SHA-512/256 of "BH" | the header's msgpack."""
+        hdr = self.evaluator.header_raw(rnd)
+        if hdr is None:
+            raise NotFoundError(LEDGER_LOOKUP_FAILED)
+        digest = hashlib.new("sha512_256", b"BH" + hdr).digest()
+        return {"blockHash": base64.b32encode(digest).decode().rstrip("=")}
+
+    def genesis_json(self) -> dict[str, Any]:
+        """The genesis file as algod's `GET /genesis` prints it (fields of bookkeeping.Genesis)."""
+        from localnet.evaluator import FEE_SINK, NETWORK, REWARDS_POOL
+
+        alloc = [
+            {
+                "addr": a.address,
+                "comment": f"mob-localnet genesis account {a.index}",
+                "state": {"algo": a.balance, "onl": STATUS_NOT_PARTICIPATING},
+            }
+            for a in self.genesis
+        ]
+        return {
+            "alloc": alloc,
+            "devmode": True,
+            "fees": str(encoding.encode_address(FEE_SINK)),
+            "id": "v1",
+            "network": NETWORK,
+            "proto": CONSENSUS_VERSION,
+            "rwd": str(encoding.encode_address(REWARDS_POOL)),
+            "timestamp": self.config.genesis_timestamp,
+        }
+
+    def supply(self) -> dict[str, Any]:
+        """algod's `GET /v2/ledger/supply` from the tracker's totals (no account is Online)."""
+        online, offline, notpart = self.evaluator.totals()
+        return {
+            "current_round": self.latest_round(),
+            "online-money": online,
+            "total-money": online + offline + notpart,
+        }
 
     def compile(self, source: bytes) -> dict[str, Any]:
         program, sourcemap = self.evaluator.compile(source)

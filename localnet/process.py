@@ -16,9 +16,25 @@ from pathlib import Path
 
 from localnet.errors import NodeStateError
 from localnet.node import CONFIG_FILE
-from localnet.server import PID_FILE, PORT_FILE
+from localnet.server import (
+    DEFAULT_INDEXER_PORT,
+    DEFAULT_KMD_PORT,
+    INDEXER_PORT_FILE,
+    KMD_PORT_FILE,
+    PID_FILE,
+    PORT_FILE,
+)
 
 LOG_FILE = "localnet.log"
+# A KMD/indexer port of AUTO_PORT means AlgoKit's port (4002, 8980) when algod has a fixed port,
+# and any free port when algod's is 0, so `--port 0` never collides with another localnet.
+AUTO_PORT = -2
+
+
+def _service_port(requested: int | None, algod_port: int, default: int) -> int | None:
+    if requested == AUTO_PORT:
+        return 0 if algod_port == 0 else default
+    return requested
 
 
 @dataclass(frozen=True)
@@ -29,19 +45,47 @@ class LocalnetStatus:
     port: int | None = None
     token: str = ""
     round: int | None = None
+    kmd_port: int | None = None
+    indexer_port: int | None = None
 
     @property
     def algod_server(self) -> str:
         return f"http://127.0.0.1:{self.port}" if self.port else ""
 
+    @property
+    def kmd_server(self) -> str:
+        return f"http://127.0.0.1:{self.kmd_port}" if self.kmd_port else ""
+
+    @property
+    def indexer_server(self) -> str:
+        return f"http://127.0.0.1:{self.indexer_port}" if self.indexer_port else ""
+
+    def env(self) -> dict[str, str]:
+        """AlgoKit's environment variables for the running services (`mob localnet env`)."""
+        out: dict[str, str] = {}
+        for prefix, port in (
+            ("ALGOD", self.port),
+            ("KMD", self.kmd_port),
+            ("INDEXER", self.indexer_port),
+        ):
+            if port:
+                out[f"{prefix}_SERVER"] = "http://127.0.0.1"
+                out[f"{prefix}_PORT"] = str(port)
+                out[f"{prefix}_TOKEN"] = self.token
+        return out
+
     def as_dict(self) -> dict[str, object]:
         return {
             "running": self.running,
             "algod_server": self.algod_server,
+            "kmd_server": self.kmd_server,
+            "indexer_server": self.indexer_server,
             "token": self.token,
             "round": self.round,
             "pid": self.pid,
             "port": self.port,
+            "kmd_port": self.kmd_port,
+            "indexer_port": self.indexer_port,
             "data_dir": str(self.data_dir),
         }
 
@@ -97,18 +141,32 @@ def read_status(data_dir: Path) -> LocalnetStatus:
     token = _token(data_dir)
     if not pid_alive(pid) or port is None:
         return LocalnetStatus(False, data_dir, token=token)
-    return LocalnetStatus(True, data_dir, pid, port, token, _round(port, token))
+    return LocalnetStatus(
+        True,
+        data_dir,
+        pid,
+        port,
+        token,
+        _round(port, token),
+        _read_int(data_dir / KMD_PORT_FILE),
+        _read_int(data_dir / INDEXER_PORT_FILE),
+    )
 
 
 def start(
     data_dir: Path,
     port: int = 4001,
     *,
+    kmd_port: int | None = AUTO_PORT,
+    indexer_port: int | None = AUTO_PORT,
     seed: str | None = None,
     block_interval_s: float = 0.0,
     timeout_s: float = 30.0,
 ) -> LocalnetStatus:
-    """Start the node in the background and wait until it answers; idempotent when running."""
+    """Start the node (algod, and KMD and the indexer unless their port is None; see AUTO_PORT)
+    in the background and wait until it answers; idempotent when running."""
+    kmd_port = _service_port(kmd_port, port, DEFAULT_KMD_PORT)
+    indexer_port = _service_port(indexer_port, port, DEFAULT_INDEXER_PORT)
     data_dir = Path(data_dir)
     current = read_status(data_dir)
     if current.running:
@@ -118,7 +176,7 @@ def start(
             )
         return current
     data_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (PID_FILE, PORT_FILE):
+    for stale in (PID_FILE, PORT_FILE, KMD_PORT_FILE, INDEXER_PORT_FILE):
         (data_dir / stale).unlink(missing_ok=True)
     cmd = [
         sys.executable,
@@ -128,6 +186,10 @@ def start(
         str(data_dir),
         "--port",
         str(port),
+        "--kmd-port",
+        str(-1 if kmd_port is None else kmd_port),
+        "--indexer-port",
+        str(-1 if indexer_port is None else indexer_port),
     ]
     if seed is not None:
         cmd += ["--seed", seed]
@@ -161,7 +223,7 @@ def stop(data_dir: Path, timeout_s: float = 10.0) -> bool:
     data_dir = Path(data_dir)
     pid = _read_int(data_dir / PID_FILE)
     if not pid_alive(pid):
-        for stale in (PID_FILE, PORT_FILE):
+        for stale in (PID_FILE, PORT_FILE, KMD_PORT_FILE, INDEXER_PORT_FILE):
             (data_dir / stale).unlink(missing_ok=True)
         return False
     assert pid is not None
@@ -173,7 +235,7 @@ def stop(data_dir: Path, timeout_s: float = 10.0) -> bool:
         os.kill(pid, signal.SIGKILL)
         while pid_alive(pid):
             time.sleep(0.05)
-    for stale in (PID_FILE, PORT_FILE):
+    for stale in (PID_FILE, PORT_FILE, KMD_PORT_FILE, INDEXER_PORT_FILE):
         (data_dir / stale).unlink(missing_ok=True)
     return True
 
@@ -183,5 +245,8 @@ def reset(data_dir: Path) -> None:
     data_dir = Path(data_dir)
     stop(data_dir)
     shutil.rmtree(data_dir / "mobjig", ignore_errors=True)
-    for name in ("index.sqlite", "index.sqlite-wal", "index.sqlite-shm"):
-        (data_dir / name).unlink(missing_ok=True)
+    # KMD wallets go too: the default wallet's accounts are those of the ledger being deleted.
+    shutil.rmtree(data_dir / "kmd", ignore_errors=True)
+    for base in ("index.sqlite", "blocks.sqlite"):
+        for suffix in ("", "-wal", "-shm"):
+            (data_dir / f"{base}{suffix}").unlink(missing_ok=True)

@@ -11,7 +11,6 @@ import base64
 import json
 import logging
 import os
-import re
 import signal
 import sys
 import threading
@@ -20,57 +19,30 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qs, unquote, urlparse
 
 import msgpack
 
-from localnet.errors import BadRequestError, LocalnetError, NotFoundError, RejectedError
-from localnet.node import MAX_REQUEST_BYTES, LocalnetNode
+from localnet import httpapi
+from localnet.errors import BadRequestError
+from localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, uint
+from localnet.node import LocalnetNode
 
 log = logging.getLogger(__name__)
 
 TOKEN_HEADER = "X-Algo-API-Token"
 PID_FILE = "localnet.pid"
 PORT_FILE = "localnet.port"
+KMD_PORT_FILE = "kmd.port"
+INDEXER_PORT_FILE = "indexer.port"
+DEFAULT_KMD_PORT = 4002  # AlgoKit LocalNet's ports
+DEFAULT_INDEXER_PORT = 8980
 
-Handler = Callable[["_Request"], Any]
+# Old names, kept for callers of this module.
+_Request = Request
+_Raw = Raw
+_uint = uint
 
-
-class _Request:
-    def __init__(self, handler: BaseHTTPRequestHandler, match: re.Match[str], body: bytes) -> None:
-        parsed = urlparse(handler.path)
-        self.query = {k: v[-1] for k, v in parse_qs(parsed.query).items()}
-        self.params = match.groupdict()
-        self.body = body
-        self.format = self.query.get("format", "json")
-
-
-class _Routes:
-    def __init__(self) -> None:
-        self.table: list[tuple[str, re.Pattern[str], Handler]] = []
-
-    def add(self, method: str, pattern: str, fn: Handler) -> None:
-        regex = "^" + re.sub(r"\{(\w+)\}", r"(?P<\1>[^/]+)", pattern) + "$"
-        self.table.append((method, re.compile(regex), fn))
-
-    def find(self, method: str, path: str) -> tuple[Handler | None, re.Match[str] | None, bool]:
-        path_known = False
-        for m, regex, fn in self.table:
-            match = regex.match(path)
-            if match:
-                path_known = True
-                if m == method:
-                    return fn, match, True
-        return None, None, path_known
-
-
-def _uint(value: str, name: str) -> int:
-    if not value.isdigit():
-        raise BadRequestError(f"invalid {name}: {value!r} is not an unsigned integer")
-    n = int(value)
-    if n >= 2**64:
-        raise BadRequestError(f"invalid {name}: {value} overflows uint64")
-    return n
+NOT_SERVED = "not served by the embedded localnet (see docs/localnet.md)"
 
 
 def _box_name(encoded: str) -> bytes:
@@ -96,11 +68,14 @@ def _box_name(encoded: str) -> bytes:
     raise BadRequestError(f"unknown box name encoding {kind!r}")
 
 
-def build_routes(node: LocalnetNode) -> _Routes:
-    r = _Routes()
-    r.add("GET", "/health", lambda q: None)
-    r.add("GET", "/ready", lambda q: None)
+def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None) -> Routes:
+    r = Routes()
+    r.add("GET", "/health", lambda q: NULL)  # algod encodes a nil body: `null`
+    r.add("GET", "/ready", lambda q: EMPTY)
     r.add("GET", "/versions", lambda q: _versions())
+    r.add("GET", "/genesis", lambda q: node.genesis_json())
+    r.add("GET", "/metrics", lambda q: _metrics(node))
+    r.add("GET", "/swagger.json", lambda q: _swagger(r))
     r.add("GET", "/v2/status", lambda q: node.status())
     r.add(
         "GET",
@@ -118,10 +93,19 @@ def build_routes(node: LocalnetNode) -> _Routes:
             else node.pending(q.params["txid"])
         ),
     )
+    # Every group is committed before its POST returns, so the pool is always empty.
     r.add(
         "GET",
         "/v2/transactions/pending",
         lambda q: {"top-transactions": [], "total-transactions": 0},
+    )
+    r.add(
+        "GET",
+        "/v2/accounts/{address}/transactions/pending",
+        lambda q: (
+            node.account(q.params["address"], "all"),
+            {"top-transactions": [], "total-transactions": 0},
+        )[1],
     )
     r.add(
         "GET",
@@ -163,6 +147,12 @@ def build_routes(node: LocalnetNode) -> _Routes:
     )
     r.add("GET", "/v2/assets/{asset}", lambda q: node.asset(_uint(q.params["asset"], "asset-id")))
     r.add("GET", "/v2/blocks/{round}", lambda q: _block(node, q))
+    r.add(
+        "GET",
+        "/v2/blocks/{round}/hash",
+        lambda q: node.block_hash(uint(q.params["round"], "round")),
+    )
+    r.add("GET", "/v2/ledger/supply", lambda q: node.supply())
     r.add("POST", "/v2/teal/compile", lambda q: node.compile(q.body))
     r.add("POST", "/v2/transactions/simulate", lambda q: _simulate(node, q))
     r.add(
@@ -171,7 +161,84 @@ def build_routes(node: LocalnetNode) -> _Routes:
         lambda q: node.set_offset(_uint(q.params["offset"], "offset")),
     )
     r.add("GET", "/v2/devmode/blocks/offset", lambda q: {"offset": node.offset_s})
+    if shutdown is not None:
+        r.add("POST", "/v2/shutdown", lambda q: (shutdown(), {})[1])
+    _refuse_unserved(r)
     return r
+
+
+def _refuse_unserved(r: Routes) -> None:
+    """Routes of algod v3.17's API this node does not serve, answered explicitly (and listed in
+    docs/localnet.md) rather than with a bare 404."""
+    nf = HTTPStatus.NOT_FOUND
+    for method, pattern, why in [
+        ("POST", "/v2/teal/dryrun", "dryrun is " + NOT_SERVED + "; use /v2/transactions/simulate"),
+        ("POST", "/v2/teal/disassemble", "disassemble is " + NOT_SERVED),
+        (
+            "GET",
+            "/v2/blocks/{round}/transactions/{txid}/proof",
+            "transaction proofs are " + NOT_SERVED,
+        ),
+        (
+            "GET",
+            "/v2/blocks/{round}/lightheader/proof",
+            "light block header proofs are " + NOT_SERVED,
+        ),
+        ("GET", "/v2/stateproofs/{round}", "state proofs are " + NOT_SERVED),
+        ("GET", "/v2/deltas/{round}", "ledger state deltas are " + NOT_SERVED),
+        ("GET", "/v2/deltas/{round}/txn/group", "ledger state deltas are " + NOT_SERVED),
+        ("GET", "/v2/deltas/txn/group/{id}", "ledger state deltas are " + NOT_SERVED),
+        ("GET", "/v2/ledger/sync", "follow mode (sync round) is " + NOT_SERVED),
+        ("POST", "/v2/ledger/sync/{round}", "follow mode (sync round) is " + NOT_SERVED),
+        ("DELETE", "/v2/ledger/sync", "follow mode (sync round) is " + NOT_SERVED),
+        ("GET", "/v2/participation", "participation keys are " + NOT_SERVED),
+        ("POST", "/v2/participation", "participation keys are " + NOT_SERVED),
+        ("POST", "/v2/participation/generate/{address}", "participation keys are " + NOT_SERVED),
+        ("GET", "/v2/participation/{id}", "participation keys are " + NOT_SERVED),
+        ("POST", "/v2/participation/{id}", "participation keys are " + NOT_SERVED),
+        ("DELETE", "/v2/participation/{id}", "participation keys are " + NOT_SERVED),
+        (
+            "POST",
+            "/v2/register-participation-keys/{address}",
+            "participation keys are " + NOT_SERVED,
+        ),
+        ("POST", "/v2/catchup/{catchpoint}", "catchup is " + NOT_SERVED),
+        ("DELETE", "/v2/catchup/{catchpoint}", "catchup is " + NOT_SERVED),
+        # algod without EnableExperimentalAPI answers these with 404, as here.
+        ("GET", "/v2/experimental", "experimental API not enabled"),
+        ("POST", "/v2/transactions/async", "experimental API not enabled"),
+    ]:
+        r.refuse(method, pattern, nf, why)
+
+
+def _metrics(node: LocalnetNode) -> Text:
+    """A few of algod's Prometheus metrics, in the text exposition format."""
+    rnd = node.latest_round()
+    lines = [
+        "# HELP algod_ledger_round Last round in the ledger",
+        "# TYPE algod_ledger_round gauge",
+        f"algod_ledger_round {rnd}",
+        "# HELP algod_ledger_transactions_total Total number of transactions in the index",
+        "# TYPE algod_ledger_transactions_total counter",
+        f"algod_ledger_transactions_total {node.index.txn_count()}",
+    ]
+    return Text("\n".join(lines) + "\n")
+
+
+def _swagger(r: Routes) -> dict[str, Any]:
+    """A Swagger 2.0 document of the routes this node answers (not algod's full spec)."""
+    paths: dict[str, dict[str, Any]] = {}
+    for method, pattern in r.patterns():
+        paths.setdefault(pattern, {})[method.lower()] = {
+            "responses": {"200": {"description": "OK"}},
+        }
+    return {
+        "swagger": "2.0",
+        "info": {"title": "Algod REST API (mob embedded localnet)", "version": "0.0.1"},
+        "basePath": "/",
+        "schemes": ["http"],
+        "paths": paths,
+    }
 
 
 def _versions() -> dict[str, Any]:
@@ -190,10 +257,6 @@ def _versions() -> dict[str, Any]:
         "genesis_id": GENESIS_ID,
         "versions": ["v2"],
     }
-
-
-class _Raw(bytes):
-    """A response body that is already msgpack."""
 
 
 def _box_response(box: dict[str, Any], fmt: str) -> Any:
@@ -239,95 +302,18 @@ def _decode_body(q: _Request) -> dict[str, Any]:
     return data
 
 
-def make_handler(node: LocalnetNode, token: str) -> type[BaseHTTPRequestHandler]:
-    routes = build_routes(node)
-
-    class AlgodHandler(BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"
-        server_version = "mob-localnet"
-
-        def log_message(self, format: str, *args: Any) -> None:
-            log.debug("%s - %s", self.address_string(), format % args)
-
-        def do_GET(self) -> None:
-            self._dispatch("GET")
-
-        def do_POST(self) -> None:
-            self._dispatch("POST")
-
-        def do_DELETE(self) -> None:
-            self._dispatch("DELETE")
-
-        def _dispatch(self, method: str) -> None:
-            path = unquote(urlparse(self.path).path).rstrip("/") or "/"
-            length = int(self.headers.get("Content-Length") or 0)
-            if length > MAX_REQUEST_BYTES:
-                # Drain a moderately oversized body so the client reads our answer instead of
-                # a broken pipe; past 4x the limit just hang up after answering.
-                if length <= 4 * MAX_REQUEST_BYTES:
-                    left = length
-                    while left > 0:
-                        chunk = self.rfile.read(min(left, 1 << 20))
-                        if not chunk:
-                            break
-                        left -= len(chunk)
-                self._error(
-                    HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                    f"request body of {length} bytes exceeds the limit of {MAX_REQUEST_BYTES}",
-                )
-                self.close_connection = True
-                return
-            body = self.rfile.read(length) if length else b""
-            if path not in ("/health", "/ready", "/versions"):
-                given = self.headers.get(TOKEN_HEADER) or ""
-                if not _constant_time_eq(given, token):
-                    self._error(HTTPStatus.UNAUTHORIZED, "Invalid API Token")
-                    return
-            fn, match, known = routes.find(method, path)
-            if fn is None or match is None:
-                if known:
-                    self._error(HTTPStatus.METHOD_NOT_ALLOWED, "Method Not Allowed")
-                else:
-                    self._error(HTTPStatus.NOT_FOUND, "Not Found")
-                return
-            req = _Request(self, match, body)
-            try:
-                result = fn(req)
-            except RejectedError as exc:
-                self._error(HTTPStatus.BAD_REQUEST, exc.message)
-            except BadRequestError as exc:
-                self._error(HTTPStatus.BAD_REQUEST, str(exc))
-            except NotFoundError as exc:
-                self._error(HTTPStatus.NOT_FOUND, str(exc))
-            except LocalnetError as exc:
-                self._error(HTTPStatus.INTERNAL_SERVER_ERROR, str(exc))
-            except Exception as exc:  # keep serving whatever a request does
-                log.exception("unhandled error on %s %s", method, path)
-                self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {exc}")
-            else:
-                self._ok(result, req.format)
-
-        def _ok(self, result: Any, fmt: str) -> None:
-            if isinstance(result, _Raw):
-                self._send(200, bytes(result), "application/msgpack")
-            elif result is None:
-                self._send(200, b"", "application/json")
-            elif fmt == "msgpack":
-                self._send(200, msgpack.packb(_b64_to_bytes(result)), "application/msgpack")
-            else:
-                self._send(200, json.dumps(result).encode(), "application/json")
-
-        def _error(self, status: int, message: str) -> None:
-            self._send(int(status), json.dumps({"message": message}).encode(), "application/json")
-
-        def _send(self, status: int, payload: bytes, ctype: str) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(payload)))
-            self.end_headers()
-            self.wfile.write(payload)
-
-    return AlgodHandler
+def make_handler(
+    node: LocalnetNode, token: str, shutdown: Callable[[], None] | None = None
+) -> type[BaseHTTPRequestHandler]:
+    return httpapi.make_handler(
+        build_routes(node, shutdown),
+        token=token,
+        token_header=TOKEN_HEADER,
+        open_paths=frozenset(
+            {"/health", "/ready", "/versions", "/genesis", "/metrics", "/swagger.json"}
+        ),
+        to_msgpack=_b64_to_bytes,
+    )
 
 
 # JSON fields that are `[]byte` in algod's models: base64 in JSON, bin in msgpack.
@@ -356,36 +342,102 @@ def _b64_to_bytes(obj: Any, key: str = "") -> Any:
     return obj
 
 
-def _constant_time_eq(a: str, b: str) -> bool:
-    import hmac
-
-    return hmac.compare_digest(a.encode(), b.encode())
-
-
 class LocalnetServer:
-    """A node plus its HTTP server, for a background process or an in-process test fixture."""
+    """A node plus its HTTP servers (algod, and KMD and the indexer unless their port is None),
+    for a background process or an in-process test fixture."""
 
-    def __init__(self, data_dir: Path, host: str = "127.0.0.1", port: int = 4001, **node_kw: Any):
+    def __init__(
+        self,
+        data_dir: Path,
+        host: str = "127.0.0.1",
+        port: int = 4001,
+        *,
+        kmd_port: int | None = None,
+        indexer_port: int | None = None,
+        **node_kw: Any,
+    ):
         self.node = LocalnetNode(data_dir, **node_kw)
-        handler = make_handler(self.node, self.node.config.token)
+        token = self.node.config.token
         ThreadingHTTPServer.request_queue_size = 256  # many concurrent senders in batching mode
-        self.httpd = ThreadingHTTPServer((host, port), handler)
-        self.httpd.daemon_threads = True
+        self.httpd = self._bind(host, port, make_handler(self.node, token, self._shutdown_soon))
+        self.kmd_httpd: ThreadingHTTPServer | None = None
+        self.indexer_httpd: ThreadingHTTPServer | None = None
+        if kmd_port is not None:
+            from localnet.kmd import Kmd, make_kmd_handler
+
+            self.kmd = Kmd(self.node.data_dir / "kmd", self.node.genesis)
+            self.kmd_httpd = self._bind(host, kmd_port, make_kmd_handler(self.kmd, token))
+        if indexer_port is not None:
+            from localnet.indexer_api import IndexerService, make_indexer_handler
+
+            self.indexer = IndexerService(self.node)
+            self.indexer_httpd = self._bind(
+                host, indexer_port, make_indexer_handler(self.indexer, token)
+            )
         self.host, self.port = self.httpd.server_address[0], int(self.httpd.server_address[1])
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
+        self._serving: set[int] = set()
+        self.stopped = threading.Event()
+
+    @staticmethod
+    def _bind(host: str, port: int, handler: type[BaseHTTPRequestHandler]) -> ThreadingHTTPServer:
+        httpd = ThreadingHTTPServer((host, port), handler)
+        httpd.daemon_threads = True
+        return httpd
+
+    def _url(self, httpd: ThreadingHTTPServer | None) -> str:
+        if httpd is None:
+            return ""
+        host = self.host.decode() if isinstance(self.host, bytes) else str(self.host)
+        return f"http://{host}:{int(httpd.server_address[1])}"
 
     @property
     def url(self) -> str:
-        host = self.host.decode() if isinstance(self.host, bytes) else str(self.host)
-        return f"http://{host}:{self.port}"
+        return self._url(self.httpd)
+
+    @property
+    def kmd_url(self) -> str:
+        return self._url(self.kmd_httpd)
+
+    @property
+    def indexer_url(self) -> str:
+        return self._url(self.indexer_httpd)
+
+    def _servers(self) -> list[ThreadingHTTPServer]:
+        return [h for h in (self.httpd, self.kmd_httpd, self.indexer_httpd) if h is not None]
 
     def serve_in_thread(self) -> None:
-        self._thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
-        self._thread.start()
+        for httpd in self._servers():
+            self._serve_thread(httpd)
+
+    def _serve_thread(self, httpd: ThreadingHTTPServer) -> None:
+        self._serving.add(id(httpd))
+        t = threading.Thread(target=httpd.serve_forever, daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def serve_forever(self) -> None:
+        """Serve KMD and the indexer in threads and algod in this thread until shut down."""
+        for httpd in self._servers()[1:]:
+            self._serve_thread(httpd)
+        self._serving.add(id(self.httpd))
+        self.httpd.serve_forever()
+
+    def _shutdown_soon(self) -> None:
+        """algod's `POST /v2/shutdown`: answer first, then stop serving."""
+        threading.Thread(target=self.stop_serving, daemon=True).start()
+
+    def stop_serving(self) -> None:
+        """Stop every service and close its socket (new connections are refused at once)."""
+        for httpd in self._servers():
+            if id(httpd) in self._serving:  # shutdown() waits for a serve_forever loop
+                httpd.shutdown()
+            httpd.server_close()
+        self.stopped.set()
 
     def shutdown(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        if not self.stopped.is_set():
+            self.stop_serving()
         self.node.close()
 
 
@@ -394,6 +446,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data-dir", required=True, type=Path)
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=4001)
+    parser.add_argument("--kmd-port", type=int, default=DEFAULT_KMD_PORT, help="-1: no KMD")
+    parser.add_argument("--indexer-port", type=int, default=DEFAULT_INDEXER_PORT, help="-1: none")
     parser.add_argument("--seed", default=None, help="genesis seed (only used on first start)")
     parser.add_argument("--block-interval", type=float, default=0.0, help="batching mode, seconds")
     parser.add_argument("--log-level", default="INFO")
@@ -402,35 +456,51 @@ def main(argv: list[str] | None = None) -> int:
         level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )
     server = LocalnetServer(
-        args.data_dir, args.host, args.port, seed=args.seed, block_interval_s=args.block_interval
+        args.data_dir,
+        args.host,
+        args.port,
+        kmd_port=None if args.kmd_port < 0 else args.kmd_port,
+        indexer_port=None if args.indexer_port < 0 else args.indexer_port,
+        seed=args.seed,
+        block_interval_s=args.block_interval,
     )
     data_dir: Path = args.data_dir
-    (data_dir / PORT_FILE).write_text(str(server.port))
+    port_files = {PORT_FILE: server.httpd}
+    if server.kmd_httpd is not None:
+        port_files[KMD_PORT_FILE] = server.kmd_httpd
+    if server.indexer_httpd is not None:
+        port_files[INDEXER_PORT_FILE] = server.indexer_httpd
+    for name in (KMD_PORT_FILE, INDEXER_PORT_FILE):
+        (data_dir / name).unlink(missing_ok=True)
+    # The pid file last: readers take it as "all ports are written".
+    for name, httpd in port_files.items():
+        (data_dir / name).write_text(str(int(httpd.server_address[1])))
     (data_dir / PID_FILE).write_text(str(os.getpid()))
 
     def _term(signum: int, frame: Any) -> None:
-        threading.Thread(target=server.httpd.shutdown, daemon=True).start()
+        threading.Thread(target=server.stop_serving, daemon=True).start()
 
     signal.signal(signal.SIGTERM, _term)
     signal.signal(signal.SIGINT, _term)
     log.info(
-        "localnet serving %s (data dir %s, round %d)",
+        "localnet serving algod %s, kmd %s, indexer %s (data dir %s, round %d)",
         server.url,
+        server.kmd_url or "-",
+        server.indexer_url or "-",
         data_dir,
         server.node.latest_round(),
     )
     try:
-        server.httpd.serve_forever()
+        server.serve_forever()
     finally:
-        server.httpd.server_close()
+        for httpd in server._servers():
+            httpd.server_close()
         server.node.close()
-        for name in (PID_FILE, PORT_FILE):
-            try:
-                p = data_dir / name
-                if p.read_text().strip() in (str(os.getpid()), str(server.port)):
-                    p.unlink()
-            except FileNotFoundError:
-                pass
+        if (data_dir / PID_FILE).exists() and (data_dir / PID_FILE).read_text().strip() == str(
+            os.getpid()
+        ):
+            for name in (PID_FILE, *port_files):
+                (data_dir / name).unlink(missing_ok=True)
     return 0
 
 

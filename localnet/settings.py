@@ -30,13 +30,21 @@ class AlgodSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="", extra="ignore")
 
     algod_server: str | None = Field(default=None, alias="ALGOD_SERVER")
+    algod_port: int | None = Field(default=None, alias="ALGOD_PORT")
     algod_token: str | None = Field(default=None, alias="ALGOD_TOKEN")
     localnet_dir: Path = Field(default_factory=default_localnet_dir, alias="MOB_LOCALNET_DIR")
 
     def resolve(self) -> tuple[str, str]:
-        """(server URL, token): ALGOD_SERVER/ALGOD_TOKEN if set, else the running localnet."""
+        """(server URL, token): ALGOD_SERVER (with ALGOD_PORT, as AlgoKit combines them) and
+        ALGOD_TOKEN if set, else the running localnet."""
         if self.algod_server:
-            return self.algod_server, self.algod_token or ""
+            server = self.algod_server
+            if self.algod_port:
+                from urllib.parse import urlparse
+
+                parsed = urlparse(server)
+                server = parsed._replace(netloc=f"{parsed.hostname}:{self.algod_port}").geturl()
+            return server, self.algod_token or ""
         from localnet.process import read_status
 
         st = read_status(self.localnet_dir)

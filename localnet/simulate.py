@@ -72,7 +72,65 @@ def _authorise_scratch_key(tracker: Path, senders: set[bytes]) -> None:
                 )
 
 
+def _check_options(request: dict[str, Any]) -> dict[str, bool]:
+    """Refuse what the evaluator cannot do instead of ignoring it; returns the trace config."""
+    if int(request.get("extra-opcode-budget") or 0) > 0:
+        raise BadRequestError(
+            "extra-opcode-budget is not supported by the embedded localnet: its evaluator runs "
+            "programs with the protocol's budget only"
+        )
+    if request.get("allow-unnamed-resources"):
+        raise BadRequestError(
+            "allow-unnamed-resources is not supported by the embedded localnet (go-algorand "
+            "v3.17's evaluator has no unnamed-resource simulation)"
+        )
+    if request.get("round") not in (None, 0):
+        raise BadRequestError(
+            "simulating at a past round is not supported by the embedded localnet"
+        )
+    cfg = request.get("exec-trace-config") or {}
+    if not isinstance(cfg, dict):
+        raise BadRequestError("exec-trace-config: expected an object")
+    return {
+        k: bool(cfg.get(k))
+        for k in ("enable", "stack-change", "scratch-change", "state-change")
+        if cfg.get(k)
+    }
+
+
+def _exec_trace(node: LocalnetNode, stib: dict[str, Any]) -> dict[str, Any]:
+    """The part of algod's exec trace we can state truthfully: which programs ran (their hashes),
+    nested like the inner transactions. The evaluator records no per-opcode steps, so
+    `approval-program-trace` & co. are absent (all exec-trace fields are optional)."""
+    out: dict[str, Any] = {}
+    txn = stib.get("txn") or {}
+    if txn.get("type") == "appl":
+        app = int(txn.get("apid", 0) or 0)
+        approval, clear = txn.get("apap"), txn.get("apsu")
+        if app and not approval:
+            params = _app_params(node, app)
+            approval, clear = params.get("approv"), params.get("clearp")
+        key = "clear-state-program-hash" if int(txn.get("apan", 0) or 0) == 3 else None
+        program = clear if key else approval
+        if program:
+            out[key or "approval-program-hash"] = convert.b64(
+                hashlib.new("sha512_256", convert.as_bytes(program)).digest()
+            )
+    inner = [_exec_trace(node, i) for i in (stib.get("dt") or {}).get("itx") or []]
+    if inner:
+        out["inner-trace"] = inner
+    return out
+
+
+def _app_params(node: LocalnetNode, app: int) -> dict[str, Any]:
+    creator = node.index.app_creator(app)
+    if creator is None:
+        return {}
+    return dict((node.index.account_data(creator).get("appp") or {}).get(app) or {})
+
+
 def simulate(node: LocalnetNode, request: dict[str, Any]) -> dict[str, Any]:
+    trace_config = _check_options(request)
     groups = _groups(request)
     flat = [st for g in groups for st in g]
     if not request.get("allow-empty-signatures"):
@@ -98,7 +156,12 @@ def simulate(node: LocalnetNode, request: dict[str, Any]) -> dict[str, Any]:
             for stib in payset:
                 stib = dict(stib)
                 stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
-                results.append({"txn-result": convert.apply_data_to_pending(stib, None, [])})
+                entry: dict[str, Any] = {
+                    "txn-result": convert.apply_data_to_pending(stib, None, [])
+                }
+                if trace_config.get("enable"):
+                    entry["exec-trace"] = _exec_trace(node, stib)
+                results.append(entry)
         except RejectedError as exc:
             idx = 0
             for i, st in enumerate(flat):
@@ -109,16 +172,22 @@ def simulate(node: LocalnetNode, request: dict[str, Any]) -> dict[str, Any]:
                 {"txn-result": {"pool-error": "", "txn": convert.signed_txn_to_json(st)}}
                 for st in flat
             ]
+            if trace_config.get("enable"):
+                for result, st in zip(results, flat, strict=True):
+                    result["exec-trace"] = _exec_trace(node, st)
     out_groups = []
     pos = 0
     for g in groups:
         group_results = results[pos : pos + len(g)]
-        entry: dict[str, Any] = {"txn-results": group_results}
+        group_entry: dict[str, Any] = {"txn-results": group_results}
         if failure:
-            entry.update(failure)
-        out_groups.append(entry)
+            group_entry.update(failure)
+        out_groups.append(group_entry)
         pos += len(g)
-    return {
+    # Only overrides actually applied are echoed: `allow-more-logging` is accepted (AlgoKit sends
+    # it with every read-only call) but the evaluator keeps the protocol's log limits, so no
+    # max-log-calls/max-log-size appear.
+    out: dict[str, Any] = {
         "version": 2,
         "last-round": last_round,
         "txn-groups": out_groups,
@@ -126,3 +195,6 @@ def simulate(node: LocalnetNode, request: dict[str, Any]) -> dict[str, Any]:
         if request.get("allow-empty-signatures")
         else {},
     }
+    if trace_config.get("enable"):
+        out["exec-trace-config"] = trace_config
+    return out

@@ -118,6 +118,24 @@ class LedgerIndex:
         row = self._conn().execute("SELECT round, idx FROM txns WHERE txid = ?", [tx]).fetchone()
         return None if row is None else (int(row[0]), int(row[1]))
 
+    def apps(self) -> list[tuple[int, bytes]]:
+        """(app id, creator) of every live app, by id."""
+        rows = self._conn().execute("SELECT app, creator FROM app_creator ORDER BY app")
+        return [(int(r[0]), bytes(r[1])) for r in rows]
+
+    def assets(self) -> list[tuple[int, bytes]]:
+        """(asset id, creator) of every live asset, by id."""
+        rows = self._conn().execute("SELECT asset, creator FROM asset_creator ORDER BY asset")
+        return [(int(r[0]), bytes(r[1])) for r in rows]
+
+    def accounts(self) -> list[tuple[bytes, dict[str, Any]]]:
+        """Every account the ledger holds data for, by address bytes."""
+        rows = self._conn().execute("SELECT address, data FROM accounts ORDER BY address")
+        return [(bytes(r[0]), dict(unpack(r[1]))) for r in rows]
+
+    def txn_count(self) -> int:
+        return int(self._conn().execute("SELECT COUNT(*) FROM txns").fetchone()[0])
+
     def known_addresses(self) -> list[bytes]:
         return [bytes(r[0]) for r in self._conn().execute("SELECT address FROM accounts")]
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from localnet import process
+from localnet.server import DEFAULT_INDEXER_PORT, DEFAULT_KMD_PORT
 from localnet.settings import DEFAULT_PORT, default_localnet_dir
 from scripts.common import JsonOpt, cli_errors, emit, fail
 
@@ -30,7 +31,21 @@ def _dir(data_dir: Path | None) -> Path:
 @app.command()
 def start(
     data_dir: Path | None = DataDirOpt,
-    port: int = typer.Option(DEFAULT_PORT, "--port", help="TCP port on 127.0.0.1 (0: any free)."),
+    port: int = typer.Option(
+        DEFAULT_PORT, "--port", help="algod's TCP port on 127.0.0.1 (0: any free)."
+    ),
+    kmd_port: int | None = typer.Option(
+        None,
+        "--kmd-port",
+        help=f"KMD's TCP port (default {DEFAULT_KMD_PORT}, any free one with --port 0; "
+        "0: any free, -1: no KMD).",
+    ),
+    indexer_port: int | None = typer.Option(
+        None,
+        "--indexer-port",
+        help=f"The indexer's TCP port (default {DEFAULT_INDEXER_PORT}, any free one with "
+        "--port 0; 0: any free, -1: no indexer).",
+    ),
     seed: str | None = typer.Option(
         None, "--seed", help="Genesis seed for a new ledger (default 'mob-localnet')."
     ),
@@ -44,11 +59,43 @@ def start(
     """Start the localnet in the background (no-op if it already runs)."""
     if not 0 <= port < 65536:
         fail(f"--port: {port} is not a TCP port")
+    for name, value in (("--kmd-port", kmd_port), ("--indexer-port", indexer_port)):
+        if value is not None and not -1 <= value < 65536:
+            fail(f"{name}: {value} is not a TCP port (or -1)")
     if block_interval < 0:
         fail("--block-interval: must be >= 0")
     with cli_errors():
-        st = process.start(_dir(data_dir), port, seed=seed, block_interval_s=block_interval)
+        st = process.start(
+            _dir(data_dir),
+            port,
+            kmd_port=_port(kmd_port),
+            indexer_port=_port(indexer_port),
+            seed=seed,
+            block_interval_s=block_interval,
+        )
     emit(st.as_dict(), as_json, title="localnet started")
+
+
+def _port(value: int | None) -> int | None:
+    """CLI port option -> `process.start` argument: unset is AUTO_PORT, -1 is "don't serve"."""
+    if value is None:
+        return process.AUTO_PORT
+    return None if value < 0 else value
+
+
+@app.command()
+def env(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
+    """Print AlgoKit's environment variables (ALGOD_*, KMD_*, INDEXER_*) for the running node,
+    as `export` lines for a shell: `eval "$(mob localnet env)"`."""
+    with cli_errors():
+        st = process.read_status(_dir(data_dir))
+        if not st.running:
+            fail(f"no localnet runs in {_dir(data_dir)} (start one with `mob localnet start`)")
+    if as_json:
+        emit(st.env(), as_json, title="localnet env")
+        return
+    for key, value in st.env().items():
+        typer.echo(f"export {key}={value}")
 
 
 @app.command()
@@ -81,7 +128,12 @@ def reset(
         before = process.read_status(d)
         process.reset(d)
         after = (
-            process.start(d, before.port or DEFAULT_PORT)
+            process.start(
+                d,
+                before.port or DEFAULT_PORT,
+                kmd_port=before.kmd_port,
+                indexer_port=before.indexer_port,
+            )
             if before.running
             else process.read_status(d)
         )

@@ -132,7 +132,7 @@ def _raw(
         ("GET", "/v2/assets/999999", None, 404, "asset does not exist"),
         ("GET", "/v2/applications/abc", None, 400, "unsigned integer"),
         ("GET", "/v2/accounts/NOTANADDRESS", None, 400, "address"),
-        ("GET", "/v2/blocks/99999999", None, 404, "round"),
+        ("GET", "/v2/blocks/99999999", None, 404, "failed to retrieve information from the ledger"),
         ("POST", "/v2/teal/compile", b"#pragma version 8\nnot_an_op\n", 400, ""),
         ("DELETE", "/v2/status", None, 405, "Method"),
     ],
@@ -215,8 +215,18 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
             check=True,
         )
         st = json.loads(out.stdout)
-        for key in ("algod_server", "token", "round", "pid", "data_dir"):
-            assert key in st
+        for key in ("algod_server", "kmd_server", "indexer_server", "token", "round", "pid"):
+            assert st[key]
+        # --port 0 puts KMD and the indexer on free ports too, never on AlgoKit's 4002/8980.
+        assert st["kmd_port"] not in (4002, None) and st["indexer_port"] not in (8980, None)
+        out = subprocess.run(
+            [*mob, "localnet", "env"], env=env, capture_output=True, text=True, check=True
+        )
+        exported = dict(
+            line.removeprefix("export ").split("=", 1) for line in out.stdout.splitlines()
+        )
+        assert exported["KMD_PORT"] == str(st["kmd_port"])
+        assert exported["INDEXER_TOKEN"] == exported["ALGOD_TOKEN"] == st["token"]
         assert st["pid"] == started["pid"] and st["round"] >= 1
         assert st["data_dir"] == str(tmp_path / "localnet")
         _, addr = account.generate_account()
