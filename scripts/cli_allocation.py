@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -115,11 +115,14 @@ def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_jso
 
 
 def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_json: bool,
-                   approaches: str, robots: int, cmd: str, chain: bool,
-                   mb_queue: bool = False) -> None:  # fmt: skip
+                   approaches: str, robots: int | None, cmd: str, chain: bool,
+                   mb_queue: bool = False, protocol: str = "thesis", ct_unit: str = "s",
+                   ort: str = "replan") -> None:  # fmt: skip
     from simulation.allocation.approaches import approach_names
     from simulation.allocation.experiment_heterogeneous import (
         HeterogeneousConfig,
+        Protocol,
+        concentration,
         run_heterogeneous,
     )
     from simulation.allocation.metrics import approach_means, table_4_8
@@ -127,9 +130,12 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
 
     if full:
         scenarios, runs = 120, 10
-    cfg = HeterogeneousConfig(scenarios=scenarios, runs=runs, seed=seed, n_robots=robots,
-                              approaches=approach_names(approaches),
-                              mb_queue_bids=mb_queue)  # fmt: skip
+    extra: dict[str, Any] = {} if robots is None else {"n_robots": robots}
+    cfg = HeterogeneousConfig.for_protocol(
+        cast("Protocol", protocol), scenarios=scenarios, runs=runs, seed=seed,
+        approaches=approach_names(approaches), mb_queue_bids=mb_queue, ct_unit=ct_unit,
+        ort_mode=ort, **extra,
+    )  # fmt: skip
     if chain:
         from robot_client.allocation_chain import run_chain_check
 
@@ -167,13 +173,22 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
     table = table_4_8(result.runs, seed)
     means = approach_means(result.runs, seed)
     outputs = heterogeneous_outputs(result, table, out)
+    names = {r.approach for r in result.runs}
+    conc = {a: concentration(result.robots, a) for a in sorted(names)}
+    gaps = _gaps(result.runs, names, seed)
     payload = {
         "experiment": "heterogeneous",
         "seed": seed,
         "command": cmd,
+        "protocol": cfg.protocol,
+        "ct_unit": cfg.ct_unit,
+        "ort_mode": cfg.ort_mode,
         "scenarios": cfg.scenarios,
         "runs": cfg.runs,
         "robots": cfg.n_robots,
+        "kind_weights": cfg.kind_weights.model_dump(),
+        "concentration": {a: {"robot": r, "share": sh} for a, (r, sh) in conc.items()},
+        "gaps": gaps,
         "table_4_8": [r.model_dump() for r in table],
         "means": {a: {m: e.model_dump() for m, e in d.items()} for a, d in means.items()},
         "outputs": [str(p) for p in outputs],
@@ -208,10 +223,54 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
         for a, d in p["means"].items():
             m.add_row(a, *[_fmt(d[c]["value"], ".2f") for c in cols])
         console.print(m)
+        kw = p["kind_weights"]
+        console.print(
+            f"protocol {p['protocol']}: {p['robots']} robots, orders exploration/imaging/"
+            f"processing {kw['exploration']:.2f}/{kw['imaging']:.2f}/{kw['processing']:.2f};"
+            f" C_T in $/{p['ct_unit']}; ORT {p['ort_mode']}"
+        )
+        console.print("robot holding the most tasks: " + "; ".join(
+            f"{a} {c['robot']} ({c['share'] * 100:.0f} %)" for a, c in p["concentration"].items()
+        ) + " (thesis ~1826: ORT_mb j100_0004, ORT_euc j100_0005)")  # fmt: skip
+        g = p["gaps"]
+        if "MB_vs_ORT_mb_pct" in g:
+            console.print(f"optimality gap, operational cost (MB - ORT_mb) / ORT_mb: "
+                          f"{_fmt(g['MB_vs_ORT_mb_pct'])} % (thesis -16.9 %)")  # fmt: skip
+        if "MBplus_vs_ORT_mb_pct" in g:
+            console.print(f"MB+ (busy robots bid with their committed schedule): "
+                          f"(MB+ - ORT_mb) / ORT_mb {_fmt(g['MBplus_vs_ORT_mb_pct'])} %, "
+                          f"(MB+ - MB) / MB {_fmt(g['MBplus_vs_MB_pct'])} %, share of the MB gap "
+                          f"closed {_fmt(g['gap_closed_pct'], '.0f')} %")  # fmt: skip
+        elif "MBplus_vs_MB_pct" in g:
+            console.print(f"MB+ vs MB operational cost: {_fmt(g['MBplus_vs_MB_pct'])} %")
         console.print(f"outputs: {', '.join(p['outputs'])}  ({p['elapsed_s']} s)")
         console.print(f"reproduce: {p['command']}")
 
     emit(_clean(payload) if as_json else payload, as_json, render=render)
+
+
+def _gaps(runs: list[Any], names: set[str], seed: int) -> dict[str, float]:
+    """Operational-cost gaps between MB, MB+ and ORT_mb (ratio of scenario means, in %)."""
+    from simulation.allocation.metrics import deviation, scenario_means
+
+    def dev(a: str, b: str) -> float:
+        x, y = (
+            scenario_means(runs, a, "operational_cost"),
+            scenario_means(runs, b, "operational_cost"),
+        )
+        common = sorted(set(x) & set(y))
+        return deviation([x[s] for s in common], [y[s] for s in common], seed).value
+
+    out: dict[str, float] = {}
+    if {"MB", "ORT_mb"} <= names:
+        out["MB_vs_ORT_mb_pct"] = dev("MB", "ORT_mb")
+    if {"MB", "MB+"} <= names:
+        out["MBplus_vs_MB_pct"] = dev("MB+", "MB")
+    if {"MB", "MB+", "ORT_mb"} <= names:
+        out["MBplus_vs_ORT_mb_pct"] = dev("MB+", "ORT_mb")
+        mb, plus = out["MB_vs_ORT_mb_pct"], out["MBplus_vs_ORT_mb_pct"]
+        out["gap_closed_pct"] = (mb - plus) / mb * 100.0 if mb else math.nan
+    return out
 
 
 def _optimality(scenarios: int, seed: int, full: bool, as_json: bool, cmd: str) -> None:
@@ -288,14 +347,27 @@ def allocation(
         0, "--runs", min=0, help="Runs per scenario and approach; 0 = default."
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of scenarios, noise and terrain."),
-    full: bool = typer.Option(False, "--full", help="The thesis's size (slow)."),
-    approaches: str = typer.Option(
-        "MB,ORT_euc,ORT_mb,Random",
-        "--approaches",
-        help="Heterogeneous: comma-separated approaches.",
+    full: bool = typer.Option(
+        False, "--full", help="The thesis protocol at its size (heterogeneous: 120 x 10 runs)."
     ),
-    robots: int = typer.Option(
-        9, "--robots", min=1, max=9, help="Heterogeneous: Table 4.7 robots."
+    approaches: str = typer.Option(
+        "MB,ORT_euc,ORT_mb,Random,MB+",
+        "--approaches",
+        help="Heterogeneous: comma-separated approaches (MB+ = ours, see docs/allocation.md).",
+    ),
+    robots: int | None = typer.Option(
+        None, "--robots", min=1, max=9, help="Heterogeneous: Table 4.7 robots (default: protocol)."
+    ),
+    protocol: str = typer.Option(
+        "thesis",
+        "--protocol",
+        help="Heterogeneous: thesis (6 robots, exploration + imaging) | extended (9, + processing).",
+    ),
+    ct_unit: str = typer.Option(
+        "s", "--ct-unit", help="Heterogeneous: unit of Table 4.7's C_T, s ($/s) or h ($/h)."
+    ),
+    ort: str = typer.Option(
+        "replan", "--ort", help="Heterogeneous: ORT re-plans at every arrival | static plan."
     ),
     chain: bool = typer.Option(
         False, "--chain", help="Heterogeneous: run every auction through the Template contract too."
@@ -323,19 +395,34 @@ def allocation(
             parts.append("--full")
         if chain:
             parts.append("--chain")
+        if protocol not in ("thesis", "extended"):
+            fail(f"--protocol must be thesis or extended (got {protocol!r})")
+        if ct_unit not in ("s", "h"):
+            fail(f"--ct-unit must be s or h (got {ct_unit!r})")
+        if ort not in ("replan", "static"):
+            fail(f"--ort must be replan or static (got {ort!r})")
+        if chain:
+            approaches = "MB"
         if mb_queue:
             parts.append("--mb-queue")
-        if experiment == "heterogeneous" and robots != 9:
-            parts.append(f"--robots {robots}")
-        if experiment == "heterogeneous" and approaches != "MB,ORT_euc,ORT_mb,Random":
-            parts.append(f"--approaches {approaches}")
+        if experiment == "heterogeneous":
+            if protocol != "thesis":
+                parts.append(f"--protocol {protocol}")
+            if ct_unit != "s":
+                parts.append(f"--ct-unit {ct_unit}")
+            if ort != "replan":
+                parts.append(f"--ort {ort}")
+            if robots is not None:
+                parts.append(f"--robots {robots}")
+            if approaches != "MB,ORT_euc,ORT_mb,Random,MB+" and not chain:
+                parts.append(f"--approaches {approaches}")
         cmd = " ".join(parts)
         if experiment == "mapping":
             _mapping(scenarios or 12, runs or 2, seed, full, out, as_json, cmd)
         elif experiment == "heterogeneous":
             _heterogeneous(scenarios or (2 if chain else 3), runs or (1 if chain else 2), seed,
                            full, out, as_json, approaches, robots, cmd, chain,
-                           mb_queue)  # fmt: skip
+                           mb_queue, protocol, ct_unit, ort)  # fmt: skip
         elif experiment == "optimality":
             _optimality(scenarios or 6, seed, full, as_json, cmd)
         else:

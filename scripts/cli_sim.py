@@ -6,12 +6,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from scripts.cli_allocation import allocation as _allocation
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console
+from scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
 
 app = typer.Typer(
     help="Kinematic lunar simulation: terrain, radio mesh, experiments.", no_args_is_help=True
@@ -27,9 +28,16 @@ def _table_6_4_fleet() -> tuple[Any, ...]:
     return tuple(RobotSpec.from_datasheet(d) for d in sheets)
 
 
-def _connectivity_payload(result: Any, outputs: list[Path], elapsed: float) -> dict[str, Any]:
-    from simulation.metrics import THESIS_TABLE_6_6, relative_to_fba, thesis_comparison
+def _level_payload(result: Any, level: str, shadow: float, outputs: list[Path]) -> dict[str, Any]:
+    from simulation.metrics import (
+        THESIS_TABLE_6_6,
+        beyond_thesis,
+        relative_to_fba,
+        robust_table,
+        thesis_comparison,
+    )
 
+    cfg = result.config
     approaches: dict[str, Any] = {}
     for name, s in result.summaries.items():
         ref = THESIS_TABLE_6_6.get("BP" if name.startswith("BP") else name)
@@ -41,39 +49,47 @@ def _connectivity_payload(result: Any, outputs: list[Path], elapsed: float) -> d
             if r["diff_pct"] is not None
         }
         approaches[name] = entry
-    cfg = result.config
+    robust = {
+        f"{r.approach}/{r.metric}": r.model_dump() for r in robust_table(result.runs, cfg.seed)
+    }
+    bt = beyond_thesis(result.runs, cfg.seed)
     return {
+        "level": level,
+        "terrain": cfg.terrain.model_dump() if cfg.dem_path is None else str(cfg.dem_path),
+        "shadow_fraction": shadow,
         "approaches": approaches,
-        "seed": cfg.seed,
-        "scenarios": cfg.scenarios,
-        "runs": cfg.runs,
-        "duration_s": cfg.duration_s,
-        "dt_s": cfg.dt,
+        "robust": robust,
         "bp_vs_fba_pct": relative_to_fba(result.summaries),
         "bp_plus_vs_fba_pct": relative_to_fba(result.summaries, "BP+"),
+        "beyond_thesis": None if bt is None else {**bt.model_dump(), "met": bt.met},
         "outputs": [str(p) for p in outputs],
-        "elapsed_s": round(elapsed, 2),
     }
 
 
-def _render_connectivity(payload: dict[str, Any]) -> None:
+def _ci(iv: dict[str, Any], fmt: str = ".2f") -> str:
+    return f"{format(iv['value'], fmt)} ({format(iv['low'], fmt)}..{format(iv['high'], fmt)})"
+
+
+def _render_level(payload: dict[str, Any], lv: dict[str, Any]) -> None:
     from simulation.metrics import THESIS_DERIVED
 
     table = Table(
         title=(
-            f"Connectivity maintenance: {payload['scenarios']} scenarios x {payload['runs']} runs,"
-            f" {payload['duration_s']:.0f} s, seed {payload['seed']} (thesis Table 6.6 in brackets)"
+            f"Table 6.6, terrain {lv['level']} ({lv['shadow_fraction'] * 100:.0f} % of the 400 m"
+            f" disc out of L's sight): {payload['scenarios']} scenarios x {payload['runs']} runs,"
+            f" {payload['duration_s']:.0f} s, seed {payload['seed']}; mean \\[thesis], median and"
+            " 95 % bootstrap CI over scenarios"
         )
     )
     table.add_column("approach", style="bold")
     for col in (
         "disconnections",
+        "median (CI)",
         "total distance m",
         "tasks",
+        "median (CI)",
         "distance/task m",
         "reachability",
-        "capacity Mb/s mean/min",
-        "R_o idle s",
         "fail-safes",
         "decision ms mean/max",
     ):
@@ -86,32 +102,54 @@ def _render_connectivity(payload: dict[str, Any]) -> None:
             s += f" [{format(ref[key], fmt)}{mark}]"
         return s
 
-    for name, a in payload["approaches"].items():
+    rob = lv["robust"]
+    for name, a in lv["approaches"].items():
         ref = a["thesis"]
         key_name = "BP" if name.startswith("BP") else name
         table.add_row(
             name,
             cell(a["disconnections"], ref, "disconnections", ".2f", key_name),
+            _ci(rob[f"{name}/disconnections"]["median"]),
             cell(a["total_distance_m"], ref, "total_distance_m", ".0f", key_name),
             cell(a["tasks"], ref, "tasks", ".2f", key_name),
+            _ci(rob[f"{name}/tasks"]["median"]),
             cell(a["distance_per_task_m"], ref, "distance_per_task_m", ".0f", key_name),
             f"{a['reachability']:.2f}",
-            f"{a['mean_capacity_mbps']:.0f} / {a['min_capacity_mbps']:.0f}",
-            f"{a['science_idle_s']:.0f}",
             f"{a['failsafes']:.1f}",
             f"{a['decision_ms_mean']:.2f} / {a['decision_ms_max']:.1f}",
         )
     console.print(table)
+    console.print("disconnections per scenario (mean over runs; worst scenario's share of all):")
+    for name in lv["approaches"]:
+        r = rob[f"{name}/disconnections"]
+        vals = " ".join(f"{v:.3g}" for v in r["per_scenario"])
+        console.print(
+            f"  {name:5s} mean {_ci(r['mean'])}  worst share {r['worst_share'] * 100:.0f} %: {vals}"
+        )
     for key, label in (("bp_vs_fba_pct", "BP"), ("bp_plus_vs_fba_pct", "BP+")):
-        r = payload.get(key) or {}
+        r = lv.get(key) or {}
         if r:
             console.print(
                 f"{label} vs mean of FBA sets: disconnections {r['disconnections_pct']:+.0f} %"
                 f" (thesis -61 %), distance per task {r['distance_per_task_pct']:+.0f} %"
                 f" (thesis -27 %), tasks {r['tasks_pct']:+.0f} % (thesis -30 %)"
             )
+    bt = lv.get("beyond_thesis")
+    if bt:
+        fba = ", ".join(f"{k} {_ci(v)}" for k, v in bt["disconnections_vs_fba"].items())
+        console.print(
+            f"BP+ - BP tasks per run {_ci(bt['tasks_vs_bp'])}; BP+ - FBA disconnections: {fba};"
+            f" BP+ - BP disconnections {_ci(bt['disconnections_vs_bp'])}"
+            f"  -> target {'met' if bt['met'] else 'NOT met'}"
+        )
+
+
+def _render_connectivity(payload: dict[str, Any]) -> None:
+    for lv in payload["levels"]:
+        _render_level(payload, lv)
     console.print("* thesis value derived as distance-per-task x tasks (missing in the text)")
-    console.print(f"outputs: {', '.join(payload['outputs'])}  ({payload['elapsed_s']} s)")
+    console.print(f"BP decision latency: {payload['decision_latency']}")
+    console.print(f"reproduce: {payload['command']}  ({payload['elapsed_s']} s)")
 
 
 @app.command("connectivity")
@@ -119,13 +157,31 @@ def connectivity(
     scenarios: int = typer.Option(3, "--scenarios", min=1, help="Scenarios (waypoint sets)."),
     runs: int = typer.Option(1, "--runs", min=1, help="Runs per scenario and approach."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of terrain, waypoints and runs."),
-    full: bool = typer.Option(False, "--full", help="The thesis's 94 scenarios x 10 runs."),
+    full: bool = typer.Option(
+        False, "--full", help="The thesis protocol 6.4.4: 94 scenarios x 10 runs (hours)."
+    ),
     duration: float = typer.Option(600.0, "--duration", min=1.0, help="Seconds per run."),
     approaches: str = typer.Option(
         "BP,BP+,FBA1,FBA2,FBA3", "--approaches", help="Comma-separated approaches."
     ),
+    shadows: str = typer.Option(
+        "low,high",
+        "--shadows",
+        help="Procedural terrain levels (radio-shadow density), comma-separated: low, high.",
+    ),
+    dem: Path | None = typer.Option(
+        None, "--dem", help="Real DEM (.npy, GeoTIFF .tif, PDS3 .img/.lbl) instead of --shadows."
+    ),
+    dem_resolution: float = typer.Option(
+        5.0, "--dem-resolution", min=0.01, help="DEM metres per pixel (Table 6.1)."
+    ),
     latency: float = typer.Option(
-        1.0, "--decision-latency", min=0.0, help="Sim seconds one BackPropagation call takes."
+        0.5, "--decision-latency", min=0.0, help="Sim seconds one BackPropagation call takes."
+    ),
+    measured: bool = typer.Option(
+        False,
+        "--measured-latency",
+        help="Delay BP messages by each call's real wall time (not bit-reproducible).",
     ),
     out: Path = typer.Option(Path("out/connectivity"), "--out", help="Directory for CSV/PNG."),
     as_json: bool = JsonOpt,
@@ -135,24 +191,42 @@ def connectivity(
         from simulation.backpropagation import BPConfig
         from simulation.connectivity_experiment import (
             ConnectivityConfig,
+            make_scenario,
             run_experiment,
             write_csv,
         )
         from simulation.plots import plot_all
+        from simulation.shadow import SHADOW_LEVELS, TERRAIN_LEVELS, shadow_fraction
 
         if full:
             scenarios, runs = 94, 10
-        cfg = ConnectivityConfig(
-            scenarios=scenarios,
-            runs=runs,
-            seed=seed,
-            duration_s=duration,
-            approaches=tuple(a.strip() for a in approaches.split(",") if a.strip()),
-            bp=BPConfig(decision_latency_s=latency),
-        )
+        levels = [x.strip() for x in shadows.split(",") if x.strip()]
+        bad = [x for x in levels if x not in SHADOW_LEVELS]
+        if bad or not levels:
+            fail(f"--shadows: unknown {bad}; choose from {', '.join(SHADOW_LEVELS)}")
+        if dem is not None:
+            levels = ["dem"]
+        parts = [f"mob sim connectivity --seed {seed}"]
+        parts += ["--full"] if full else [f"--scenarios {scenarios} --runs {runs}"]
+        if dem is not None:
+            parts.append(f"--dem {dem} --dem-resolution {dem_resolution:g}")
+        elif shadows != "low,high":
+            parts.append(f"--shadows {shadows}")
+        if approaches != "BP,BP+,FBA1,FBA2,FBA3":
+            parts.append(f"--approaches {approaches}")
+        if duration != 600.0:
+            parts.append(f"--duration {duration:g}")
+        if measured:
+            parts.append("--measured-latency")
+        elif latency != 0.5:
+            parts.append(f"--decision-latency {latency:g}")
+        bp = BPConfig(decision_latency_s=latency, measured_latency=measured)
         fleet = _table_6_4_fleet()
         t0 = time.perf_counter()
-        total = cfg.scenarios * cfg.runs * len(cfg.approaches)
+        aps = tuple(a.strip() for a in approaches.split(",") if a.strip())
+        per_level = scenarios * runs * len(aps)
+        total = per_level * len(levels)
+        payload_levels = []
         with Progress(
             TextColumn("[bold]connectivity[/] seed " + str(seed)),
             BarColumn(),
@@ -164,11 +238,45 @@ def connectivity(
             transient=True,
         ) as progress:
             task = progress.add_task("runs", total=total)
-            result = run_experiment(
-                cfg, fleet, progress=lambda done, _t: progress.update(task, completed=done)
-            )
-        outputs = write_csv(result, out) + plot_all(result, out)
-        payload = _connectivity_payload(result, outputs, time.perf_counter() - t0)
+            for li, level in enumerate(levels):
+                cfg = ConnectivityConfig(
+                    scenarios=scenarios,
+                    runs=runs,
+                    seed=seed,
+                    duration_s=duration,
+                    approaches=aps,
+                    bp=bp,
+                    terrain_label=level,
+                    terrain=TERRAIN_LEVELS.get(level, TERRAIN_LEVELS["high"]),
+                    dem_path=dem,
+                    dem_resolution_m=dem_resolution,
+                )
+                base = li * per_level
+
+                def advance(done: int, _total: int, base: int = base) -> None:
+                    progress.update(task, completed=base + done)
+
+                result = run_experiment(cfg, fleet, progress=advance)
+                shadow = float(
+                    np.mean(
+                        [shadow_fraction(make_scenario(cfg, i, fleet).terrain)
+                         for i in range(scenarios)]
+                    )
+                )  # fmt: skip
+                lvl_out = out / level
+                outputs = write_csv(result, lvl_out) + plot_all(result, lvl_out)
+                payload_levels.append(_level_payload(result, level, shadow, outputs))
+        payload = {
+            "command": " ".join(parts),
+            "seed": seed,
+            "scenarios": scenarios,
+            "runs": runs,
+            "duration_s": duration,
+            "dt_s": 0.1,
+            "decision_latency": "measured wall time" if measured else f"{latency:g} s per call",
+            "levels": payload_levels,
+            "elapsed_s": round(time.perf_counter() - t0, 2),
+        }
         emit(payload, as_json, render=_render_connectivity)
 
 

@@ -18,13 +18,18 @@ Algorithm 3 on robot r, BACKPROPAGATION(goal, LP):
           if nb = L: n_r <- ADDINGROBOTTOLP      closest free robot to r; call BP on it
           else: call BP on nb
 The slowest robot of LP caps every LP robot's speed; a robot disconnected for longer than
-`failsafe_delay_s` drives back to its last connected position.
+`failsafe_delay_s` drives back to its last connected position (thesis line 2883). Algorithm 3
+is one call per goal: when R_o's drive ends away from the waypoint (fail-safe, failed drive,
+lost plan) BP gives the waypoint up and starts the next one. Each call's messages leave after
+`decision_latency_s` of sim time (0.5 s: "below one second", thesis line 3040), or after the
+call's real wall time with `measured_latency`.
 
 `BPConfig(improved=True)` is our variant (section "beyond the thesis" of docs/simulation.md):
 relays keep their own top speed, the science rover starts driving while the chain is computed
 and pauses only at the edge of sufficient rate while relays are still moving, a relay that is
-already well placed stays put, and a disconnected rover first waits for the relays before
-falling back.
+already well placed stays put, a disconnected rover first waits for the relays before
+falling back, and a waypoint left unfinished is planned again up to `max_retries` times, each
+retry forced to add a relay.
 """
 
 from __future__ import annotations
@@ -53,13 +58,26 @@ class BPConfig(BaseModel):
 
     improved: bool = False
     decision_latency_s: float = Field(
-        default=1.0, ge=0, description="sim time one BackPropagation call takes (thesis: < 1 s)"
+        default=0.5,
+        ge=0,
+        description="sim time one BackPropagation call takes (thesis 6.5: < 1 s); fixed so that "
+        "a seed reproduces a run exactly",
+    )
+    measured_latency: bool = Field(
+        default=False,
+        description="delay each call's messages by the real wall time the call took instead "
+        "(not bit-reproducible: depends on the machine and its load)",
     )
     failsafe_delay_s: float = Field(default=1.0, ge=0, description="disconnection tolerated, s")
     failsafe_hold_s: float = Field(default=0.0, ge=0, description="wait before falling back, s")
     circle_margin: float = Field(default=0.95, gt=0, le=1, description="circle radius factor")
     circle_samples: int = Field(default=72, ge=8, le=720)
-    max_retries: int = Field(default=3, ge=0, description="re-plans of one waypoint")
+    max_retries: int = Field(
+        default=3,
+        ge=0,
+        description="BP+ only: re-plans of one waypoint after a fail-safe, each forced to add a "
+        "relay. Algorithm 3 has no retry: BP gives the waypoint up (see ScienceAgent.tick)",
+    )
     plan_timeout_s: float = Field(default=30.0, gt=0)
     arrive_tol_m: float = Field(default=1.0, gt=0)
 
@@ -118,6 +136,7 @@ class BPAgent:
         self.navigating = False
         self.lp_nodes: tuple[int, ...] = ()
         self.held = False
+        self._call_wall_s: float | None = None  # measured latency: wall time of this call
 
     # --- helpers ------------------------------------------------------------------------
     def pos(self) -> NDArray[np.float64]:
@@ -129,6 +148,10 @@ class BPAgent:
 
     def send(self, dst: int, payload: object, delay: float | None = None) -> None:
         d = self.cfg.decision_latency_s if delay is None else delay
+        if delay is None and self.cfg.measured_latency:
+            # The real time this robot has spent deciding so far (0 outside a call).
+            t0 = self._call_wall_s
+            d = 0.0 if t0 is None else time.perf_counter() - t0
         self.w.bus.send(self.w.t, self.node, dst, payload, d)
 
     def drive_to(self, goal: NDArray[np.float64], speed_cap: float = math.inf) -> bool:
@@ -282,9 +305,11 @@ class BPAgent:
     # --- message handling -----------------------------------------------------------------
     def on_call(self, msg: BPCall) -> None:
         t0 = time.perf_counter()
+        self._call_wall_s = t0
         try:
             self._backpropagation(msg)
         finally:
+            self._call_wall_s = None
             self.stats.decision_times_s.append(time.perf_counter() - t0)
 
     def _backpropagation(self, msg: BPCall) -> None:
@@ -497,9 +522,13 @@ class ScienceAgent(BPAgent):
             # Idle away from the goal: first request, after a fail-safe, or a failed drive.
             retry = False
             if self.request > 0:
+                # Algorithm 3 calls BackPropagation once per waypoint: after a fail-safe (or a
+                # drive that ended short) BP gives the waypoint up. Re-planning it is BP+'s rule
+                # (each retry must add a relay), measured against BP in docs/simulation.md.
+                limit = self.cfg.max_retries if self.cfg.improved else 0
                 self.retries += 1
                 retry = True
-                if self.retries > self.cfg.max_retries:
+                if self.retries > limit:
                     self._skip()
                     retry = False
                     if self.done:

@@ -14,6 +14,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
 
@@ -32,7 +33,7 @@ from simulation.metrics import (
     count_disconnections,
     summarise,
 )
-from simulation.terrain import ProceduralTerrain, Terrain, TerrainParams
+from simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
 from simulation.two_ray import RadioParams
 from simulation.world import World
 
@@ -67,6 +68,9 @@ class ConnectivityConfig(BaseModel):
     site_size_m: float = Field(default=1000.0, gt=0)
     start_jitter_m: float = Field(default=0.5, ge=0)
     terrain: TerrainParams = Field(default_factory=TerrainParams)
+    terrain_label: str = Field(default="high", description="name of the terrain level")
+    dem_path: Path | None = Field(default=None, description="real DEM instead of procedural")
+    dem_resolution_m: float = Field(default=5.0, gt=0, description="DEM m/px (Table 6.1)")
     radio: RadioParams = Field(default_factory=RadioParams)
     bp: BPConfig = Field(default_factory=BPConfig)
 
@@ -114,17 +118,27 @@ def derive_seed(*parts: int | str) -> int:
 def make_scenario(
     cfg: ConnectivityConfig, index: int, fleet: tuple[RobotSpec, ...] = TABLE_6_4
 ) -> Scenario:
-    """Terrain chunk `index` of the seeded site and R_o's 10 waypoints on it."""
+    """Terrain chunk `index` of the seeded site (or the DEM) and R_o's 10 waypoints on it."""
+    slope_lim = fleet[0].max_slope_deg
+    starts = START_OFFSETS[: len(fleet)]
+    if cfg.dem_path is not None:
+        # A real DEM is one site (the thesis used one LOLA chunk): scenarios differ by waypoints.
+        terrain = _dem_terrain(cfg.dem_path, cfg.dem_resolution_m, cfg.site_size_m)
+        pad = np.vstack([[0.0, 0.0], starts])
+        if not np.all(terrain.reachable(starts[0], pad, slope_lim)):
+            raise SimulationParameterError(
+                f"{cfg.dem_path}: the fleet's start positions around the DEM centre are not "
+                "mutually reachable (pick a flatter landing site)"
+            )
+        return _with_waypoints(cfg, index, terrain, starts, slope_lim)
     site = ProceduralTerrain(cfg.terrain.model_copy(update={"seed": cfg.seed}))
     spacing = cfg.site_size_m + 500.0
-    slope_lim = fleet[0].max_slope_deg
     for attempt in range(50):
         # Chunks march along x; a chunk whose landing pad is rough is skipped (as one picks a
         # landing site), deterministically.
         cx = (index * 50 + attempt) * spacing
         chunk = site.site(cfg.site_size_m, cfg.site_size_m, center=(cx, 0.0))
         terrain = Terrain(chunk.heights, chunk.resolution_m, chunk.x0 - cx, chunk.y0)
-        starts = START_OFFSETS[: len(fleet)]
         pad = np.vstack([[0.0, 0.0], starts])
         if np.all(terrain.slope_at(pad) < 10.0) and np.all(
             terrain.reachable(starts[0], pad, slope_lim)
@@ -132,6 +146,22 @@ def make_scenario(
             break
     else:
         raise SimulationParameterError(f"no flat landing site found for scenario {index}")
+    return _with_waypoints(cfg, index, terrain, starts, slope_lim)
+
+
+@lru_cache(maxsize=4)
+def _dem_terrain(path: Path, resolution_m: float, size_m: float) -> Terrain:
+    return load_dem(path, DemChunk(dem_resolution=resolution_m, chunk_size_x=size_m,
+                                   chunk_size_y=size_m))  # fmt: skip
+
+
+def _with_waypoints(
+    cfg: ConnectivityConfig,
+    index: int,
+    terrain: Terrain,
+    starts: NDArray[np.float64],
+    slope_lim: float,
+) -> Scenario:
     rng = np.random.default_rng(derive_seed(cfg.seed, "waypoints", index))
     wps: list[NDArray[np.float64]] = []
     prev = starts[0]

@@ -174,3 +174,125 @@ def relative_to_fba(summaries: dict[str, ApproachSummary], bp: str = "BP") -> di
         "distance_per_task_pct": rel("distance_per_task_m"),
         "tasks_pct": rel("tasks"),
     }
+
+
+# --- robust summaries (issue 15): medians, bootstrap CIs, per-scenario spread ---------------
+class Interval(BaseModel):
+    """A statistic over scenarios with its 95 % percentile-bootstrap interval."""
+
+    model_config = ConfigDict(frozen=True)
+
+    value: float
+    low: float
+    high: float
+    n: int
+
+
+def bootstrap_interval(
+    values: ArrayLike,
+    statistic: str = "mean",
+    seed: int = 0,
+    n_resamples: int = 2000,
+) -> Interval:
+    """Percentile bootstrap (resampling the values, seeded) of their mean or median.
+
+    The values are per-scenario figures: runs of one scenario share terrain and waypoints, so
+    the scenario is the independent unit. Deterministic for a given seed.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if statistic not in ("mean", "median"):
+        raise ValueError(f"statistic must be mean or median (got {statistic!r})")
+    fn = np.mean if statistic == "mean" else np.median
+    if x.size == 0:
+        return Interval(value=math.nan, low=math.nan, high=math.nan, n=0)
+    value = float(fn(x))
+    if x.size < 2:
+        return Interval(value=value, low=value, high=value, n=1)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
+    stats = fn(x[idx], axis=1)
+    lo, hi = np.percentile(stats, [2.5, 97.5])
+    return Interval(value=value, low=float(lo), high=float(hi), n=int(x.size))
+
+
+def per_scenario(runs: list[RunMetrics], approach: str, metric: str) -> dict[int, float]:
+    """Mean of `metric` over the runs of each scenario, for one approach."""
+    by: dict[int, list[float]] = {}
+    for r in runs:
+        if r.approach == approach:
+            by.setdefault(r.scenario, []).append(float(getattr(r, metric)))
+    return {s: float(np.mean(v)) for s, v in sorted(by.items())}
+
+
+class RobustRow(BaseModel):
+    """One approach x metric of Table 6.6 with its spread over scenarios."""
+
+    model_config = ConfigDict(frozen=True)
+
+    approach: str
+    metric: str
+    mean: Interval  # mean over scenarios (the thesis reports means), bootstrap CI
+    median: Interval  # median over scenarios, bootstrap CI
+    per_scenario: list[float]
+    worst_share: float  # share of the total carried by the worst scenario (1 = one scenario)
+
+
+def robust_table(
+    runs: list[RunMetrics], seed: int = 0, metrics: tuple[str, ...] = ("disconnections", "tasks",
+                                                                       "total_distance_m")
+) -> list[RobustRow]:  # fmt: skip
+    out: list[RobustRow] = []
+    for name in dict.fromkeys(r.approach for r in runs):
+        for m in metrics:
+            vals = list(per_scenario(runs, name, m).values())
+            tot = float(np.sum(vals))
+            out.append(
+                RobustRow(
+                    approach=name,
+                    metric=m,
+                    mean=bootstrap_interval(vals, "mean", seed),
+                    median=bootstrap_interval(vals, "median", seed),
+                    per_scenario=vals,
+                    worst_share=float(max(vals) / tot) if tot > 0 else 0.0,
+                )
+            )
+    return out
+
+
+def paired_difference(
+    runs: list[RunMetrics], a: str, b: str, metric: str, seed: int = 0
+) -> Interval:
+    """Mean over scenarios of (a - b) in `metric`, paired by scenario, with a bootstrap CI."""
+    pa, pb = per_scenario(runs, a, metric), per_scenario(runs, b, metric)
+    common = sorted(set(pa) & set(pb))
+    return bootstrap_interval([pa[s] - pb[s] for s in common], "mean", seed)
+
+
+class BeyondThesis(BaseModel):
+    """Issue 15's targets for BP+: no task lost against BP, fewer disconnections than each FBA."""
+
+    model_config = ConfigDict(frozen=True)
+
+    tasks_vs_bp: Interval  # BP+ - BP, paired by scenario (>= 0: no task lost)
+    disconnections_vs_fba: dict[str, Interval]  # BP+ - FBAk (< 0: fewer)
+    disconnections_vs_bp: Interval
+
+    @property
+    def met(self) -> bool:
+        return self.tasks_vs_bp.value >= 0 and all(
+            d.value < 0 for d in self.disconnections_vs_fba.values()
+        )
+
+
+def beyond_thesis(runs: list[RunMetrics], seed: int = 0) -> BeyondThesis | None:
+    names = {r.approach for r in runs}
+    if not {"BP", "BP+"} <= names:
+        return None
+    fba = sorted(n for n in names if n.startswith("FBA"))
+    return BeyondThesis(
+        tasks_vs_bp=paired_difference(runs, "BP+", "BP", "tasks", seed),
+        disconnections_vs_fba={
+            f: paired_difference(runs, "BP+", f, "disconnections", seed) for f in fba
+        },
+        disconnections_vs_bp=paired_difference(runs, "BP+", "BP", "disconnections", seed),
+    )

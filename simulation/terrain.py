@@ -343,7 +343,8 @@ def generate_terrain(size_m: float = 1000.0, params: TerrainParams | None = None
 
 
 def load_dem(path: str | Path, chunk: DemChunk | None = None) -> Terrain:
-    """Load a real DEM (.npy, or GeoTIFF with the `geotiff` extra) and cut the Table 6.1 chunk.
+    """Load a real DEM (.npy, PDS3 .img/.lbl, or GeoTIFF with the `geotiff` extra) and cut the
+    Table 6.1 chunk.
 
     The lander sits at the DEM centre shifted by (offset_x, offset_y); it becomes (0, 0).
     Row 0 of a GeoTIFF is its northern edge, so the raster is flipped to our north-up rows.
@@ -363,8 +364,14 @@ def load_dem(path: str | Path, chunk: DemChunk | None = None) -> Terrain:
                 "GeoTIFF DEMs need the optional extra: pip install 'mob[geotiff]'"
             ) from exc
         raw = np.asarray(tifffile.imread(p))[::-1]
+    elif suffix in {".img", ".lbl"}:
+        from simulation.pds import read_pds3
+
+        raw = read_pds3(p)[::-1]  # PDS line 1 is the northern edge, as in GeoTIFF
     else:
-        raise TerrainError(f"dem_path {p}: unsupported format {suffix!r} (use .npy or .tif)")
+        raise TerrainError(
+            f"dem_path {p}: unsupported format {suffix!r} (use .npy, .tif or PDS3 .img/.lbl)"
+        )
     raw = np.asarray(raw, dtype=np.float64)
     if raw.ndim != 2:
         raise TerrainError(f"dem_path {p}: expected a 2-D raster, got shape {raw.shape}")

@@ -46,8 +46,13 @@ from simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 
-ApproachName = Literal["MB", "Random", "ORT_euc", "ORT_mb"]
-APPROACHES: tuple[ApproachName, ...] = ("MB", "ORT_euc", "ORT_mb", "Random")
+ApproachName = Literal["MB", "Random", "ORT_euc", "ORT_mb", "MB+"]
+# The thesis's four; "MB+" (ours, issue 15) is MB whose busy robots bid with their committed
+# schedule (Algorithm 1 priced from where the queue ends) instead of declining. Appended last
+# so the per-approach seeds of the thesis's four do not depend on whether it runs.
+THESIS_APPROACHES: tuple[ApproachName, ...] = ("MB", "ORT_euc", "ORT_mb", "Random")
+APPROACHES: tuple[ApproachName, ...] = (*THESIS_APPROACHES, "MB+")
+OrtMode = Literal["replan", "static"]
 COST_SCALE = 1_000_000  # $ -> integer micro-dollars for the routing solver
 
 
@@ -198,8 +203,10 @@ class MarketAllocator:
         min_step_microalgo: int = 50_000,
         rebid_policy: RebidPolicy | None = None,
         queue_bids: bool = False,
+        name: str = "MB",
     ) -> None:
         self.cost, self.paths = cost, paths
+        self.name = name
         self.queue_bids = queue_bids
         self.t_max_s, self.latency_s, self.poll_s = t_max_s, latency_s, poll_s
         self.rebid = rebid
@@ -332,7 +339,13 @@ class RandomAllocator:
 
 
 class RoutingAllocator:
-    """ORT_euc / ORT_mb: centralised re-planning of every unstarted job with OR-Tools."""
+    """ORT_euc / ORT_mb: centralised planning of jobs with OR-Tools.
+
+    mode "replan" (default): every arrival re-plans every unstarted job. mode "static": the
+    plan is fixed once made (thesis ~1844, "static centralised optimisation, which leverages
+    predefined allocations"): each arrival routes only the new jobs, each robot starting from
+    where its committed queue ends, and no queued job ever moves.
+    """
 
     def __init__(
         self,
@@ -341,7 +354,11 @@ class RoutingAllocator:
         paths: PathLengths,
         *,
         time_limit_ms: int = 200,
+        mode: OrtMode = "replan",
     ) -> None:
+        if mode not in ("replan", "static"):
+            raise AllocationConfigError(f"ORT mode must be replan or static (got {mode!r})")
+        self.mode = mode
         if cost_kind not in ("euclidean", "market"):
             raise AllocationConfigError(f"cost_kind must be euclidean or market (got {cost_kind})")
         self.cost_kind = cost_kind
@@ -355,10 +372,11 @@ class RoutingAllocator:
 
     def decide(self, t: float, jobs: list[Job], robots: list[RobotView]) -> Decision:
         t0 = time.perf_counter()
-        dec = Decision(replace_queues=True)
+        static = self.mode == "static"
+        dec = Decision(replace_queues=not static)
         live = [r for r in robots if r.spawned]
-        # Re-plan everything not yet started, plus the new jobs.
-        pool = [a.job for r in robots for a in r.queue] + list(jobs)
+        # Re-plan everything not yet started, plus the new jobs (static: the new jobs only).
+        pool = list(jobs) if static else [a.job for r in robots for a in r.queue] + list(jobs)
         owner_before = {a.job.job_id: a.robot for r in robots for a in r.queue}
         owner_before.update({r.current_job: r.name for r in robots if r.current_job})
         if not live:
@@ -392,7 +410,10 @@ class RoutingAllocator:
     ) -> None:
         n_v, n_t = len(live), len(routable)
         size = n_v + n_t + 1
-        pts: list[Point] = [r.plan_start if r.has_current else r.pos for r in live]
+        if self.mode == "static":
+            pts: list[Point] = [r.queue_end() for r in live]
+        else:
+            pts = [r.plan_start if r.has_current else r.pos for r in live]
         pts += [j.xy for j, _ in routable if j.xy is not None]
         # Planned distances between every start/task point and every task point.
         dist = np.zeros((size, size))
@@ -471,7 +492,14 @@ class RoutingAllocator:
             if holder in by_name:
                 chosen = by_name[holder]
             else:
-                chosen = min(able, key=lambda r: (len(queues[r.name]) + r.has_current, r.name))
+                # Least loaded robot; a static plan keeps each robot's committed queue, so it counts.
+                load = {
+                    r.name: len(queues[r.name])
+                    + r.has_current
+                    + len(r.queue) * (self.mode == "static")
+                    for r in able
+                }
+                chosen = min(able, key=lambda r: (load[r.name], r.name))
         queues[chosen.name].append(
             Assignment(
                 job=job, robot=chosen.name, allocated_s=t, not_before_s=t, planned_d_task_m=0.0,
@@ -490,16 +518,21 @@ def make_allocator(
     t_max_s: float = 5.0,
     ort_time_limit_ms: int = 200,
     mb_queue_bids: bool = False,
+    ort_mode: OrtMode = "replan",
 ) -> Allocator:
-    """Build one approach by its Table 4.8 name."""
+    """Build one approach by its Table 4.8 name (or "MB+", ours)."""
     if name == "MB":
         return MarketAllocator(cost, paths, t_max_s=t_max_s, queue_bids=mb_queue_bids)
+    if name == "MB+":
+        return MarketAllocator(cost, paths, t_max_s=t_max_s, queue_bids=True, name="MB+")
     if name == "Random":
         return RandomAllocator(cost, paths, rng)
     if name == "ORT_euc":
-        return RoutingAllocator("euclidean", cost, paths, time_limit_ms=ort_time_limit_ms)
+        return RoutingAllocator("euclidean", cost, paths, time_limit_ms=ort_time_limit_ms,
+                                mode=ort_mode)  # fmt: skip
     if name == "ORT_mb":
-        return RoutingAllocator("market", cost, paths, time_limit_ms=ort_time_limit_ms)
+        return RoutingAllocator("market", cost, paths, time_limit_ms=ort_time_limit_ms,
+                                mode=ort_mode)  # fmt: skip
     raise AllocationConfigError(
         f"approaches: unknown approach {name!r}; known: {', '.join(APPROACHES)}"
     )

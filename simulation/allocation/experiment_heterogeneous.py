@@ -33,6 +33,7 @@ from simulation.allocation.approaches import (
     Assignment,
     Decision,
     Job,
+    OrtMode,
     PathLengths,
     RobotView,
     jobs_of,
@@ -54,10 +55,42 @@ from simulation.terrain import Terrain
 log = logging.getLogger(__name__)
 
 
+Protocol = Literal["thesis", "extended"]
+CtUnit = Literal["s", "h"]
+
+
+def protocol_settings(protocol: Protocol) -> dict[str, object]:
+    """Fleet size and order mix of a named protocol.
+
+    thesis: 4.5.3 as printed: 6 robots, "two of those MRS are already present at the start ...
+    the remaining four appear every twenty seconds" (thesis ~1762; the first six rows of Table
+    4.7 spawn at 0, 0, 20, 40, 60, 80 s), orders "selected from two categories: Exploration and
+    Imaging" (~1764). extended: the project's earlier mix, all 9 robots of Table 4.7 and
+    standalone processing orders (0.4 / 0.4 / 0.2).
+    """
+    if protocol == "thesis":
+        return {"n_robots": 6, "kind_weights": KindWeights(exploration=0.5, imaging=0.5,
+                                                           processing=0.0)}  # fmt: skip
+    if protocol == "extended":
+        return {"n_robots": 9, "kind_weights": KindWeights()}
+    raise AllocationConfigError(f"protocol must be thesis or extended (got {protocol!r})")
+
+
 class HeterogeneousConfig(BaseModel):
-    """Parameters of the 4.5.3 protocol (defaults: a quick CI-sized instance)."""
+    """Parameters of the 4.5.3 protocol (defaults: a quick CI-sized instance).
+
+    Build it with `HeterogeneousConfig.for_protocol(...)` to get a named protocol's fleet and
+    order mix; the plain defaults are the thesis protocol.
+    """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+    protocol: Protocol = "thesis"
+    ct_unit: CtUnit = Field(
+        default="s",
+        description="unit of Table 4.7's C_T column: $/s (as the datasheets store it) or $/h",
+    )
+    ort_mode: OrtMode = Field(default="replan", description="ORT: re-plan or a fixed plan")
 
     scenarios: int = Field(default=3, ge=1, description="task files (thesis: 120)")
     runs: int = Field(default=2, ge=1, description="runs per scenario and approach (thesis: 10)")
@@ -67,9 +100,9 @@ class HeterogeneousConfig(BaseModel):
     n_tasks: int = Field(default=5, ge=1, description="orders per task file")
     gap_s: tuple[float, float] = (20.0, 60.0)
     clients: int = Field(default=3, ge=1)
-    n_robots: int = Field(default=9, ge=1, le=9, description="first n robots of Table 4.7")
+    n_robots: int = Field(default=6, ge=1, le=9, description="first n robots of Table 4.7")
     task_rings: int = Field(default=3, ge=0, description="hexagon rings holding tasks")
-    kind_weights: KindWeights = KindWeights()
+    kind_weights: KindWeights = KindWeights(exploration=0.5, imaging=0.5, processing=0.0)
     approaches: tuple[str, ...] = APPROACHES
     t_max_s: float = Field(default=5.0, gt=0, description="MB auction window (T_max)")
     retry_s: float = Field(default=10.0, gt=0, description="re-broadcast period of unassigned")
@@ -95,6 +128,10 @@ class HeterogeneousConfig(BaseModel):
             if a not in APPROACHES:
                 raise ValueError(f"approaches: unknown {a!r}; known {', '.join(APPROACHES)}")
         return self
+
+    @classmethod
+    def for_protocol(cls, protocol: Protocol = "thesis", **kw: object) -> HeterogeneousConfig:
+        return cls.model_validate({**protocol_settings(protocol), "protocol": protocol, **kw})
 
     def cost_params(self) -> CostParams:
         return CostParams(model="v2", lifetime_form=self.lifetime_form)
@@ -470,6 +507,35 @@ def summarise(
     return run, robots
 
 
+def fleet_for(cfg: HeterogeneousConfig) -> list[FleetMember]:
+    """The Table 4.7 fleet of `cfg`, with C_T read in the configured unit.
+
+    The datasheets store C_T as $/s (0.7 x speed). Read as $/h the time term shrinks 3600-fold
+    and energy (E_d x F_E) decides the cost again; both bids and operational cost use it.
+    """
+    fleet = table_4_7_fleet(cfg.n_robots)
+    if cfg.ct_unit == "s":
+        return fleet
+    return [
+        m.model_copy(update={"datasheet": m.datasheet.model_copy(
+            update={"c_t": m.datasheet.c_t / 3600.0})})
+        for m in fleet
+    ]  # fmt: skip
+
+
+def concentration(robots: list[RobotRecord], approach: str) -> tuple[str, float]:
+    """The robot holding the largest share of `approach`'s assigned tasks, and that share."""
+    tally: dict[str, int] = {}
+    for r in robots:
+        if r.approach == approach:
+            tally[r.robot] = tally.get(r.robot, 0) + r.tasks_assigned
+    total = sum(tally.values())
+    if total == 0:
+        return "-", 0.0
+    name = max(sorted(tally), key=lambda k: tally[k])
+    return name, tally[name] / total
+
+
 def _seed(*parts: int) -> int:
     return int(np.random.SeedSequence(list(parts)).generate_state(1)[0])
 
@@ -485,7 +551,7 @@ def run_heterogeneous(
     """Every scenario x run x approach of the protocol (seeded, reproducible)."""
     site = Site()
     hexagons = site.hexagons(cfg.task_rings)
-    fleet = table_4_7_fleet(cfg.n_robots)
+    fleet = fleet_for(cfg)
     terrain = site_terrain(cfg.seed) if cfg.terrain else Terrain.flat(160.0, 1.0)
     paths = PathLengths(terrain)
     cost = CostModel(cfg.cost_params())
@@ -516,7 +582,8 @@ def run_heterogeneous(
                 else:
                     alloc = make_allocator(name, cost, paths, arng, t_max_s=cfg.t_max_s,
                                            ort_time_limit_ms=cfg.ort_time_limit_ms,
-                                           mb_queue_bids=cfg.mb_queue_bids)  # fmt: skip
+                                           mb_queue_bids=cfg.mb_queue_bids,
+                                           ort_mode=cfg.ort_mode)  # fmt: skip
                 sim = _Run(cfg, alloc, tf, fleet, terrain, np.random.default_rng(_seed(run_seed, 4)),
                            factors, (s, k))  # fmt: skip
                 recs = sim.simulate()

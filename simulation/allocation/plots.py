@@ -20,7 +20,13 @@ from simulation.allocation.metrics import TableRow
 
 log = logging.getLogger(__name__)
 
-COLOURS = {"MB": "tab:blue", "ORT_euc": "tab:orange", "ORT_mb": "tab:green", "Random": "tab:red"}
+COLOURS = {
+    "MB": "tab:blue",
+    "ORT_euc": "tab:orange",
+    "ORT_mb": "tab:green",
+    "Random": "tab:red",
+    "MB+": "tab:purple",
+}
 
 
 def write_rows(path: Path, rows: Sequence[BaseModel]) -> Path:

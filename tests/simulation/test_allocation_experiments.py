@@ -45,7 +45,7 @@ def test_mapping_mb_beats_random_and_prices_above_cost(tmp_path: Path) -> None:
 
 def test_heterogeneous_protocol_invariants(hetero: HeterogeneousResult) -> None:
     cfg = hetero.config
-    assert len(hetero.runs) == cfg.scenarios * cfg.runs * 4
+    assert len(hetero.runs) == cfg.scenarios * cfg.runs * len(cfg.approaches)
     spawn = {n: get_datasheet(n).spawn_s for n in {r.robot for r in hetero.robots}}
     for j in hetero.jobs:
         if j.started_s is not None:
@@ -89,7 +89,7 @@ def test_metrics_bootstrap_and_deviation() -> None:
 def test_table_4_8_rows_and_outputs(hetero: HeterogeneousResult, tmp_path: Path) -> None:
     table = table_4_8(hetero.runs)
     assert {(r.metric, r.approach) for r in table} == {
-        (m, a) for m in TABLE_4_8_ROWS for a in ("ORT_euc", "ORT_mb", "Random")
+        (m, a) for m in TABLE_4_8_ROWS for a in ("ORT_euc", "ORT_mb", "Random", "MB+")
     }
     tasks = next(r for r in table if r.metric == "tasks_assigned" and r.approach == "Random")
     assert tasks.thesis_dev_pct == 166.4

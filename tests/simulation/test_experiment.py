@@ -132,6 +132,8 @@ def test_cli_connectivity_json(tmp_path) -> None:  # type: ignore[no-untyped-def
             "4",
             "--approaches",
             "BP,FBA2",
+            "--shadows",
+            "high",
             "--out",
             str(tmp_path),
             "--json",
@@ -139,13 +141,19 @@ def test_cli_connectivity_json(tmp_path) -> None:  # type: ignore[no-untyped-def
     )
     assert res.exit_code == 0, res.output
     data = json.loads(res.stdout)
-    assert data["seed"] == 4
-    assert set(data["approaches"]) == {"BP", "FBA2"}
-    assert data["approaches"]["FBA2"]["thesis"]["disconnections"] == 1.49
-    fba2 = data["approaches"]["FBA2"]
+    assert data["seed"] == 4 and "--seed 4" in data["command"]
+    assert [lv["level"] for lv in data["levels"]] == ["high"]
+    level = data["levels"][0]
+    assert set(level["approaches"]) == {"BP", "FBA2"}
+    assert level["approaches"]["FBA2"]["thesis"]["disconnections"] == 1.49
+    fba2 = level["approaches"]["FBA2"]
     expect = (fba2["tasks"] - 2.67) / 2.67 * 100
     assert fba2["diff_pct"]["tasks"] == pytest.approx(expect)
-    assert (tmp_path / "connectivity.png").exists()
+    assert level["robust"]["BP/disconnections"]["per_scenario"] == [
+        level["approaches"]["BP"]["disconnections"]
+    ]
+    assert 0.0 <= level["shadow_fraction"] <= 1.0
+    assert (tmp_path / "high" / "connectivity.png").exists()
 
 
 def test_cli_rejects_unknown_approach(tmp_path) -> None:  # type: ignore[no-untyped-def]
