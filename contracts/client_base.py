@@ -107,7 +107,10 @@ class AppClient:
 
 
 def program_of_app(algod: AlgodClient, app_id: int) -> Program | None:
-    """Which of our programs app `app_id` runs (compared by bytecode), if any."""
+    """Which of our programs app `app_id` runs (compared by bytecode), if any - only to name
+    the rule behind a logic error. Never to decide that an app *is* a Job of a market: any app
+    can create an app with the Job's bytecode (issue 12 finding 5); a Job is the app id the
+    Template recorded in its job box (`JobClient.of_job`, `TemplateClient.job`)."""
     try:
         info = algod.application_info(app_id)
     except AlgodHTTPError:

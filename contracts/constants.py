@@ -106,6 +106,7 @@ JOB_BOX = BoxLayout(
         ("cell", 8, U),
         ("spec_hash", 32, B),
         ("reserve", 8, U),
+        ("min_price", 8, U),  # lowest admissible bid (dust-bid DoS, issue 12 finding 3)
         ("bid_deadline", 8, U),
         ("exec_deadline", 8, U),
         ("review_window", 8, U),
@@ -138,6 +139,10 @@ REP_BOX = BoxLayout(
         ("rating_count", 8, U),
     ],
 )
+
+# the compiled Job approval program, written once by the admin (`install_job`) and checked
+# against the sha256 compiled into the Template before every inner create
+JOB_CODE_BOX = b"c"
 
 PIONEER_BOX = BoxLayout(
     b"p",

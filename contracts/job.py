@@ -20,8 +20,12 @@ Map *content* cannot be checked here (the AVM cannot read IPFS): the client veri
 off chain and then confirms or rejects; the contract only checks the NFT's shape.
 
 State machine: AWARDED -> FUNDED -> DELIVERED -> SETTLED | REJECTED ; FUNDED -> LIQUIDATED ;
-AWARDED -> LAPSED. Every status change is guarded by an assert on the current status, so no
-transition can be replayed. No update; delete only by the Template once final and empty.
+AWARDED -> LAPSED. The NFT opt-in and its transfer happen in one group (`deliver_in_group`),
+so a FUNDED Job never holds an asset the provider could destroy and liquidation always pays
+the client. An NFT the client never collects after a settlement goes back to the provider
+(or its creator) after the collection window (`return_nft`), so the Job can always be
+closed. Every status change is guarded by an assert on the current status, so no transition
+can be replayed. No update; delete only by the Template once final and empty.
 """
 
 from typing import Literal
@@ -64,12 +68,15 @@ from contracts.pyteal_lib import (
     close_account,
     emit,
     guard,
+    next_call_is,
     opt_in_asset,
     pay,
     rule,
+    sized,
 )
 
 REPORT_SIGNATURE = "report(uint64,uint64,uint64,uint64)void"
+DELIVER_SIGNATURE = "deliver(axfer)void"
 CHECK_MAP_SIGNATURE = "check_map(uint64,uint64,uint64)void"
 
 
@@ -88,7 +95,9 @@ class JobState:
     unit_name = GlobalStateValue(TealType.bytes, descr="expected NFT unit name, zero padded")
     exec_deadline = GlobalStateValue(TealType.uint64)
     review_window = GlobalStateValue(TealType.uint64)
-    review_deadline = GlobalStateValue(TealType.uint64)
+    review_deadline = GlobalStateValue(
+        TealType.uint64, descr="end of the review window; once SETTLED, of the NFT collection"
+    )
     status = GlobalStateValue(TealType.uint64)
     nft = GlobalStateValue(TealType.uint64)
     held_mbr = GlobalStateValue(TealType.uint64, descr="NFT opt-in MBR paid by the provider")
@@ -178,6 +187,7 @@ def close_escrow() -> Expr:
 
 
 @app.create
+@sized
 def create(
     job_id: abi.Uint64,
     client: abi.Address,
@@ -250,6 +260,7 @@ def _total_assets() -> MaybeValue:
 
 
 @app.external
+@sized
 def fund(rekey: abi.PaymentTransaction) -> Expr:
     """Group: [pay client->escrow (price + min balance, optional if pre-funded),
                pay escrow->escrow 0 rekey_to=Job address (signed by the escrow key),
@@ -287,6 +298,7 @@ def fund(rekey: abi.PaymentTransaction) -> Expr:
 
 
 @app.external
+@sized
 def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
     """Group: [pay provider->Job (opt-in MBR), appl prepare_delivery(mbr, nft),
                axfer provider->Job nft 1, appl deliver(axfer)].
@@ -296,7 +308,8 @@ def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
     asset total != 1, decimals != 0, URL not `ipfs://<cid>#arc3`, metadata hash missing,
     clawback or freeze set, unit name not the job's cell name; payment below the opt-in MBR
     measured on chain; not created by the provider and not the registered map of the job's
-    (cell, kind) (Template rule `map_registered`; box ref: the pioneer box, fee: +1 inner)."""
+    (cell, kind) (Template rule `map_registered`; box ref: the pioneer box, fee: +1 inner);
+    the transaction two places later is not `deliver` on this app (`deliver_in_group`)."""
     a = nft.asset_id()
     url = AssetParam.url(a)
     unit = AssetParam.unitName(a)
@@ -312,6 +325,9 @@ def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
         rule(state.exec_deadline.get() >= NOW, "deliver_before_deadline"),
         rule(state.nft.get() == Int(0), "deliver_once"),
         check_incoming_payment(p, state.provider.get(), "mbr"),
+        # opt-in, transfer and deliver in one group: a Job never holds an empty holding of an
+        # asset the provider could destroy, which made liquidation fail forever (issue 12)
+        next_call_is(DELIVER_SIGNATURE, "deliver_in_group"),
         rule(val(AssetParam.total(a)) == Int(1), "nft_total_one"),
         rule(val(AssetParam.decimals(a)) == Int(0), "nft_decimals_zero"),
         # made or bought (thesis Algorithm 1): an NFT the provider minted itself, or the
@@ -351,6 +367,7 @@ def prepare_delivery(mbr: abi.PaymentTransaction, nft: abi.Asset) -> Expr:
 
 
 @app.external
+@sized
 def deliver(nft_xfer: abi.AssetTransferTransaction) -> Expr:
     """Group: see prepare_delivery; this call checks the NFT transfer and starts the review.
     Should fail if: caller is not the provider; status is not FUNDED; deadline passed; no NFT
@@ -390,17 +407,22 @@ def _client_opted_in() -> Expr:
 
 
 def settle(rating: Expr) -> Expr:
-    """Pay the provider from the escrow, close the escrow to the client, NFT to the client
-    (when it can receive it), collateral and opt-in MBR back to the provider, report."""
+    """Collateral back to the provider, the price from the escrow, close the escrow to the
+    client, NFT to the client (when it can receive it) and the opt-in MBR to the provider,
+    report."""
     return Seq(
         state.status.set(Int(Status.SETTLED.value)),  # effects before interactions
         state.rating.set(rating),
+        # the client may collect an NFT it was not opted in to until then (return_nft)
+        state.review_deadline.set(NOW + state.review_window.get()),
+        # the collateral first: it is at least the minimum balance (Template rule), so it
+        # reaches even a provider that closed its account, which then can receive any price
+        pay(state.provider.get(), state.collateral.get()),
         pay(state.provider.get(), state.price.get(), sender=state.escrow.get()),
         close_escrow(),
         # pull over push: a client that has not opted in must not block the provider's claim;
         # the NFT then waits in the Job until the client calls collect_nft
         If(_client_opted_in()).Then(release_nft(state.client.get())),
-        pay(state.provider.get(), state.collateral.get()),
         report_to_template(Int(Status.SETTLED.value), rating),
         emit(
             "Settled",
@@ -412,6 +434,7 @@ def settle(rating: Expr) -> Expr:
 
 
 @app.external
+@sized
 def confirm(rating: abi.Uint64) -> Expr:
     """Group: [axfer client opt-in to the NFT (if not yet), appl confirm(rating)];
     outer fee covers 6 inner txns (pay, close, axfer, pay MBR, pay collateral, appl report).
@@ -429,13 +452,14 @@ def confirm(rating: abi.Uint64) -> Expr:
 
 
 @app.external
+@sized
 def claim() -> Expr:
-    """Group: [appl claim()] by the provider after the review window (client stayed silent).
-    Should fail if: caller is not the provider; status is not DELIVERED (double claim /
-    after confirm); still inside the review window."""
+    """Group: [appl claim()] by anyone after the review window (the client stayed silent):
+    a provider that never claims must not keep the client's escrow locked.
+    Should fail if: status is not DELIVERED (double claim / after confirm); still inside the
+    review window."""
     return Seq(
         guard(),
-        rule(Txn.sender() == state.provider.get(), "claim_by_provider"),
         rule(state.status.get() == Int(Status.DELIVERED.value), "claim_status_delivered"),
         rule(state.review_deadline.get() < NOW, "claim_after_window"),
         settle(Int(0)),
@@ -443,6 +467,7 @@ def claim() -> Expr:
 
 
 @app.external
+@sized
 def collect_nft() -> Expr:
     """Group: [axfer client opt-in, appl collect_nft()] after a claim while not opted in.
     Should fail if: caller is not the client; job not SETTLED; NFT no longer held."""
@@ -457,6 +482,24 @@ def collect_nft() -> Expr:
 
 
 @app.external
+@sized
+def return_nft() -> Expr:
+    """Group: [appl return_nft()] by anyone once the collection window after a settlement is
+    over and the client never collected the NFT: it goes back to the provider (or its
+    creator, see `nft_back_to`) with the opt-in MBR, so `close_job` can return the sponsor's
+    MBR. Should fail if: job not SETTLED; NFT no longer held; collection window running."""
+    held = AssetHolding.balance(SELF, state.nft.get())
+    return Seq(
+        guard(),
+        rule(state.status.get() == Int(Status.SETTLED.value), "return_status_settled"),
+        rule(exists(held), "return_nft_held"),
+        rule(state.review_deadline.get() < NOW, "return_after_window"),
+        release_nft(nft_back_to()),
+    )
+
+
+@app.external
+@sized
 def reject(reason: abi.String) -> Expr:
     """Group: [appl reject(reason)] by the client within the review window.
     NFT back to the provider (who made or bought it; to its creator if the provider opted out),
@@ -484,6 +527,7 @@ def reject(reason: abi.String) -> Expr:
 
 
 @app.external
+@sized
 def liquidate() -> Expr:
     """Group: [appl liquidate()] by anyone after the execution deadline without delivery.
     FUNDED: escrow and collateral to the client (provider failed). AWARDED (the client never
@@ -495,10 +539,7 @@ def liquidate() -> Expr:
         guard(),
         rule(state.exec_deadline.get() < NOW, "liquidate_after_deadline"),
         rule(Or(st == Int(Status.AWARDED.value), funded), "liquidate_status"),
-        If(state.nft.get() != Int(0)).Then(
-            # prepared but never delivered: close the empty holding back to its creator
-            release_nft_empty(),
-        ),
+        # no NFT here: prepare_delivery only runs in the group that delivers (DELIVERED)
         If(funded)
         .Then(
             Seq(
@@ -515,12 +556,4 @@ def liquidate() -> Expr:
         ),
         report_to_template(state.status.get(), Int(0)),
         emit("Liquidated", Itob(state.job_id.get()), Itob(state.status.get())),
-    )
-
-
-def release_nft_empty() -> Expr:
-    """Close the Job's empty holding (prepared, never delivered), see `nft_back_to`."""
-    return Seq(
-        asset_send(state.nft.get(), nft_back_to(), Int(0), close_to=nft_back_to()),
-        refund_held_mbr(),
     )

@@ -27,7 +27,15 @@ from contracts.template_client import ASSET_OPTIN_MBR, ZERO_ADDRESS
 log = logging.getLogger(__name__)
 
 # inner transactions each settlement issues (the outer fee pays them: fee pooling)
-INNER = {"confirm": 6, "claim": 6, "reject": 5, "liquidate": 5, "prepare": 1, "collect": 2}
+INNER = {
+    "confirm": 6,
+    "claim": 6,
+    "reject": 5,
+    "liquidate": 5,
+    "prepare": 1,
+    "collect": 2,
+    "return": 2,
+}
 
 
 class JobState(BaseModel):
@@ -59,6 +67,19 @@ class JobClient(AppClient):
 
     def __init__(self, algod: AlgodClient, app_id: int) -> None:
         super().__init__(algod, app_id, "MobJob")
+
+    @classmethod
+    def of_job(cls, tc: Any, job_id: int) -> JobClient:
+        """The Job of `job_id` on Template `tc`, identified through the Template's job box
+        only (issue 12 finding 5): any app can create an app with the Job's bytecode, so
+        neither the bytecode nor a `template` field it wrote itself prove anything; the app
+        id the Template recorded at award does. Raises NotFoundError when not awarded."""
+        from contracts.errors import NotFoundError
+
+        job = tc.job(job_id)
+        if not job.job_app:
+            raise NotFoundError(f"job {job_id} of Template {tc.app_id} has no Job app")
+        return cls(tc.algod, job.job_app)
 
     def state(self) -> JobState:
         g = global_state(self.algod, self.app_id)
@@ -144,12 +165,16 @@ class JobClient(AppClient):
         NFT's creator when a returned NFT must go to it (a provider that bought the map and
         opted out of it can no longer receive it; see the Job's `nft_back_to`)."""
         parties = [st.client, st.provider, st.escrow]
-        if st.nft and asset_holding(self.algod, st.provider, st.nft) is None:
+        # a settlement sends the NFT to the client only: the creator matters for a return
+        if not pioneer and st.nft and asset_holding(self.algod, st.provider, st.nft) is None:
             parties.append(asset_creator(self.algod, st.nft))
         accounts = list(dict.fromkeys(a for a in parties if a and a != sender))
-        boxes = [job_box_name(st.job_id), rep_box_name(st.provider), rep_box_name(st.client)]
-        if pioneer:
+        boxes = [job_box_name(st.job_id), rep_box_name(st.provider)]
+        if pioneer:  # a settlement's report credits the provider and may record the pioneer
             boxes.append(pioneer_box_name(st.cell, st.kind))
+        else:  # a rejection also counts against the client (8 references at most: a third
+            # party's claim needs client, provider, escrow, Template, NFT + 3 boxes)
+            boxes.append(rep_box_name(st.client))
         return {
             "st": st,
             "accounts": accounts,
@@ -233,15 +258,24 @@ class JobClient(AppClient):
             optin = transaction.AssetTransferTxn(client.address, sp, client.address, 0, st.nft)
             atc.add_transaction(twsig(optin, client))
 
-    def claim(self, provider: Signer) -> CallResult:
+    def claim(self, who: Signer) -> CallResult:
+        """Settle after the review window; anyone may (usually the provider)."""
         st = self.state()
         return self.call(
-            provider,
+            who,
             "claim",
             [],
             inner=INNER["claim"],
-            **self.settle_refs(st, provider.address, pioneer=True),
+            **self.settle_refs(st, who.address, pioneer=True),
         )
+
+    def return_nft(self, who: Signer) -> CallResult:
+        """Anyone, after the collection window of a settled job whose client never collected
+        the NFT: NFT (and opt-in MBR) back to the provider, or to the asset's creator."""
+        st = self.state()
+        refs = self.settle_refs(st, who.address, pioneer=False)
+        refs.pop("template_boxes")
+        return self.call(who, "return_nft", [], inner=INNER["return"], **refs)
 
     def reject(self, client: Signer, reason: str) -> CallResult:
         atc = AtomicTransactionComposer()

@@ -7,27 +7,35 @@ failing pc to a typed exception (see `contracts.errors`).
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+from inspect import get_annotations, signature
 from typing import Any
 
-from pyteal import App as PtApp
 from pyteal import (
+    And,
     Assert,
     Btoi,
     Bytes,
     Concat,
     Expr,
     Extract,
+    ExtractUint16,
     Global,
+    Gtxn,
     InnerTxnBuilder,
     Int,
     Itob,
     Len,
     Log,
+    OnComplete,
     Seq,
     Txn,
     TxnField,
     TxnType,
+    abi,
 )
+from pyteal import App as PtApp
 
 from contracts.constants import MAX_FEE_MULTIPLE, BoxLayout
 from contracts.events import selector
@@ -142,3 +150,75 @@ def guard() -> Expr:
         rule(Txn.rekey_to() == Global.zero_address(), "call_rekey_to_zero"),
         rule(Txn.fee() <= Global.min_txn_fee() * Int(MAX_FEE_MULTIPLE), "fee_bound"),
     )
+
+
+def next_call_is(method_signature: str, name: str, offset: int = 2) -> Expr:
+    """Rule `name`: the transaction `offset` places after this one is a NoOp call of
+    `method_signature` on this app (a two-call method must never run alone). Two asserts:
+    TEAL's `&&` evaluates both sides, and `gtxns` past the group's end (or its argument 0 of
+    a transaction without one) would panic unnamed."""
+    from algosdk import abi as sdk_abi
+
+    sel = sdk_abi.Method.from_signature(method_signature).get_selector()
+    i = Txn.group_index() + Int(offset)
+    t = Gtxn[i]
+    return Seq(
+        rule(i < Global.group_size(), name),
+        rule(
+            And(
+                t.type_enum() == TxnType.ApplicationCall,
+                t.application_id() == Global.current_application_id(),
+                t.on_completion() == OnComplete.NoOp,
+                t.application_args.length() > Int(0),
+            ),
+            name,
+        ),
+        rule(t.application_args[0] == Bytes(sel), name),
+    )
+
+
+def arg_rule_name(arg: str) -> str:
+    """Name of the rule that checks the encoded size of ABI argument `arg` (read back by
+    `contracts.arg_audit` from the committed TEAL: the convention is the single source)."""
+    return f"{arg}_len"
+
+
+def arg_size_rules(fn: Callable[..., Expr]) -> list[Expr]:
+    """One rule `<arg>_len` per application argument of the ABI method `fn`, derived from its
+    annotations: the ABI router does not check the encoded length of static arguments
+    (`byte[N]`, `address`; a short `uint64` is accepted by `btoi`, a long reference index by
+    `getbyte`), so a `byte[32]` of 33+ bytes would be stored as is. Static types must have
+    their exact size; a dynamic string's uint16 length prefix must match its bytes."""
+    out: list[Expr] = []
+    index = 1  # application argument 0 is the selector; transaction args are not in the list
+    annotations = get_annotations(fn)
+    for name in signature(fn).parameters:
+        if name == "output":
+            continue
+        spec = abi.type_spec_from_annotation(annotations[name])
+        if isinstance(spec, abi.TransactionTypeSpec):
+            continue
+        raw = Txn.application_args[index]
+        index += 1
+        if isinstance(spec, abi.ReferenceTypeSpec):
+            size: Expr = Int(1)  # uint8 index into the foreign arrays
+        elif spec.is_dynamic():
+            size = ExtractUint16(raw, Int(0)) + Int(2)
+        else:
+            size = Int(spec.byte_length_static())
+        out.append(rule(Len(raw) == size, arg_rule_name(name)))
+    if index > 16:  # more than 15 app args: the router packs the tail into a tuple
+        raise ValueError(f"{fn.__name__}: too many arguments for per-argument size rules")
+    return out
+
+
+def sized(fn: Callable[..., Expr]) -> Callable[..., Expr]:
+    """Decorator (under `@app.external` / `@app.create`): the method first asserts the encoded
+    size of every application argument (`arg_size_rules`), then runs its body."""
+    rules = arg_size_rules(fn)
+
+    @functools.wraps(fn)
+    def body(*args: Any, **kwargs: Any) -> Expr:
+        return Seq(*rules, fn(*args, **kwargs)) if rules else fn(*args, **kwargs)
+
+    return body

@@ -6,12 +6,18 @@ and the pioneer registry. Resale of registered map NFTs pays the pioneer a commi
 
 Design choices (see docs/contracts.md):
 
-* **Job instance by inner application create.** The compiled Job program is embedded in this
-  program as a constant at build time (`contracts/build.py` compiles the Job TEAL and passes
-  the bytes in). So the code a winner's collateral is locked into is fixed by this Template's
-  own approval hash: no admin can swap it later, there is no separate factory to trust, and
-  the Job can authenticate the Template (`Global.caller_app_id`) while the Template
-  authenticates reports from the Job it created (app id recorded in the job box).
+* **Job instance by inner application create.** The sha256 of the compiled Job program is a
+  constant of this program (`contracts/build.py` compiles the Job TEAL and passes the bytes
+  in); the program itself lives in box `c`, written once by the admin with `install_job`
+  (the 8 KB program limit left no room for the Job inside the Template) and frozen as soon as
+  its hash matches. `award` re-checks the hash before every inner create. So the code a
+  winner's collateral is locked into is fixed by this Template's own approval hash: no admin
+  can swap it later, there is no separate factory to trust, and the Job can authenticate the
+  Template (`Global.caller_app_id`) while the Template authenticates reports from the Job it
+  created (app id recorded in the job box).
+* **Every argument has a size rule** (`<arg>_len`, `contracts.pyteal_lib.sized`): the ABI
+  router does not check the encoded length of static arguments, and boxes are written only
+  from values of asserted sizes.
 * **Pull over push refunds.** An outbid bidder's collateral, an expired job's box MBR and a
   pioneer's commission are *credited* to the account's reputation box (`refundable`) and
   withdrawn with `withdraw()`. Pushing a payment to an account that closed itself (a payment
@@ -56,6 +62,7 @@ from pyteal import (
     Pop,
     ScratchVar,
     Seq,
+    Sha256,
     TealType,
     Txn,
     TxnField,
@@ -67,6 +74,7 @@ from contracts.constants import (
     AVM_VERSION,
     BPS,
     JOB_BOX,
+    JOB_CODE_BOX,
     LISTING_BOX,
     MAX_CID_LEN,
     MAX_PRICE,
@@ -83,14 +91,17 @@ from contracts.pyteal_lib import (
     get_bytes,
     get_u64,
     guard,
+    next_call_is,
     opt_in_asset,
     pay,
     rule,
     set_bytes,
     set_u64,
+    sized,
 )
 
 NOW = Global.latest_timestamp()
+LIST_NFT_SIGNATURE = "list_nft(axfer,uint64)void"
 SELF = Global.current_application_address()
 
 
@@ -164,7 +175,9 @@ def job_exists(box: Expr) -> Expr:
 def build_template(
     job_approval: bytes, job_clear: bytes, job_uints: int, job_bytes: int
 ) -> Application:
-    """The Template app, with the compiled Job program embedded for inner creates."""
+    """The Template app; the Job program is installed in box `c` and pinned by its sha256."""
+    import hashlib
+
     state = TemplateState()
     app = Application(
         "MobTemplate",
@@ -174,6 +187,11 @@ def build_template(
     )
     pages = (len(job_approval) + len(job_clear) + 2047) // 2048
     extra_pages = pages - 1
+    code_size = len(job_approval)
+    code_hash = hashlib.sha256(job_approval).digest()
+    if code_size > 4096:  # one AVM stack value (AVM v8 has no ApprovalProgramPages)
+        raise ValueError(f"Job program is {code_size} bytes, above 4096")
+    code = App.box_extract(Bytes(JOB_CODE_BOX), Int(0), Int(code_size))
 
     def check_params(
         step_bps: Expr,
@@ -219,6 +237,7 @@ def build_template(
         )
 
     @app.create
+    @sized
     def create(
         step_bps: abi.Uint64,
         step_floor: abi.Uint64,
@@ -250,6 +269,7 @@ def build_template(
         return Seq(rule(Int(0), "no_delete"), Err())
 
     @app.external
+    @sized
     def set_params(
         step_bps: abi.Uint64,
         step_floor: abi.Uint64,
@@ -269,6 +289,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def set_admin(new_admin: abi.Address) -> Expr:
         """Group: [appl set_admin]. Should fail if: caller is not the admin."""
         return Seq(
@@ -278,6 +299,33 @@ def build_template(
         )
 
     @app.external
+    @sized
+    def install_job(
+        mbr: abi.PaymentTransaction, offset: abi.Uint64, chunk: abi.DynamicBytes
+    ) -> Expr:
+        """Group: [pay admin->Template (code box MBR), appl install_job(mbr, offset, chunk)]
+        once or more after create; box `c` (the Job program) plus empty references for the
+        box I/O budget. Writes `chunk` at `offset`; once the box hashes to the sha256 compiled
+        into this program it is frozen (no write can change the code of future Jobs).
+        Should fail if: caller is not the admin; payment checks; chunk beyond the program
+        size; the code is already complete; payment below the measured box MBR."""
+        p = mbr.get()
+        before = ScratchVar(TealType.uint64)
+        return Seq(
+            guard(),
+            rule(Txn.sender() == state.admin.get(), "admin_only"),
+            check_incoming_payment(p, Txn.sender(), "pay"),
+            rule(offset.get() + Len(chunk.get()) <= Int(code_size), "chunk_range"),
+            before.store(min_balance()),
+            Pop(App.box_create(Bytes(JOB_CODE_BOX), Int(code_size))),
+            # the code box is fixed once complete: only the committed Job can ever be created
+            rule(Sha256(code) != Bytes(code_hash), "job_code_open"),
+            App.box_replace(Bytes(JOB_CODE_BOX), offset.get(), chunk.get()),
+            rule(p.amount() >= min_balance() - before.load(), "pay_covers_mbr"),
+        )
+
+    @app.external
+    @sized
     def request_job(
         mbr: abi.PaymentTransaction,
         kind: abi.Uint64,
@@ -286,6 +334,7 @@ def build_template(
         spec_cid: abi.String,
         unit_name: abi.StaticBytes[Literal[8]],
         reserve: abi.Uint64,
+        min_price: abi.Uint64,
         bid_deadline: abi.Uint64,
         exec_deadline: abi.Uint64,
         review_window: abi.Uint64,
@@ -296,6 +345,7 @@ def build_template(
         boxes: job (id = job_counter + 1), client reputation, pioneer (cell, kind).
         Should fail if: payment not from the caller / not to the app / rekey or close set /
         below the measured MBR of the new boxes; unknown kind; reserve 0 or above MAX_PRICE;
+        min price 0 or above the reserve; any argument of the wrong encoded size (`<arg>_len`);
         bid deadline outside [now + min, now + max]; execution deadline not after the bid
         deadline or too far; review window outside [min, max]; empty/too long CID; empty
         spec hash or unit name."""
@@ -310,6 +360,7 @@ def build_template(
             "cell": Itob(cell.get()),
             "spec_hash": spec_hash.get(),
             "reserve": Itob(reserve.get()),
+            "min_price": Itob(min_price.get()),
             "bid_deadline": Itob(bid_deadline.get()),
             "exec_deadline": Itob(exec_deadline.get()),
             "review_window": Itob(review_window.get()),
@@ -327,6 +378,10 @@ def build_template(
             check_incoming_payment(p, Txn.sender(), "pay"),
             rule(kind.get() <= Int(max(TaskKind).value), "kind_valid"),
             rule(And(reserve.get() > Int(0), reserve.get() <= Int(MAX_PRICE)), "reserve_range"),
+            # a floor under the bids: a 1 µAlgo bid cannot lock the auction (dust-bid DoS)
+            rule(
+                And(min_price.get() > Int(0), min_price.get() <= reserve.get()), "min_price_range"
+            ),
             rule(
                 And(
                     bid_deadline.get() >= NOW + state.min_duration.get(),
@@ -376,14 +431,16 @@ def build_template(
         )
 
     @app.external
+    @sized
     def bid(collateral: abi.PaymentTransaction, job_id: abi.Uint64, price: abi.Uint64) -> Expr:
         """Group: [pay bidder->Template (collateral + reputation box MBR if new),
                appl bid(collateral, job_id, price)]; boxes: job, bidder rep, previous best rep.
         The previous best bidder's collateral is credited to it (pull over push, see module).
         Should fail if: no such job; job not OPEN; at/after the bid deadline; bidder is the
-        client; price 0 or above the reserve; price not below best minus
+        client; price below the job's min price or above the reserve; price not below best minus
         max(step_floor, best*step_bps/1e4); payment of another type / from someone else / to
-        another receiver / rekey or close set; amount below ceil(price*ratio/1e4) + MBR."""
+        another receiver / rekey or close set; amount below
+        max(ceil(price*ratio/1e4), Global.min_balance) + MBR."""
         p = collateral.get()
         box = ScratchVar(TealType.bytes)
         best = ScratchVar(TealType.uint64)
@@ -399,7 +456,7 @@ def build_template(
             rule(get_u64(b, JOB_BOX, "status") == S(Status.OPEN), "job_open"),
             rule(get_u64(b, JOB_BOX, "bid_deadline") > NOW, "bid_before_deadline"),
             rule(Txn.sender() != get_bytes(b, JOB_BOX, "client"), "bid_not_client"),
-            rule(price.get() > Int(0), "price_positive"),
+            rule(price.get() >= get_u64(b, JOB_BOX, "min_price"), "bid_min_price"),
             rule(price.get() <= get_u64(b, JOB_BOX, "reserve"), "bid_within_reserve"),
             count.store(get_u64(b, JOB_BOX, "bid_count")),
             If(count.load() > Int(0)).Then(
@@ -418,10 +475,13 @@ def build_template(
                 )
             ),
             check_incoming_payment(p, Txn.sender(), "collateral"),
-            # ceil(price * ratio / BPS) without overflow (price <= MAX_PRICE)
+            # ceil(price * ratio / BPS) without overflow (price <= MAX_PRICE), and never below
+            # the protocol minimum balance: a payment of it can always be made, even to an
+            # account that closed itself (LAPSED pays the collateral back to the winner)
             need.store(
                 (price.get() * get_u64(b, JOB_BOX, "collateral_bps") + Int(BPS - 1)) / Int(BPS)
             ),
+            If(need.load() < Global.min_balance()).Then(need.store(Global.min_balance())),
             before.store(min_balance()),
             ensure_rep(Txn.sender()),
             rule(p.amount() >= need.load() + min_balance() - before.load(), "collateral_amount"),
@@ -445,6 +505,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def withdraw(*, output: abi.Uint64) -> Expr:
         """Group: [appl withdraw()] (fee covers one inner payment); box: caller rep.
         Should fail if: caller has no reputation box or nothing refundable."""
@@ -462,6 +523,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def cancel(job_id: abi.Uint64) -> Expr:
         """Group: [appl cancel(job_id)] by the client (fee covers one inner payment).
         Should fail if: no such job; caller not the client; not OPEN; a bid exists."""
@@ -482,10 +544,15 @@ def build_template(
         )
 
     @app.external
+    @sized
     def expire(job_id: abi.Uint64) -> Expr:
-        """Group: [appl expire(job_id)] by anyone after the bid deadline with no bid; the box
-        MBR is credited to the client (pull). Should fail if: no such job; not OPEN; before
-        the deadline; a bid exists."""
+        """Group: [appl expire(job_id)] after the bid deadline of a job nobody awarded: by
+        anyone when it has no bid or once the execution deadline passed (a client that never
+        awards cannot lock the best bidder's collateral), by the client at any time after the
+        bid deadline (it declines every bid, e.g. a dust bid). The best collateral is
+        credited to its bidder and the box MBR to the client (pull); boxes: job, client rep,
+        best bidder rep. Should fail if: no such job; not OPEN; before the bid deadline;
+        a bid exists, the caller is not the client and the execution deadline is ahead."""
         box = ScratchVar(TealType.bytes)
         before = ScratchVar(TealType.uint64)
         client = ScratchVar(TealType.bytes)
@@ -496,8 +563,18 @@ def build_template(
             job_exists(b),
             rule(get_u64(b, JOB_BOX, "status") == S(Status.OPEN), "job_open"),
             rule(get_u64(b, JOB_BOX, "bid_deadline") <= NOW, "expire_after_deadline"),
-            rule(get_u64(b, JOB_BOX, "bid_count") == Int(0), "expire_no_bids"),
             client.store(get_bytes(b, JOB_BOX, "client")),
+            rule(
+                Or(
+                    get_u64(b, JOB_BOX, "bid_count") == Int(0),
+                    Txn.sender() == client.load(),
+                    get_u64(b, JOB_BOX, "exec_deadline") < NOW,
+                ),
+                "expire_unawarded",
+            ),
+            If(get_u64(b, JOB_BOX, "bid_count") > Int(0)).Then(
+                credit(get_bytes(b, JOB_BOX, "best_bidder"), get_u64(b, JOB_BOX, "best_collateral"))
+            ),
             before.store(min_balance()),
             Pop(App.box_delete(b)),
             credit(client.load(), before.load() - min_balance()),
@@ -505,13 +582,16 @@ def build_template(
         )
 
     @app.external
+    @sized
     def award(mbr: abi.PaymentTransaction, job_id: abi.Uint64, *, output: abi.Uint64) -> Expr:
         """Group: [pay client|winner->Template (Job app MBR + Job account min balance),
                appl award(mbr, job_id)]; fee covers 2 inner txns (appl create, pay).
         Creates the Job instance and moves the winner's collateral into it.
         Should fail if: no such job; not OPEN (double award); before the bid deadline; no
         bid; caller neither client nor winner; payment checks; payment below the measured
-        creation MBR plus the Job account's minimum balance."""
+        creation MBR plus the Job account's minimum balance; the Job code box does not hash
+        to the committed Job (`job_code_hash`: not installed yet). Box references: job,
+        caller rep, code box + empty references (box I/O budget of the code)."""
         from algosdk import abi as sdk_abi
 
         from contracts.job import create as job_create
@@ -522,6 +602,7 @@ def build_template(
         before = ScratchVar(TealType.uint64)
         need = ScratchVar(TealType.uint64)
         app_id = ScratchVar(TealType.uint64)
+        program = ScratchVar(TealType.bytes)
         b = box.load()
         return Seq(
             guard(),
@@ -539,12 +620,15 @@ def build_template(
             ),
             check_incoming_payment(p, Txn.sender(), "pay"),
             set_u64(b, JOB_BOX, "status", S(Status.AWARDED)),  # effects before interactions
+            program.store(code),
+            # the installed code is exactly the committed Job (see install_job)
+            rule(Sha256(program.load()) == Bytes(code_hash), "job_code_hash"),
             before.store(min_balance()),
             InnerTxnBuilder.Execute(
                 {
                     TxnField.type_enum: TxnType.ApplicationCall,
                     TxnField.on_completion: OnComplete.NoOp,
-                    TxnField.approval_program: Bytes(job_approval),
+                    TxnField.approval_program: program.load(),
                     TxnField.clear_state_program: Bytes(job_clear),
                     TxnField.global_num_uints: Int(job_uints),
                     TxnField.global_num_byte_slices: Int(job_bytes),
@@ -588,6 +672,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def report(
         job_id: abi.Uint64, outcome: abi.Uint64, rating: abi.Uint64, nft: abi.Uint64
     ) -> Expr:
@@ -670,6 +755,7 @@ def build_template(
         )
 
     @app.external(read_only=True)
+    @sized
     def check_map(asset: abi.Uint64, cell: abi.Uint64, kind: abi.Uint64) -> Expr:
         """Group: [Job.prepare_delivery -> inner appl check_map (this)], or a plain read;
         box: pioneer (cell, kind). Lets a Job accept a map its provider *bought* instead of
@@ -685,6 +771,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def close_job(job_id: abi.Uint64, job_app: abi.Application, sponsor: abi.Account) -> Expr:
         """Group: [appl close_job(job_id, job_app, sponsor)] by anyone once the job is final;
         fee covers 2 inner txns (appl delete, Job's pay close). The Job's MBR goes back to
@@ -723,14 +810,15 @@ def build_template(
         )
 
     @app.external
+    @sized
     def prepare_listing(
         mbr: abi.PaymentTransaction, nft: abi.Asset, cell: abi.Uint64, kind: abi.Uint64
     ) -> Expr:
         """Group: [pay seller->Template (opt-in + listing box MBR), appl prepare_listing,
                axfer seller->Template nft 1, appl list_nft(axfer, price)].
         Should fail if: payment checks; caller does not hold the NFT; (cell, kind) has no
-        pioneer or its NFT is another asset; the NFT is already listed; payment below the
-        measured MBR."""
+        pioneer or its NFT is another asset; the NFT is already listed; the transaction two
+        places later is not list_nft on this app; payment below the measured MBR."""
         p = mbr.get()
         a = nft.asset_id()
         before = ScratchVar(TealType.uint64)
@@ -745,6 +833,9 @@ def build_template(
             rule(exists(App.box_length(pname)), "list_registered_nft"),
             rule(Btoi(get_bytes(pname, PIONEER_BOX, "asset")) == a, "list_registered_nft"),
             rule(Not(exists(App.box_length(listing_name(a)))), "listing_free"),
+            # never a prepared-but-inactive listing box left behind: it would block the
+            # next holder of the NFT from listing it (`listing_free`)
+            next_call_is(LIST_NFT_SIGNATURE, "list_in_group"),
             before.store(min_balance()),
             opt_in_asset(a),
             App.box_put(
@@ -760,10 +851,12 @@ def build_template(
         )
 
     @app.external
+    @sized
     def list_nft(nft_xfer: abi.AssetTransferTransaction, price: abi.Uint64) -> Expr:
         """Group: see prepare_listing. Should fail if: no prepared listing for the asset;
         caller not the seller; already active; transfer not to the app / amount != 1 / from
-        someone else / close-to or rekey set; price 0 or above MAX_PRICE."""
+        someone else / close-to or rekey set; price below the protocol minimum balance or above
+        MAX_PRICE."""
         x = nft_xfer.get()
         name = ScratchVar(TealType.bytes)
         n = name.load()
@@ -778,13 +871,19 @@ def build_template(
             rule(x.sender() == Txn.sender(), "nft_sender"),
             rule(x.asset_close_to() == Global.zero_address(), "nft_close_to_zero"),
             rule(x.rekey_to() == Global.zero_address(), "nft_rekey_to_zero"),
-            rule(And(price.get() > Int(0), price.get() <= Int(MAX_PRICE)), "price_range"),
+            # at least the protocol minimum balance: the pioneer's commission is never 0 (below
+            # 20 µAlgo at 500 bps it was) and the seller's proceeds can always be paid
+            rule(
+                And(price.get() >= Global.min_balance(), price.get() <= Int(MAX_PRICE)),
+                "price_range",
+            ),
             set_u64(n, LISTING_BOX, "price", price.get()),
             set_u64(n, LISTING_BOX, "active", Int(1)),
             emit("Listed", Itob(x.xfer_asset()), Txn.sender(), Itob(price.get())),
         )
 
     @app.external
+    @sized
     def buy(pay_txn: abi.PaymentTransaction, nft: abi.Asset, seller: abi.Account) -> Expr:
         """Group: [axfer buyer opt-in (if needed), pay buyer->Template price,
                appl buy(pay, nft, seller)]; fee covers 2 inner txns (axfer, pay seller).
@@ -836,6 +935,7 @@ def build_template(
         )
 
     @app.external
+    @sized
     def delist(nft: abi.Asset) -> Expr:
         """Group: [appl delist(nft)] by the seller; NFT and MBR back.
         Should fail if: no listing; caller not the seller."""

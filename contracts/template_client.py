@@ -32,6 +32,7 @@ from contracts.client_base import (
 )
 from contracts.constants import (
     JOB_BOX,
+    JOB_CODE_BOX,
     LISTING_BOX,
     MAX_CID_LEN,
     MAX_PRICE,
@@ -61,6 +62,15 @@ BYTES_MBR = 50_000
 # how often a request whose ids were all taken by concurrent clients is rebuilt
 REQUEST_ID_WINDOW = 6
 REQUEST_ATTEMPTS = 5
+# default bid floor: reserve / 20 - a dust bid (1 µAlgo) would refuse every honest bid by the
+# step rule; the contract requires 0 < min_price <= reserve (`min_price_range`)
+DEFAULT_MIN_PRICE_DIVISOR = 20
+# bytes of box I/O one box reference buys (the Job code box needs several)
+BOX_REF_BYTES = 1024
+# install_job chunk: the app args of one call hold at most 2048 bytes (selector, offset, prefix)
+CODE_CHUNK = 2000
+# box bytes an award reads beside the code: the job box (CID at most MAX_CID_LEN) and a rep box
+AWARD_BOX_BYTES = JOB_BOX.fixed_size + MAX_CID_LEN + REP_BOX.fixed_size
 
 
 class TemplateParams(BaseModel):
@@ -101,6 +111,12 @@ class JobRequest(BaseModel):
         description="expected NFT unit name (default: goldberg's name of cell)",
     )
     reserve: int = Field(gt=0, le=MAX_PRICE, description="µAlgo")
+    min_price: int = Field(
+        default=0,
+        ge=0,
+        le=MAX_PRICE,
+        description="lowest admissible bid, µAlgo (0: the default, reserve / 20, at least 1)",
+    )
     bid_deadline: int = Field(gt=0, description="unix s")
     exec_deadline: int = Field(gt=0, description="unix s")
     review_window: int = Field(gt=0, description="s")
@@ -114,6 +130,14 @@ class JobRequest(BaseModel):
                 self.unit_name = cell_unit_name(self.cell)
             except Exception as exc:  # goldberg refuses invalid cells
                 raise ValueError(f"cell: {exc}") from exc
+        return self
+
+    @model_validator(mode="after")
+    def _default_min_price(self) -> JobRequest:
+        if not self.min_price:
+            self.min_price = max(1, self.reserve // DEFAULT_MIN_PRICE_DIVISOR)
+        if self.min_price > self.reserve:
+            raise ValueError(f"min_price {self.min_price} above the reserve {self.reserve}")
         return self
 
     @field_validator("spec_hash")
@@ -132,6 +156,7 @@ class JobInfo(BaseModel):
     spec_hash: bytes
     spec_cid: str
     reserve: int
+    min_price: int
     bid_deadline: int
     exec_deadline: int
     review_window: int
@@ -183,9 +208,9 @@ def job_id_taken(message: str) -> bool:
     return f"invalid Box reference {JOB_BOX.prefix.hex()}" in message.replace("0x", "")
 
 
-def collateral_for(price: int, collateral_bps: int) -> int:
+def collateral_for(price: int, collateral_bps: int, min_balance: int = ACCOUNT_MBR) -> int:
     """ceil(price x ratio / 1e4), as the contract computes it."""
-    return (price * collateral_bps + 9_999) // 10_000
+    return max((price * collateral_bps + 9_999) // 10_000, min_balance)
 
 
 def min_step(best: int, step_bps: int, step_floor: int) -> int:
@@ -231,8 +256,36 @@ class TemplateClient(AppClient):
         atc2 = AtomicTransactionComposer()
         atc2.add_transaction(twsig(pay, creator))
         execute(algod, atc2)
+        client.install_job(creator)
         log.info("Template deployed: app %d at %s", app_id, client.address)
         return client
+
+    def code_refs(self, extra_bytes: int = 0) -> list[tuple[int, bytes]]:
+        """Box references for a call that reads the Job code box: the box itself and empty
+        references, enough box I/O budget for the code plus `extra_bytes` of other boxes."""
+        need = len(self.job_prog.approval) + extra_bytes
+        n = -(-need // BOX_REF_BYTES)
+        return [(self.app_id, JOB_CODE_BOX)] + [(0, b"")] * (n - 1)
+
+    def install_job(self, admin: Signer) -> list[CallResult]:
+        """Write the compiled Job program into the code box (admin, once after create); the
+        Template freezes it when its sha256 matches the one compiled in."""
+        code = self.job_prog.approval
+        out: list[CallResult] = []
+        for k, off in enumerate(range(0, len(code), CODE_CHUNK)):
+            mbr = box_mbr(JOB_CODE_BOX, len(code)) if k == 0 else 0
+            atc = AtomicTransactionComposer()
+            atc.add_method_call(
+                app_id=self.app_id,
+                method=self.prog.method("install_job"),
+                sender=admin.address,
+                sp=suggested(self.algod),
+                signer=admin.signer,
+                method_args=[self.payment(admin, mbr), off, code[off : off + CODE_CHUNK]],
+                boxes=self.code_refs(),
+            )
+            out.append(execute(self.algod, atc))
+        return out
 
     # -- reads ----------------------------------------------------------------------------
     def params(self) -> TemplateParams:
@@ -353,8 +406,12 @@ class TemplateClient(AppClient):
         before: list[TransactionWithSigner] | None = None,
         fee: int | None = None,
         on_complete: transaction.OnComplete = transaction.OnComplete.NoOpOC,
+        extra_boxes: list[tuple[int, bytes]] | None = None,
     ) -> CallResult:
-        """Low-level ABI call (the typed methods and the attack tests build on it)."""
+        """Low-level ABI call (the typed methods and the attack tests build on it). `award`
+        always carries the Job code box references (`code_refs`)."""
+        if method == "award" and extra_boxes is None:
+            extra_boxes = self.code_refs(AWARD_BOX_BYTES)
         atc = AtomicTransactionComposer()
         for t in before or []:
             atc.add_transaction(t)
@@ -368,7 +425,7 @@ class TemplateClient(AppClient):
             sp=sp,
             signer=who.signer,
             method_args=args,
-            boxes=[self._box(b) for b in boxes or []],
+            boxes=[self._box(b) for b in boxes or []] + list(extra_boxes or []),
             accounts=accounts,
             foreign_apps=apps,
             foreign_assets=assets,
@@ -420,6 +477,7 @@ class TemplateClient(AppClient):
                 req.spec_cid,
                 unit_name_bytes(req.unit_name),
                 req.reserve,
+                req.min_price,
                 req.bid_deadline,
                 req.exec_deadline,
                 req.review_window,
@@ -472,9 +530,10 @@ class TemplateClient(AppClient):
 
     def expire(self, who: Signer, job_id: int) -> CallResult:
         job = self.job(job_id)
-        return self.call(
-            who, "expire", [job_id], boxes=[job_box_name(job_id), rep_box_name(job.client)]
-        )
+        boxes = [job_box_name(job_id), rep_box_name(job.client)]
+        if job.best_bidder is not None and job.best_bidder != job.client:
+            boxes.append(rep_box_name(job.best_bidder))
+        return self.call(who, "expire", [job_id], boxes=boxes)
 
     def award_mbr(self) -> int:
         uints, byts = self.job_prog.global_schema

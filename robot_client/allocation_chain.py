@@ -129,6 +129,9 @@ class _Chain:
             spec_hash=hashlib.sha256(task.model_dump_json().encode()).digest(),
             spec_cid="Qm" + hashlib.sha256(order.order_id.encode()).hexdigest()[:44],
             reserve=top,
+            # honest simulated robots: no dust-bid floor needed, keep the experiment's prices
+            # (the collateral is still at least the 0.1 Algo minimum balance on chain)
+            min_price=1,
             bid_deadline=now + BID_WINDOW_S,
             exec_deadline=now + BID_WINDOW_S + 3600,
             review_window=600,

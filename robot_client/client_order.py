@@ -95,6 +95,12 @@ class OrderRequest(BaseModel):
     kind: Kind = TaskKind.MAP
     cell: H3Cell = Field(description="H3 cell id on the Moon (res 12 ~ 3 m edge)")
     reserve_microalgo: int = Field(gt=0, le=10**15)
+    min_price_microalgo: int = Field(
+        default=0,
+        ge=0,
+        le=10**15,
+        description="lowest bid the Template accepts (0: the client default, reserve / 20)",
+    )
     bid_window_s: int = Field(default=20, ge=1, le=30 * 86_400)
     exec_window_s: int = Field(default=300, ge=1, le=30 * 86_400)
     review_window_s: int = Field(default=60, ge=1, le=30 * 86_400)
@@ -118,6 +124,7 @@ class OrderRequest(BaseModel):
             spec_hash=hashlib.sha256(self.spec_bytes()).digest(),
             spec_cid=spec_cid,
             reserve=self.reserve_microalgo,
+            min_price=self.min_price_microalgo,
             bid_deadline=now + self.bid_window_s,
             exec_deadline=now + self.bid_window_s + self.exec_window_s,
             review_window=self.review_window_s,
@@ -856,9 +863,10 @@ class OrderRun:
         return _signed(self.tc.request_job_group(self.me, req))
 
     def _build_expire(self, job: JobInfo) -> list[transaction.SignedTransaction]:
-        return self.market.template_call(
-            "expire", [job.job_id], boxes=[job_box_name(job.job_id), rep_box_name(job.client)]
-        )
+        boxes = [job_box_name(job.job_id), rep_box_name(job.client)]
+        if job.best_bidder is not None and job.best_bidder != job.client:
+            boxes.append(rep_box_name(job.best_bidder))  # its collateral is credited back
+        return self.market.template_call("expire", [job.job_id], boxes=boxes)
 
     def _build_close(self, job_id: int) -> list[transaction.SignedTransaction]:
         job = self.tc.job(job_id)
@@ -1147,6 +1155,13 @@ class OrderRun:
             until = time.monotonic() + CLAIM_WAIT_S
             while jc.state().status == Status.DELIVERED:
                 if time.monotonic() > until:
+                    # anyone may settle after the window (a silent provider cannot keep our
+                    # escrow locked): pays the provider, the escrow remainder comes back
+                    try:
+                        jc.claim(self.me)
+                        continue
+                    except RuleViolation as exc:
+                        log.warning("job %d: claim refused (%s)", st.job_id, exc.rule)
                     raise OrderError(
                         f"review: the window of job {st.job_id} is over and the provider has "
                         f"not claimed yet; `mob order resume {self.rec.name}` collects the NFT "

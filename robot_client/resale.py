@@ -14,15 +14,17 @@ import h3
 from contracts.client_base import Signer, asset_holding
 from contracts.constants import MAX_PRICE
 from contracts.constants import TaskKind as ChainKind
-from contracts.template_client import TemplateClient
+from contracts.template_client import ACCOUNT_MBR, TemplateClient
 from robot_client.errors import ResaleError
 
 
 def sell(tc: TemplateClient, seller: Signer, asset_id: int, price_microalgo: int) -> dict[str, Any]:
     """List `asset_id` (held by `seller`) at `price_microalgo`; the NFT is escrowed by the
     Template until it is bought or delisted."""
-    if not 0 < price_microalgo <= MAX_PRICE:
-        raise ResaleError(f"price: must be 1..{MAX_PRICE} µAlgo, got {price_microalgo}")
+    # the Template's `price_range`: at least the protocol minimum balance (the pioneer's
+    # commission is never 0 and the proceeds can always be paid), at most MAX_PRICE
+    if not ACCOUNT_MBR <= price_microalgo <= MAX_PRICE:
+        raise ResaleError(f"price: must be {ACCOUNT_MBR}..{MAX_PRICE} µAlgo, got {price_microalgo}")
     entry = tc.registry_entry(asset_id)
     if entry is None:
         raise ResaleError(

@@ -34,3 +34,47 @@ def build(
         as_json,
         title="contracts build",
     )
+
+
+@app.command()
+def audit(
+    build_dir: str = typer.Option(
+        "", "--build-dir", help="Audit this build directory instead of contracts/build/."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Every ABI method argument of both apps (ARC-4 specs in contracts/build) with its type,
+    the on-chain rule enforcing its encoded size (`<arg>_len`, read from the TEAL) and the
+    rules bounding its value; exit 1 when an argument has no size check."""
+    from pathlib import Path
+
+    from rich.table import Table
+
+    from contracts import arg_audit
+    from scripts.common import console
+
+    with cli_errors():
+        checks = arg_audit.audit(Path(build_dir) if build_dir else arg_audit.BUILD_DIR)
+    rep = arg_audit.report(checks)
+
+    def render(_: object) -> None:
+        t = Table(title="ABI argument audit (size rule from the committed TEAL)")
+        for col in ("app", "method", "argument", "type", "arg #", "size", "size rule", "range"):
+            t.add_column(col)
+        for c in checks:
+            t.add_row(
+                c.app,
+                c.method,
+                c.arg,
+                c.type,
+                "-" if c.app_arg_index is None else str(c.app_arg_index),
+                c.expected_size,
+                c.size_rule or "[bold red]UNCHECKED[/]",
+                ", ".join(c.range_rules) or "-",
+            )
+        console.print(t)
+        console.print(f"{len(checks)} arguments, {len(rep['unchecked'])} unchecked")  # type: ignore[arg-type]
+
+    emit(rep, as_json, render=render)
+    if rep["unchecked"]:
+        fail(f"arguments without an on-chain size check: {rep['unchecked']}", code=1)

@@ -40,6 +40,7 @@ FLAGS = {
     "kind": "--kind",
     "cell": "--cell",
     "reserve_microalgo": "--reserve",
+    "min_price_microalgo": "--min-price",
     "bid_window_s": "--bid-window",
     "exec_window_s": "--exec-window",
     "review_window_s": "--review-window",
@@ -134,6 +135,12 @@ def run_order(
     cell: str | None = typer.Option(None, "--cell", help="H3 cell id of the task."),
     at: str | None = typer.Option(None, "--at", help="LAT,LON of the task (res-12 cell)."),
     reserve: float = typer.Option(..., "--reserve", help="Reserve price, Algo."),
+    min_price: float = typer.Option(
+        0.0,
+        "--min-price",
+        help="Lowest bid the market accepts, Algo (default: reserve / 20; a floor under the "
+        "auction, so a dust bid cannot lock it).",
+    ),
     bid_window: int = typer.Option(20, "--bid-window", help="Auction length, s."),
     exec_window: int = typer.Option(300, "--exec-window", help="Time to deliver after it, s."),
     review_window: int = typer.Option(60, "--review-window", help="Review window, s."),
@@ -189,6 +196,7 @@ def run_order(
                 kind=TaskKind.parse(kind),
                 cell=target,
                 reserve_microalgo=round(reserve * 1_000_000),
+                min_price_microalgo=round(min_price * 1_000_000),
                 bid_window_s=bid_window,
                 exec_window_s=exec_window,
                 review_window_s=review_window,

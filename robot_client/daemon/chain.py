@@ -22,7 +22,7 @@ from contracts.client_base import Signer, collect_logged, suggested, twsig
 from contracts.constants import TaskKind as ChainKind
 from contracts.constants import job_box_name, rep_box_name
 from contracts.job_client import INNER, JobClient, JobState
-from contracts.template_client import JobInfo, TemplateClient, collateral_for
+from contracts.template_client import AWARD_BOX_BYTES, JobInfo, TemplateClient, collateral_for
 from robot_client.journal import Intent, TxnJournal
 from robot_client.task import TaskKind
 
@@ -74,6 +74,7 @@ class Market:
         boxes: list[bytes] | None = None,
         accounts: list[str] | None = None,
         apps: list[int] | None = None,
+        extra_boxes: list[tuple[int, bytes]] | None = None,
     ) -> SignedGroup:
         atc = AtomicTransactionComposer()
         atc.add_method_call(
@@ -83,7 +84,7 @@ class Market:
             sp=suggested(self.algod, inner),
             signer=self.me.signer,
             method_args=args,
-            boxes=[(self.tc.app_id, b) for b in boxes or []],
+            boxes=[(self.tc.app_id, b) for b in boxes or []] + list(extra_boxes or []),
             accounts=accounts,
             foreign_apps=apps,
         )
@@ -112,6 +113,7 @@ class Market:
             [self._pay(self.tc.award_mbr(), self.tc.address), job_id],
             inner=2,
             boxes=[job_box_name(job_id), rep_box_name(self.me.address)],
+            extra_boxes=self.tc.code_refs(AWARD_BOX_BYTES),  # the Job code box (install_job)
         )
 
     def build_withdraw(self) -> SignedGroup:

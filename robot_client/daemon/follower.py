@@ -60,7 +60,9 @@ class EventFollower:
                     continue
                 ev["round"] = ev.get("round", rnd) if ev["event"] == "BidPlaced" else rnd
                 ev["app"] = app
-                if ev["event"] == "JobAwarded":
+                if ev["event"] == "JobAwarded" and app == self.app_id:
+                    # only the Template's own log names a Job (issue 12 finding 5: any app
+                    # can create an app with the Job's code, or log a look-alike event)
                     self.apps.add(int(ev["job_app"]))
                 out.append(ev)
         for inner in dt.get("itx") or []:

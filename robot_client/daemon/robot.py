@@ -300,6 +300,13 @@ class RobotDaemon:
         else:
             step = min_step(job.best_price, job.step_bps, job.step_floor)
             price = min(rec.my_best_microalgo, job.best_price - step)
+        if price < job.min_price:
+            # the job's floor: the Template refuses any lower bid (`bid_min_price`)
+            price = job.min_price
+            if job.bid_count > 0 and job.best_price - step < price:
+                rec.decision = "at_floor"
+                log.info("job %d: best %d is at the job's floor", job.job_id, job.best_price)
+                return
         if price < rec.floor_microalgo or price <= 0:
             rec.decision = "at_floor"
             log.info(

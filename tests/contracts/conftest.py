@@ -223,3 +223,48 @@ def shared_open_job(market: Market) -> Job:
 def shared_funded_job(market: Market) -> Job:
     """A FUNDED job with a 10-day execution window, for refused deliveries."""
     return market.funded_job(exec_window=LONG)
+
+
+# -- solvency invariant (tests/contracts/solvency.py) -------------------------------------------
+_WATCHERS: dict[str, Any] = {}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "solvency_known(*rules): solvency findings a test provokes on purpose"
+    )
+
+
+@pytest.fixture(autouse=True)
+def solvency_invariant(request: pytest.FixtureRequest) -> Any:
+    """After every group a test sends (hook on `POST /v2/transactions`) and once more at its
+    end (blocks made by fixtures or threads), the market's solvency invariant must hold. Only for
+    tests on the chain; `@pytest.mark.solvency_known("rule", ...)` lists findings a test provokes
+    on purpose (reported, not failed)."""
+    if "localnet" not in request.fixturenames or os.environ.get("MOB_SOLVENCY") == "0":
+        yield None
+        return
+    from tests.contracts.solvency import SolvencyWatcher, hooked, raise_on
+
+    ln: LocalnetHandle = request.getfixturevalue("localnet")
+    watcher = _WATCHERS.get(ln.algod_server)
+    if watcher is None:
+        watcher = _WATCHERS[ln.algod_server] = SolvencyWatcher(ln.algod())
+    known = {r for m in request.node.iter_markers("solvency_known") for r in m.args}
+    watcher.check()  # blocks of fixtures set up for this test
+    with hooked(watcher):
+        yield watcher
+    watcher.check()
+    # every finding not reported yet (also those of module / session fixtures set up before)
+    start, watcher.reported = watcher.reported, len(watcher.findings)
+    raise_on(watcher.findings[start:], known)
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    for w in _WATCHERS.values():
+        terminalreporter.write_line(
+            f"solvency invariant: {w.groups_checked} groups in {w.last_round} rounds checked "
+            f"in {w.seconds:.1f} s, {len(w.findings)} findings"
+        )
+        for f in w.findings[:20]:
+            terminalreporter.write_line(f"  {f}")

@@ -16,15 +16,18 @@ from tests.contracts.conftest import BID_WINDOW, PARAMS, Market
 
 FEE = 1_000
 RESERVE = 1_000_000
+MIN_PRICE = 650_000
 REP_MBR = box_mbr(REP_BOX.prefix + bytes(32), REP_BOX.fixed_size)
 
 
 @dataclass
 class AuctionModel:
     """The auction as the thesis describes it: lower bids replace higher ones by at least
-    max(floor, bps x best); collateral ceil(price x ratio); outbid collateral refundable."""
+    max(floor, bps x best), never below the job's min price; collateral
+    max(ceil(price x ratio), min balance); outbid collateral refundable."""
 
     reserve: int
+    min_price: int = 1
     open: bool = True
     best: tuple[int, int, int] | None = None  # (bidder, price, collateral)
     refundable: dict[int, int] = field(default_factory=dict)
@@ -35,8 +38,8 @@ class AuctionModel:
     def bid(self, who: int, price: int) -> str | None:
         if not self.open:
             return "bid_before_deadline"
-        if price <= 0:
-            return "price_positive"
+        if price < self.min_price:
+            return "bid_min_price"
         if price > self.reserve:
             return "bid_within_reserve"
         if self.best is not None:
@@ -106,9 +109,9 @@ def test_chain_matches_reference_model_long(
 def run_against_model(market: Market, steps: list[tuple[str, int, int]]) -> None:
     people = market.accounts(4)
     client, bidders = people[0], people[1:]
-    job = market.request(client, reserve=RESERVE)
+    job = market.request(client, reserve=RESERVE, min_price=MIN_PRICE)
     tc = market.tc
-    model = AuctionModel(reserve=RESERVE)
+    model = AuctionModel(reserve=RESERVE, min_price=MIN_PRICE)
     addrs = [b.address for b in bidders]
     start = market.balances(*addrs, tc.address)
     for op, who, price in steps:

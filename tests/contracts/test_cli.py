@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from algosdk import mnemonic
 from typer.testing import CliRunner
 
@@ -12,6 +13,8 @@ from contracts.template_client import TemplateClient
 from localnet.testing import LocalnetHandle
 
 
+# a just-created Template has a 0 balance until the next group funds it (see test_job_code)
+@pytest.mark.solvency_known("mbr_explained", "template_solvent")
 def test_deploy_json_records_app(localnet: LocalnetHandle, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     from scripts.cli import app
 

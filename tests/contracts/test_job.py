@@ -66,15 +66,15 @@ def test_pass_settle_by_confirm(market: Market, deltas) -> None:  # type: ignore
     assert market.balance(escrow.address) == 0  # closed: auth address cleared
     kinds = [(t["type"], t.get("amt", t.get("aamt", 0))) for t in res.inner_txns]
     assert kinds == [
+        ("pay", st.collateral),  # first: >= min balance, reaches even a closed provider
         ("pay", st.price),
         ("pay", 0),
         ("axfer", 1),
         ("pay", MBR),
-        ("pay", st.collateral),
         ("appl", 0),
     ]
-    assert res.inner_txns[0]["snd"] == escrow.address
-    assert res.inner_txns[1]["close"] == client.address
+    assert res.inner_txns[1]["snd"] == escrow.address
+    assert res.inner_txns[2]["close"] == client.address
     assert all(t.get("fee", 0) == 0 for t in res.inner_txns)
     assert jc.state().status == Status.SETTLED and jc.state().rating == 4
     info = tc.job(job.job_id)

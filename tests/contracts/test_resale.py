@@ -299,11 +299,10 @@ def test_pass_reject_bought_map_after_provider_opted_out(
     assert first["type"] == "axfer" and first["arcv"] == pioneer and first["aclose"] == pioneer
 
 
-def test_pass_liquidate_prepared_bought_map_after_provider_opted_out(
-    market: Market, settled: Job
-) -> None:
-    """prepare_delivery alone, then the reseller gives the map away and opts out: liquidation
-    still closes the Job's empty holding (to the creator) and pays the client."""
+def test_pass_liquidate_after_prepare_alone_refused(market: Market, settled: Job) -> None:
+    """prepare_delivery alone (the issue 12 escrow lock: opt in, then give the map away or
+    destroy it) is refused (`deliver_in_group`); the Job never holds an empty holding, so
+    liquidation pays the client whatever happens to the asset."""
     from algosdk import transaction
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
@@ -327,12 +326,13 @@ def test_pass_liquidate_prepared_bought_map_after_provider_opted_out(
         st=st,
         template_boxes=[pioneer_box_name(st.cell, st.kind)],
     )
-    execute(market.algod, atc)
+    with fails("deliver_in_group"):
+        execute(market.algod, atc)
     pioneer = settled.provider.address
     _opt_out(market, reseller, settled.nft, pioneer)  # the unit goes to the pioneer
     market.ln.advance_time(EXEC_WINDOW + 5)
     before = market.balance(job.client.address)
     jc.liquidate(job.client)
     assert jc.state().status == Status.LIQUIDATED
-    assert market.asset_amount(jc.address, settled.nft) is None  # holding closed
+    assert market.asset_amount(jc.address, settled.nft) is None  # never opted in
     assert market.balance(job.client.address) - before > st.collateral  # + escrow back

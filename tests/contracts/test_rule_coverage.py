@@ -27,6 +27,12 @@ EXEMPT: dict[str, str] = {
     "rekey_to_app makes it rekey to the Job and escrow_fresh excludes a rekey to itself",
     "report_once": "behind report_by_job: only the Job recorded at award can report, and a Job "
     "reports once (every settlement leaves a non-final status it asserts)",
+    "deliver_once": "behind deliver_in_group: prepare_delivery runs only with deliver two "
+    "places later, which moves the Job to DELIVERED; a second prepare in the group is refused "
+    "by deliver_in_group first (test_fail_deliver_in_group_twice)",
+    "listing_free": "behind list_in_group: a listing box exists only while its NFT is in the "
+    "Template's custody (prepare_listing runs only with list_nft), so no caller can hold the "
+    "total-1 NFT (list_by_owner) while its listing box exists",
     "report_outcome": "behind report_by_job: the Job reports only the constants SETTLED, "
     "REJECTED, LIQUIDATED or LAPSED",
 }
@@ -51,6 +57,12 @@ def rules_with_tests() -> set[str]:
         src = path.read_text()
         found.update(re.findall(r"^\s*def (?:test_fail_)(\w+)\s*\(", src, re.MULTILINE))
         found.update(re.findall(r"\bfails\(\s*[\"'](\w+)[\"']\s*\)", src))
+    # `<arg>_len`: test_arg_lengths.test_fail_arg_len is parametrized over every application
+    # argument of the committed ARC-4 specs (contracts.arg_audit) and asserts that rule name
+    from contracts.arg_audit import audit
+    from contracts.pyteal_lib import arg_rule_name
+
+    found.update(arg_rule_name(c.arg) for c in audit() if c.app_arg_index is not None)
     return found
 
 
@@ -75,3 +87,14 @@ def test_exemptions_are_current() -> None:
     rules, tested = named_rules(), rules_with_tests()
     assert not sorted(r for r in EXEMPT if r not in rules), "exempt rules not in the TEAL"
     assert not sorted(r for r in EXEMPT if r in tested), "exempt rules that have a test now"
+
+
+def test_docs_name_existing_tests() -> None:
+    """Every test docs/contracts.md names as the proof of a claim exists (no stale names)."""
+    doc = (TESTS.parent.parent / "docs" / "contracts.md").read_text()
+    named = set(re.findall(r"\b(test_(?:pass|fail|liveness)_\w*[a-z0-9])\b", doc))
+    defined: set[str] = set()
+    for path in TESTS.glob("*.py"):
+        defined.update(re.findall(r"^\s*def (test_\w+)\s*\(", path.read_text(), re.MULTILINE))
+    missing = sorted(n for n in named if n not in defined and not n.endswith("_"))
+    assert not missing, f"docs/contracts.md names tests that do not exist: {missing}"

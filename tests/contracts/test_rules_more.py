@@ -97,15 +97,10 @@ def settled_b(market: Market) -> Job:
 
 @pytest.fixture(scope="module")
 def prepared_a(market: Market, settled_a: Job) -> Job:
-    """settled_a's client ran prepare_listing alone: listing box (inactive), Template opted in,
-    the seller still holds the NFT. Refused list_nft groups share it."""
-    seller = settled_a.client
-    tc = market.tc
-    atc = AtomicTransactionComposer()
-    _add_prepare_listing(market, atc, seller, settled_a, _pay(market, seller, tc.address, _lmbr()))
-    execute(market.algod, atc)
-    listing = tc.listing(settled_a.nft)
-    assert listing is not None and not listing.active
+    """settled_a's client holds the cell's registered map and may list it: refused listing
+    groups [pay, prepare_listing, axfer, list_nft] share it (prepare_listing never runs alone,
+    `list_in_group`, so a refused group leaves no listing box)."""
+    assert market.tc.listing(settled_a.nft) is None
     return settled_a
 
 
@@ -218,11 +213,17 @@ def _list(
     *,
     before: tuple[TransactionWithSigner, ...] = (),
     price: int = LIST_PRICE,
+    prepare: Job | None = None,
 ) -> None:
-    """[before..., axfer (the ABI argument), appl list_nft(axfer, price)] on a prepared listing."""
+    """[before..., (pay, prepare_listing by `prepare.client`,) axfer (the ABI argument),
+    appl list_nft(axfer, price)]; without `prepare` on an existing listing box."""
     atc = AtomicTransactionComposer()
     for t in before:
         atc.add_transaction(t)
+    if prepare is not None:
+        holder = prepare.client
+        pay = _pay(market, holder, market.tc.address, _lmbr())
+        _add_prepare_listing(market, atc, holder, prepare, pay)
     _add_list_nft(market, atc, seller, xfer, price)
     execute(market.algod, atc)
 
@@ -242,8 +243,9 @@ def _delivery(
     zero_fees: bool = False,
 ) -> None:
     """The honest delivery group [pay opt-in MBR, appl prepare_delivery, axfer NFT, appl
-    deliver] with any part replaced; `mid` goes between prepare_delivery and the transfer,
-    `caller` signs the app calls (a rekeyed provider), `deliver_caller` the last one."""
+    deliver] with any part replaced; `mid` goes before it all (deliver must be two places
+    after prepare_delivery, `deliver_in_group`), `caller` signs the app calls (a rekeyed
+    provider), `deliver_caller` the last one."""
     jc, provider = job.app, job.provider
     assert jc is not None and provider is not None
     caller = caller or provider
@@ -251,6 +253,9 @@ def _delivery(
     assert nft, "no NFT to deliver"
     st = jc.state()
     atc = AtomicTransactionComposer()
+    if deliver:
+        for t in mid:
+            atc.add_transaction(t)
     pay = pay or _pay(market, provider, jc.address, ASSET_OPTIN_MBR)
     jc.add_call(
         atc,
@@ -263,8 +268,6 @@ def _delivery(
         fee=0 if zero_fees else None,
     )
     if deliver:
-        for t in mid:
-            atc.add_transaction(t)
         xfer = xfer or _axfer(market, caller, jc.address, 1, nft)
         jc.add_call(atc, deliver_caller or caller, "deliver", [xfer], st=st, assets=[nft])
     execute(market.algod, atc)
@@ -326,6 +329,7 @@ def _request_args(market: Market, pay: TransactionWithSigner, **over: Any) -> li
         "spec_cid": "QmSpec" + "x" * 40,
         "unit_name": cell_unit_name(cell).encode().ljust(8, b"\x00"),
         "reserve": 10_000_000,
+        "min_price": 500_000,
         "bid_deadline": now + 60,
         "exec_deadline": now + 660,
         "review_window": 60,
@@ -624,11 +628,12 @@ def test_fail_listing_prepared(market: Market, method: str) -> None:
 
 def test_fail_list_by_seller(market: Market, prepared_a: Job, mallory: Signer) -> None:
     """A stranger cannot activate someone else's prepared listing at a price of its choice
-    (its transfer argument: its own opt-in to the NFT)."""
+    (its transfer argument: its own opt-in to the NFT; list_nft is where list_in_group
+    expects it)."""
     optin = _axfer(market, mallory, mallory.address, 0, prepared_a.nft)
     with fails("list_by_seller"):
-        _list(market, mallory, optin, price=1)
-    assert not market.tc.listing(prepared_a.nft).active  # type: ignore[union-attr]
+        _list(market, mallory, optin, price=1, prepare=prepared_a)
+    assert market.tc.listing(prepared_a.nft) is None
 
 
 def test_fail_listing_inactive(market: Market, listed_b: Job) -> None:
@@ -639,23 +644,33 @@ def test_fail_listing_inactive(market: Market, listed_b: Job) -> None:
     assert market.tc.listing(listed_b.nft).price == LIST_PRICE  # type: ignore[union-attr]
 
 
-def test_fail_listing_free(market: Market, prepared_a: Job) -> None:
-    """A second prepare_listing would overwrite the listing box of a prepared NFT."""
+def test_fail_list_in_group(market: Market, prepared_a: Job) -> None:
+    """prepare_listing alone (issue 12 finding 4: the inactive listing box it left behind
+    blocked the NFT's next holder from listing, `listing_free`) or followed by anything but
+    list_nft is refused; nothing is left behind."""
     seller, tc = prepared_a.client, market.tc
-    before = tc.listing(prepared_a.nft)
     atc = AtomicTransactionComposer()
     _add_prepare_listing(market, atc, seller, prepared_a, _pay(market, seller, tc.address, _lmbr()))
-    with fails("listing_free"):
+    with fails("list_in_group"):
         execute(market.algod, atc)
-    assert tc.listing(prepared_a.nft) == before
+    atc = AtomicTransactionComposer()
+    _add_prepare_listing(market, atc, seller, prepared_a, _pay(market, seller, tc.address, _lmbr()))
+    atc.add_transaction(_axfer(market, seller, tc.address, 1, prepared_a.nft))
+    atc.add_transaction(_pay(market, seller, seller.address, 0))  # not list_nft
+    with fails("list_in_group"):
+        execute(market.algod, atc)
+    assert tc.listing(prepared_a.nft) is None
+    assert market.asset_amount(seller.address, prepared_a.nft) == 1
 
 
 def test_fail_price_range(market: Market, prepared_a: Job) -> None:
+    """Below the protocol minimum balance a listing paid the pioneer 0 commission (issue 12
+    finding 4); above MAX_PRICE the commission arithmetic could overflow."""
     seller = prepared_a.client
-    for price in (0, MAX_PRICE + 1):
+    for price in (0, 19, 99_999, MAX_PRICE + 1):
         xfer = _axfer(market, seller, market.tc.address, 1, prepared_a.nft)
         with fails("price_range"):
-            _list(market, seller, xfer, price=price)
+            _list(market, seller, xfer, price=price, prepare=prepared_a)
     assert market.asset_amount(seller.address, prepared_a.nft) == 1
 
 
@@ -709,9 +724,9 @@ def _nft_attack(market: Market, request: pytest.FixtureRequest, method: str, var
             _assert_funded_untouched(job)
     else:
         try:
-            _list(market, caller, xfer, before=mid)
+            _list(market, caller, xfer, before=mid, prepare=job)
         finally:
-            assert not market.tc.listing(nft).active  # type: ignore[union-attr]
+            assert market.tc.listing(nft) is None  # the whole group refused
             assert market.asset_amount(holder.address, nft) == 1
 
 
@@ -727,7 +742,9 @@ def test_fail_nft_amount(market: Market, request: pytest.FixtureRequest, method:
         _nft_attack(market, request, method, "amount")
 
 
-@pytest.mark.parametrize("method", NFT_METHODS)
+# list_nft: an accomplice's transfer is impossible there - prepare_listing checks that the
+# caller holds the (total 1) NFT and list_nft must follow it at +2 (`list_in_group`)
+@pytest.mark.parametrize("method", ["deliver"])
 def test_fail_nft_sender(market: Market, request: pytest.FixtureRequest, method: str) -> None:
     with fails("nft_sender"):
         _nft_attack(market, request, method, "sender")
@@ -819,8 +836,9 @@ def test_fail_rekey_amount_zero(market: Market, awarded: Job) -> None:
 # -- Job: prepare_delivery / deliver -----------------------------------------------------------
 
 
-def test_fail_deliver_once(market: Market, shared_funded_job: Job) -> None:
-    """A second prepare_delivery (here in the same group) cannot swap the prepared NFT."""
+def test_fail_deliver_in_group_twice(market: Market, shared_funded_job: Job) -> None:
+    """A second prepare_delivery in the same group cannot swap the prepared NFT: the first
+    one's +2 is not deliver (`deliver_in_group`; `deliver_once` is behind it)."""
     job = shared_funded_job
     jc, provider = job.app, job.provider
     assert jc is not None and provider is not None
@@ -830,7 +848,7 @@ def test_fail_deliver_once(market: Market, shared_funded_job: Job) -> None:
     for nft in (first, second):
         pay = _pay(market, provider, jc.address, ASSET_OPTIN_MBR, note=b"%d" % nft)
         jc.add_call(atc, provider, "prepare_delivery", [pay, nft], inner=1, st=st)
-    with fails("deliver_once"):
+    with fails("deliver_in_group"):
         execute(market.algod, atc)
     _assert_funded_untouched(job)
 
@@ -958,17 +976,20 @@ def test_fail_client_opted_in(market: Market, delivered: Job) -> None:
     _assert_delivered(delivered)
 
 
-def test_fail_claim_by_provider(market: Market, delivered: Job, mallory: Signer) -> None:
-    """Only the provider may settle a silent client's job (here the client and a stranger
-    try, inside the review window)."""
+def test_fail_claim_after_window_anyone(market: Market, delivered: Job, mallory: Signer) -> None:
+    """Anyone may settle a silent client's job (a provider that never claims must not lock
+    the escrow, issue 12), but never inside the review window: the client, the provider or
+    a stranger all get `claim_after_window`."""
     jc = delivered.app
-    assert jc is not None
-    with fails("claim_by_provider"):
+    assert jc is not None and delivered.provider is not None
+    with fails("claim_after_window"):
         jc.claim(delivered.client)
+    with fails("claim_after_window"):
+        jc.claim(delivered.provider)
     st = jc.state()
     refs = jc.settle_refs(st, mallory.address, pioneer=True)
     refs["accounts"] = [st.client, st.provider]  # a stranger's call: 8 references at most
-    with fails("claim_by_provider"):
+    with fails("claim_after_window"):
         jc.call(mallory, "claim", [], inner=INNER["claim"], **refs)
     _assert_delivered(delivered)
 

@@ -204,11 +204,13 @@ def test_fail_bid_within_reserve(market: Market, shared_open_job: Job) -> None:
         market.tc.bid(a, job.job_id, 10_000_001)  # reserve is 10 Algo
 
 
-def test_fail_price_positive(market: Market, shared_open_job: Job) -> None:
+def test_fail_bid_min_price(market: Market, shared_open_job: Job) -> None:
     job = shared_open_job
     (a,) = market.accounts(1)
-    with fails("price_positive"):
-        market.tc.bid(a, job.job_id, 0)
+    floor = market.tc.job(job.job_id).min_price
+    for price in (0, 1, floor - 1):  # a zero or dust bid is below the job's floor
+        with fails("bid_min_price"):
+            market.tc.bid(a, job.job_id, price)
 
 
 def test_fail_bid_not_client(market: Market, shared_open_job: Job) -> None:
@@ -375,8 +377,11 @@ def test_fail_expire_rules(market: Market) -> None:
         market.tc.expire(job.client, job.job_id)
     job2 = market.open_job([5_000_000])
     market.past_bid_deadline()
-    with fails("expire_no_bids"):
-        market.tc.expire(job2.client, job2.job_id)
+    (stranger,) = market.accounts(1)
+    assert job2.provider is not None
+    for who in (stranger, job2.provider):  # a bid, before the execution deadline
+        with fails("expire_unawarded"):
+            market.tc.expire(who, job2.job_id)
 
 
 def test_fail_refund_positive(market: Market) -> None:
@@ -402,6 +407,7 @@ def _raw_request(market: Market, c, *, pay: int = 1_000_000, reserve: int = 1_00
             "QmX",
             b"ABCDEFGH",
             reserve,
+            1,  # min_price
             now + BID_WINDOW,
             now + 2 * BID_WINDOW,
             BID_WINDOW,
