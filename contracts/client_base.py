@@ -140,7 +140,9 @@ def map_error(
     pcs = _PC.findall(message)
     txids = _TXID.findall(message)
     txid = txids[0] if txids else None
-    if not pcs:
+    # only a failed `assert` is a named rule: a fee shortfall or an inner-transaction error at a
+    # pc that happens to sit on an assert line of the *other* program must not be named after it
+    if not pcs or "assert failed" not in message:
         return TransactionRejected(message, txid=txid)
     apps = [int(a) for a in _APP.findall(message)]
     if txid and called and txid in called:

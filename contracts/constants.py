@@ -151,7 +151,16 @@ PIONEER_BOX = BoxLayout(
 
 LISTING_BOX = BoxLayout(
     b"l",
-    [("seller", 32, A), ("price", 8, U), ("cell", 8, U), ("kind", 8, U), ("active", 8, U)],
+    [
+        ("seller", 32, A),
+        ("price", 8, U),
+        ("cell", 8, U),
+        ("kind", 8, U),
+        ("active", 8, U),
+        # snapshot at listing: an admin change of the market's commission cannot take a live
+        # listing's proceeds (issue 12, re-audit F3)
+        ("commission_bps", 8, U),
+    ],
 )
 
 

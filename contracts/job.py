@@ -43,6 +43,7 @@ from pyteal import (
     Expr,
     Extract,
     Global,
+    Gtxn,
     If,
     InnerTxnBuilder,
     Int,
@@ -93,7 +94,12 @@ class JobState:
     cell = GlobalStateValue(TealType.uint64)
     kind = GlobalStateValue(TealType.uint64)
     unit_name = GlobalStateValue(TealType.bytes, descr="expected NFT unit name, zero padded")
-    exec_deadline = GlobalStateValue(TealType.uint64)
+    exec_deadline = GlobalStateValue(
+        TealType.uint64, descr="funding deadline while AWARDED; execution deadline once FUNDED"
+    )
+    exec_duration = GlobalStateValue(
+        TealType.uint64, descr="execution window the provider bid for, counted from funding"
+    )
     review_window = GlobalStateValue(TealType.uint64)
     review_deadline = GlobalStateValue(
         TealType.uint64, descr="end of the review window; once SETTLED, of the NFT collection"
@@ -199,6 +205,7 @@ def create(
     cell: abi.Uint64,
     kind: abi.Uint64,
     exec_deadline: abi.Uint64,
+    exec_duration: abi.Uint64,
     review_window: abi.Uint64,
     unit_name: abi.StaticBytes[Literal[8]],
 ) -> Expr:
@@ -218,6 +225,7 @@ def create(
         state.cell.set(cell.get()),
         state.kind.set(kind.get()),
         state.exec_deadline.set(exec_deadline.get()),
+        state.exec_duration.set(exec_duration.get()),
         state.review_window.set(review_window.get()),
         state.unit_name.set(unit_name.get()),
         state.review_deadline.set(Int(0)),
@@ -261,21 +269,32 @@ def _total_assets() -> MaybeValue:
 
 @app.external
 @sized
-def fund(rekey: abi.PaymentTransaction) -> Expr:
-    """Group: [pay client->escrow (price + min balance, optional if pre-funded),
-               pay escrow->escrow 0 rekey_to=Job address (signed by the escrow key),
-               appl fund(rekey)].
+def fund() -> Expr:
+    """Group: [pay client->escrow (price + min balance + the rekey fee, optional if
+               pre-funded), appl fund(), pay escrow->escrow 0 rekey_to=Job address (signed
+               by the escrow key)].
+    The rekey comes *after* this call so that the escrow is checked before it is rekeyed: it
+    must sign with its own key (auth address zero), which no application account can do - an
+    app account could otherwise be the escrow, create a box after delivery and so make the
+    final close of the escrow (and every settlement) fail for good (issue 12, re-audit F1).
+    The execution window starts when the job is funded: a client that funds just before the
+    requested deadline cannot leave the provider without time to deliver (re-audit F2).
     Should fail if: caller is not the client; status is not AWARDED; execution deadline passed;
-    the rekey txn moves funds, closes, or rekeys elsewhere; the escrow is the client, the
-    provider or the app; the escrow's auth address is not this app; the escrow holds assets,
-    apps or boxes (min balance above the base); balance below price + min balance."""
-    r = rekey.get()
+    the next transaction is not a payment from the escrow to itself of 0 with no close and
+    rekey_to this app; the escrow is the client, the provider or the app; the escrow is
+    already rekeyed (or is an app account); the escrow holds assets, apps or local state (min
+    balance above the base); balance below price + min balance + the rekey's fee."""
+    i = Txn.group_index() + Int(1)
+    r = Gtxn[i]
     escrow = r.sender()
     return Seq(
         guard(),
         rule(Txn.sender() == state.client.get(), "fund_by_client"),
         rule(state.status.get() == Int(Status.AWARDED.value), "fund_status_awarded"),
         rule(state.exec_deadline.get() > NOW, "fund_before_deadline"),
+        # a separate assert first: `gtxns` past the group's end would panic unnamed
+        rule(i < Global.group_size(), "rekey_in_group"),
+        rule(r.type_enum() == TxnType.Payment, "rekey_in_group"),
         rule(r.receiver() == escrow, "rekey_self_payment"),
         rule(r.amount() == Int(0), "rekey_amount_zero"),
         rule(r.close_remainder_to() == Global.zero_address(), "rekey_close_to_zero"),
@@ -284,16 +303,26 @@ def fund(rekey: abi.PaymentTransaction) -> Expr:
             And(escrow != state.client.get(), escrow != state.provider.get(), escrow != SELF),
             "escrow_fresh",
         ),
-        rule(val(AccountParam.authAddr(escrow)) == SELF, "escrow_auth_is_app"),
+        # before the rekey: signed by its own key, so neither rekeyed elsewhere nor an app
+        # account (whose program could raise its min balance with boxes after delivery)
+        rule(val(AccountParam.authAddr(escrow)) == Global.zero_address(), "escrow_own_key"),
         rule(val(AccountParam.minBalance(escrow)) == Global.min_balance(), "escrow_plain"),
         rule(
             val(AccountParam.balance(escrow))
-            >= state.price.get() + val(AccountParam.minBalance(escrow)),
+            >= state.price.get() + val(AccountParam.minBalance(escrow)) + r.fee(),
             "escrow_balance",
         ),
         state.escrow.set(escrow),
         state.status.set(Int(Status.FUNDED.value)),
-        emit("Funded", Itob(state.job_id.get()), escrow, Itob(val(AccountParam.balance(escrow)))),
+        # the provider gets the whole execution window it bid for, counted from now
+        state.exec_deadline.set(NOW + state.exec_duration.get()),
+        # what the escrow holds once the rekey (next) has paid its fee
+        emit(
+            "Funded",
+            Itob(state.job_id.get()),
+            escrow,
+            Itob(val(AccountParam.balance(escrow)) - r.fee()),
+        ),
     )
 
 

@@ -198,16 +198,17 @@ class JobClient(AppClient):
         st: JobState,
         amount: int | None = None,
     ) -> None:
-        """[pay client->escrow (skipped for amount 0), pay escrow->escrow 0 rekey_to the Job,
-        appl fund] into `atc`."""
+        """[pay client->escrow (skipped for amount 0), appl fund, pay escrow->escrow 0 rekey_to
+        the Job] into `atc`: the Job checks the escrow before it is rekeyed (own key, plain)."""
         sp = suggested(self.algod)
         if amount is None:
             amount = st.price + 100_000 + sp.fee  # type: ignore[operator]
         if amount > 0:
             pay = transaction.PaymentTxn(client.address, sp, escrow.address, amount)
             atc.add_transaction(twsig(pay, client))
+        self.add_call(atc, client, "fund", [], st=st, accounts=[escrow.address])
         rekey = transaction.PaymentTxn(escrow.address, sp, escrow.address, 0, rekey_to=self.address)
-        self.add_call(atc, client, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address])
+        atc.add_transaction(twsig(rekey, escrow))
 
     def deliver(self, provider: Signer, asset_id: int) -> CallResult:
         """Opt the Job in to the NFT (provider pays the MBR) and transfer it, one group."""

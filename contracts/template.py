@@ -645,6 +645,11 @@ def build_template(
                         Itob(get_u64(b, JOB_BOX, "cell")),
                         Itob(get_u64(b, JOB_BOX, "kind")),
                         Itob(get_u64(b, JOB_BOX, "exec_deadline")),
+                        # the execution window bid for; the Job restarts it when funded
+                        Itob(
+                            get_u64(b, JOB_BOX, "exec_deadline")
+                            - get_u64(b, JOB_BOX, "bid_deadline")
+                        ),
                         Itob(get_u64(b, JOB_BOX, "review_window")),
                         get_bytes(b, JOB_BOX, "unit_name"),
                     ],
@@ -841,7 +846,12 @@ def build_template(
             App.box_put(
                 listing_name(a),
                 Concat(
-                    Txn.sender(), Itob(Int(0)), Itob(cell.get()), Itob(kind.get()), Itob(Int(0))
+                    Txn.sender(),
+                    Itob(Int(0)),
+                    Itob(cell.get()),
+                    Itob(kind.get()),
+                    Itob(Int(0)),
+                    Itob(state.commission_bps.get()),
                 ),
             ),
             ensure_rep(Txn.sender()),
@@ -911,7 +921,8 @@ def build_template(
             price.store(get_u64(n, LISTING_BOX, "price")),
             rule(p.amount() == price.load(), "pay_price"),
             # price <= MAX_PRICE and bps <= 1e4: no overflow; floor favours the seller
-            commission.store(price.load() * state.commission_bps.get() / Int(BPS)),
+            # the commission the seller agreed to when listing, not today's parameter
+            commission.store(price.load() * get_u64(n, LISTING_BOX, "commission_bps") / Int(BPS)),
             pioneer.store(
                 get_bytes(
                     pioneer_name(get_u64(n, LISTING_BOX, "cell"), get_u64(n, LISTING_BOX, "kind")),

@@ -429,7 +429,7 @@ FORGER = """#pragma version 8
 txn ApplicationID
 bz ok
 txn NumAppArgs
-int 14
+int {n_app_args}
 ==
 bnz create
 byte "p"
@@ -484,7 +484,10 @@ def test_foreign_app_creates_a_job_lookalike(market: Market, job_app: int) -> No
 
     job = program("MobJob")
     uints, byts = job.global_schema
-    args = "\n".join(f"txna ApplicationArgs {i}\nitxn_field ApplicationArgs" for i in range(1, 14))
+    n_args = len(job.method("create").args)  # forwarded as they come, with the selector
+    args = "\n".join(
+        f"txna ApplicationArgs {i}\nitxn_field ApplicationArgs" for i in range(1, n_args + 2)
+    )
     teal = FORGER.format(
         size=len(job.approval),
         clear=job.clear.hex(),
@@ -492,6 +495,7 @@ def test_foreign_app_creates_a_job_lookalike(market: Market, job_app: int) -> No
         byts=byts,
         extra=job.extra_pages,
         args=args,
+        n_app_args=n_args + 2,  # our tag, the selector and the Job's arguments
     )
     forger_prog = assemble(teal).program
     clear = assemble("#pragma version 8\nint 1\n").program
@@ -544,8 +548,9 @@ def test_foreign_app_creates_a_job_lookalike(market: Market, job_app: int) -> No
         bytes(32),
         u64.encode(real.cell),
         u64.encode(real.kind),
-        u64.encode(2**63),
-        u64.encode(60),
+        u64.encode(2**63),  # exec (funding) deadline
+        u64.encode(60),  # execution window
+        u64.encode(60),  # review window
         bytes(8),
     ]
     sp_inner = suggested(market.algod, 1)

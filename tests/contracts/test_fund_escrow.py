@@ -103,7 +103,10 @@ def test_fail_rekey_in_group_missing(market: Market) -> None:
     sp = suggested(market.algod)
     atc = AtomicTransactionComposer()
     atc.add_transaction(
-        twsig(transaction.PaymentTxn(job.client.address, sp, escrow.address, st.price + MBR), job.client)
+        twsig(
+            transaction.PaymentTxn(job.client.address, sp, escrow.address, st.price + MBR),
+            job.client,
+        )
     )
     jc.add_call(atc, job.client, "fund", [], st=st, accounts=[escrow.address])
     with fails("rekey_in_group"):

@@ -211,9 +211,8 @@ def _fund_raw(market: Market, job: Job, escrow: Signer, rekey: transaction.Trans
             job.client,
         )
     )
-    job.app.add_call(
-        atc, job.client, "fund", [twsig(rekey, escrow)], st=st, accounts=[escrow.address]
-    )
+    job.app.add_call(atc, job.client, "fund", [], st=st, accounts=[escrow.address])
+    atc.add_transaction(twsig(rekey, escrow))  # the rekey follows the call (checked before it)
     execute(market.algod, atc)
 
 
@@ -261,10 +260,9 @@ def test_fail_escrow_fresh(market: Market) -> None:
         job.client.address, suggested(market.algod), job.client.address, 0, rekey_to=job.app.address
     )
     atc = AtomicTransactionComposer()
-    job.app.add_call(atc, job.client, "fund", [twsig(rekey, job.client)], fee=2 * MIN_FEE)
-    # once rekeyed, the client's call must be signed by... nobody can: the protocol refuses, or
-    # the contract's rule does; either way no state changes
-    with rejected(""):
+    job.app.add_call(atc, job.client, "fund", [], accounts=[job.client.address])
+    atc.add_transaction(twsig(rekey, job.client))
+    with fails("escrow_fresh"):
         execute(market.algod, atc)
     assert job.app.state().status == Status.AWARDED
 

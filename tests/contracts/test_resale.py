@@ -9,7 +9,7 @@ import pytest
 from contracts.client_base import Signer
 from contracts.constants import LISTING_BOX, Status, box_mbr, listing_box_name, pioneer_box_name
 from contracts.template_client import ASSET_OPTIN_MBR
-from tests.contracts.conftest import Job, Market
+from tests.contracts.conftest import PARAMS, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
 
 
@@ -336,3 +336,25 @@ def test_pass_liquidate_after_prepare_alone_refused(market: Market, settled: Job
     assert jc.state().status == Status.LIQUIDATED
     assert market.asset_amount(jc.address, settled.nft) is None  # never opted in
     assert market.balance(job.client.address) - before > st.collateral  # + escrow back
+
+
+def test_pass_commission_fixed_at_listing(market: Market, settled: Job, deltas) -> None:  # type: ignore[no-untyped-def]
+    """Re-audit F3: the commission is the one in force when the seller listed. An admin who
+    raises it to 100 % before (or front-running) a sale takes nothing from a live listing."""
+    tc = market.tc
+    seller, pioneer, nft = settled.client, settled.provider, settled.nft
+    assert pioneer is not None
+    (buyer,) = market.accounts(1)
+    price = 2_000_000
+    listing_mbr = ASSET_OPTIN_MBR + box_mbr(listing_box_name(nft), LISTING_BOX.fixed_size)
+    tc.list_nft(seller, nft, settled.cell, 0, price)
+    tc.set_params(market.admin, PARAMS.model_copy(update={"commission_bps": 10_000}))
+    try:
+        credit = tc.reputation(pioneer.address).refundable  # type: ignore[union-attr]
+        d = deltas(seller.address)
+        tc.buy(buyer, nft)
+        commission = price * PARAMS.commission_bps // 10_000
+        assert d() == {seller.address: price - commission + listing_mbr}
+        assert tc.reputation(pioneer.address).refundable - credit == commission  # type: ignore[union-attr]
+    finally:
+        tc.set_params(market.admin, PARAMS)

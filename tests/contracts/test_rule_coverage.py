@@ -23,8 +23,6 @@ EXEMPT: dict[str, str] = {
     "runs (test_router_checks_txn_argument_type)",
     "mbr_type": "the ABI router asserts the argument's type (pay) before the method body runs "
     "(test_router_checks_txn_argument_type)",
-    "escrow_auth_is_app": "implied: the rekey argument is the transaction just before the call, "
-    "rekey_to_app makes it rekey to the Job and escrow_fresh excludes a rekey to itself",
     "report_once": "behind report_by_job: only the Job recorded at award can report, and a Job "
     "reports once (every settlement leaves a non-final status it asserts)",
     "deliver_once": "behind deliver_in_group: prepare_delivery runs only with deliver two "

@@ -782,7 +782,7 @@ def test_fail_nft_asset(market: Market, shared_funded_job: Job) -> None:
 
 
 def _fund_with_rekey(market: Market, job: Job, rekey_of: Any) -> None:
-    """[pay client->escrow, rekey txn built by `rekey_of(escrow)`, appl fund(rekey)]."""
+    """[pay client->escrow, appl fund(), rekey txn built by `rekey_of(escrow)`]."""
     jc = job.app
     assert jc is not None
     st = jc.state()
@@ -790,7 +790,8 @@ def _fund_with_rekey(market: Market, job: Job, rekey_of: Any) -> None:
     fund = _pay(market, job.client, escrow.address, st.price + 3 * ASSET_OPTIN_MBR)
     rekey = twsig(rekey_of(escrow), escrow)
     atc = _atc(fund)
-    jc.add_call(atc, job.client, "fund", [rekey], st=st, accounts=[escrow.address])
+    jc.add_call(atc, job.client, "fund", [], st=st, accounts=[escrow.address])
+    atc.add_transaction(rekey)
     try:
         execute(market.algod, atc)
     finally:
@@ -1065,8 +1066,9 @@ def _job_create_args(market: Market, client: Signer, provider: Signer) -> list[A
         hashlib.sha256(b"spec").digest(),
         cell,
         0,
-        now + LONG,
-        60,
+        now + LONG,  # funding deadline
+        60,  # execution window (from funding)
+        60,  # review window
         cell_unit_name(cell).encode(),
     ]
 
@@ -1098,8 +1100,9 @@ def _rogue_teal() -> str:
     """A hostile 'template': creates Jobs from the committed program and deletes any app."""
     job = program("MobJob")
     uints, byts = job.global_schema
+    n = len(job.method("create").args) + 1  # the selector and every argument, after our tag
     forward = "\n".join(
-        f"txna ApplicationArgs {i}\nitxn_field ApplicationArgs" for i in range(1, 14)
+        f"txna ApplicationArgs {i}\nitxn_field ApplicationArgs" for i in range(1, n + 1)
     )
     return f"""#pragma version 8
 txn ApplicationID
