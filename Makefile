@@ -23,7 +23,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/mypy contracts localnet goldberg robot_client simulation scripts
+	$(BIN)/mypy -p mob
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 lint: $(STAMP)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from simulation.allocation.bench import run_bench
+from mob.simulation.allocation.bench import run_bench
 
 
 def main() -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from scripts.cli import app
+from mob.scripts.cli import app
 
 if __name__ == "__main__":
     sys.exit(app(["bench", "localnet", *sys.argv[1:]]))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from scripts.cli import app
+from mob.scripts.cli import app
 
 if __name__ == "__main__":
     sys.exit(app(["bench", "pricing", *sys.argv[1:]]))

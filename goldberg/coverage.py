@@ -15,9 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
 
-from goldberg.errors import CellError
-from goldberg.local_frame import LocalTangentPlane
-from goldberg.moon_grid import MoonGrid, check_cell
+from mob.goldberg.errors import CellError
+from mob.goldberg.local_frame import LocalTangentPlane
+from mob.goldberg.moon_grid import MoonGrid, check_cell
 
 Point = tuple[float, float]
 

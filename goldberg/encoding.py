@@ -15,8 +15,8 @@ import re
 
 import h3
 
-from goldberg.errors import EncodingError
-from goldberg.moon_grid import check_cell
+from mob.goldberg.errors import EncodingError
+from mob.goldberg.moon_grid import check_cell
 
 ALPHABET = "0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
 UNIT_NAME_LEN = 8

@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict
 
-from goldberg.constants import MOON_RADIUS_M
-from goldberg.errors import CellError
+from mob.goldberg.constants import MOON_RADIUS_M
+from mob.goldberg.errors import CellError
 
 
 class FlatteningError(BaseModel):

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 import h3
 from pydantic import BaseModel, ConfigDict
 
-from goldberg.constants import H3_EARTH_RADIUS_M, MOON_RADIUS_M
-from goldberg.errors import CellError, GridNavigationError
+from mob.goldberg.constants import H3_EARTH_RADIUS_M, MOON_RADIUS_M
+from mob.goldberg.errors import CellError, GridNavigationError
 
 log = logging.getLogger(__name__)
 

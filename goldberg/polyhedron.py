@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
 from scipy.spatial import ConvexHull
 
-from goldberg.constants import MOON_RADIUS_M
-from goldberg.errors import GoldbergParameterError
+from mob.goldberg.constants import MOON_RADIUS_M
+from mob.goldberg.errors import GoldbergParameterError
 
 log = logging.getLogger(__name__)
 

@@ -20,17 +20,17 @@ from pathlib import Path
 from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.accounts import genesis_accounts
-from localnet.evaluator import GENESIS_ID, Evaluator
-from localnet.testing import LocalnetHandle
+from mob.localnet.accounts import genesis_accounts
+from mob.localnet.evaluator import GENESIS_ID, Evaluator
+from mob.localnet.testing import LocalnetHandle
 
 
 @contextmanager
 def background(**kw: float) -> Iterator[LocalnetHandle]:
     """A localnet in its own process (as users run it), so the benchmark's client threads do not
     share a GIL with the server."""
-    from localnet import process
-    from localnet.funding import dispenser_key
+    from mob.localnet import process
+    from mob.localnet.funding import dispenser_key
 
     with tempfile.TemporaryDirectory(prefix="mob-bench-") as tmp:
         st = process.start(
@@ -89,7 +89,7 @@ class RawEvaluator:
 
 
 def _gh() -> bytes:
-    from localnet.evaluator import GENESIS_HASH
+    from mob.localnet.evaluator import GENESIS_HASH
 
     return GENESIS_HASH
 

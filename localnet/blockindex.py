@@ -28,7 +28,7 @@ from algosdk import encoding
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.errors import LocalnetError
+from mob.localnet.errors import LocalnetError
 
 log = logging.getLogger(__name__)
 
@@ -135,7 +135,7 @@ def fetch_block(algod: AlgodClient, rnd: int) -> dict[str, Any]:
 
 def block_txid(stib: dict[str, Any], genesis_id: str, genesis_hash: bytes) -> str:
     """The txid of a transaction as stored in a block (genesis fields restored)."""
-    from localnet.evaluator import canonical, pack
+    from mob.localnet.evaluator import canonical, pack
 
     txn = dict(stib["txn"])
     if stib.get("hgi"):

@@ -13,7 +13,7 @@ from typing import Any
 
 from algosdk import encoding
 
-from localnet.evaluator import GENESIS_HASH, GENESIS_ID
+from mob.localnet.evaluator import GENESIS_HASH, GENESIS_ID
 
 # Consensus constants (go-algorand config/consensus.go, protocol "future" at v3.17).
 MIN_BALANCE = 100_000
@@ -253,7 +253,7 @@ def restore_genesis(txn: dict[str, Any], has_gen_id: bool) -> dict[str, Any]:
 
 def txid(txn: dict[str, Any]) -> str:
     """Transaction id of a msgpack transaction map (with genesis fields restored)."""
-    from localnet.evaluator import canonical, pack
+    from mob.localnet.evaluator import canonical, pack
 
     digest = encoding.checksum(b"TX" + pack(canonical(txn)))
     return str(base64.b32encode(digest).decode().rstrip("="))

@@ -14,8 +14,8 @@ from typing import Any, cast
 from algosdk import account, logic, transaction
 from algosdk.v2client.algod import AlgodClient
 
-from localnet import process
-from localnet.funding import dispenser_key
+from mob.localnet import process
+from mob.localnet.funding import dispenser_key
 
 COUNTER_APPROVAL = """#pragma version 8
 txn ApplicationID

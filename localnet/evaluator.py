@@ -20,7 +20,7 @@ from typing import Any
 
 import msgpack
 
-from localnet.errors import EvaluatorError, RejectedError
+from mob.localnet.errors import EvaluatorError, RejectedError
 
 log = logging.getLogger(__name__)
 

@@ -9,11 +9,11 @@ from algosdk import encoding, transaction
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.accounts import genesis_accounts
-from localnet.errors import BadRequestError, NodeStateError, RejectedError
-from localnet.keys import load_key
-from localnet.node import NodeConfig
-from localnet.process import read_status
+from mob.localnet.accounts import genesis_accounts
+from mob.localnet.errors import BadRequestError, NodeStateError, RejectedError
+from mob.localnet.keys import load_key
+from mob.localnet.node import NodeConfig
+from mob.localnet.process import read_status
 
 
 def dispenser_key(data_dir: Path) -> str:

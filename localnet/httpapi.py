@@ -16,7 +16,7 @@ from urllib.parse import parse_qs, unquote, urlparse
 
 import msgpack
 
-from localnet.errors import (
+from mob.localnet.errors import (
     BadRequestError,
     LocalnetError,
     NotFoundError,

@@ -1,6 +1,6 @@
 """Indexer v2 REST API beside the embedded algod, served from the block index `mob audit` uses.
 
-Transactions, logs, creation rounds and blocks come from `localnet.blockindex.BlockIndex` (the one
+Transactions, logs, creation rounds and blocks come from `mob.localnet.blockindex.BlockIndex` (the one
 follower and schema: each query first indexes any new block of the local ledger). Current state -
 accounts, holdings, apps, assets, boxes - comes from the node's ledger index, as the real Indexer
 keeps its own copy of it. Shapes, parameter names and `next` tokens follow the Indexer OpenAPI
@@ -20,14 +20,14 @@ from typing import TYPE_CHECKING, Any
 import msgpack
 from algosdk import encoding
 
-from localnet import convert, httpapi
-from localnet.blockindex import BlockIndex
-from localnet.errors import BadRequestError, NotFoundError
-from localnet.evaluator import GENESIS_HASH, GENESIS_ID
-from localnet.httpapi import Request, Routes, uint
+from mob.localnet import convert, httpapi
+from mob.localnet.blockindex import BlockIndex
+from mob.localnet.errors import BadRequestError, NotFoundError
+from mob.localnet.evaluator import GENESIS_HASH, GENESIS_ID
+from mob.localnet.httpapi import Request, Routes, uint
 
 if TYPE_CHECKING:
-    from localnet.node import LocalnetNode
+    from mob.localnet.node import LocalnetNode
 
 TOKEN_HEADER = "X-Indexer-API-Token"
 INDEXER_VERSION = "2.15.4"  # the Indexer release whose API this follows (AlgoKit LocalNet's era)
@@ -842,7 +842,7 @@ def _app(q: Request) -> int:
 
 
 def _box_name(q: Request) -> bytes:
-    from localnet.server import _box_name as algod_box_name
+    from mob.localnet.server import _box_name as algod_box_name
 
     return algod_box_name(q.query.get("name", ""))
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from algosdk import account, mnemonic
 
-from localnet.errors import LocalnetError
+from mob.localnet.errors import LocalnetError
 
 KEY_FILE_ENV = "MOB_KEY_FILE"
 

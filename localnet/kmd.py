@@ -38,11 +38,11 @@ from algosdk import encoding
 from nacl.signing import SigningKey
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from localnet import httpapi
-from localnet.accounts import GenesisAccount
-from localnet.errors import BadRequestError, UnauthorizedError
-from localnet.evaluator import canonical, pack, unpack
-from localnet.httpapi import Request, Routes
+from mob.localnet import httpapi
+from mob.localnet.accounts import GenesisAccount
+from mob.localnet.errors import BadRequestError, UnauthorizedError
+from mob.localnet.evaluator import canonical, pack, unpack
+from mob.localnet.httpapi import Request, Routes
 
 TOKEN_HEADER = "X-KMD-API-Token"
 DEFAULT_WALLET = "unencrypted-default-wallet"

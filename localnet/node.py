@@ -22,10 +22,10 @@ from typing import Any
 import msgpack
 from algosdk import encoding, transaction
 
-from localnet import convert
-from localnet.accounts import GENESIS_ACCOUNTS, GenesisAccount, genesis_accounts
-from localnet.errors import BadRequestError, NodeStateError, NotFoundError, RejectedError
-from localnet.evaluator import (
+from mob.localnet import convert
+from mob.localnet.accounts import GENESIS_ACCOUNTS, GenesisAccount, genesis_accounts
+from mob.localnet.errors import BadRequestError, NodeStateError, NotFoundError, RejectedError
+from mob.localnet.evaluator import (
     BINARY_GENESIS_ID,
     CONSENSUS_VERSION,
     GENESIS_HASH,
@@ -37,8 +37,8 @@ from localnet.evaluator import (
     pack,
     unpack,
 )
-from localnet.httpapi import MAX_REQUEST_BYTES
-from localnet.state import LedgerIndex, addresses_in
+from mob.localnet.httpapi import MAX_REQUEST_BYTES
+from mob.localnet.state import LedgerIndex, addresses_in
 
 log = logging.getLogger(__name__)
 
@@ -566,7 +566,7 @@ class LocalnetNode:
 
     def pending_msgpack(self, tx: str) -> bytes:
         """The pending response as algod's msgpack: `txn` is the raw signed transaction map."""
-        from localnet.server import _b64_to_bytes
+        from mob.localnet.server import _b64_to_bytes
 
         loc = self.index.txn_location(tx)
         if loc is None:
@@ -610,7 +610,7 @@ class LocalnetNode:
 
     def genesis_json(self) -> dict[str, Any]:
         """The genesis file as algod's `GET /genesis` prints it (fields of bookkeeping.Genesis)."""
-        from localnet.evaluator import FEE_SINK, NETWORK, REWARDS_POOL
+        from mob.localnet.evaluator import FEE_SINK, NETWORK, REWARDS_POOL
 
         alloc = [
             {

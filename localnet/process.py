@@ -14,9 +14,9 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from localnet.errors import NodeStateError
-from localnet.node import CONFIG_FILE
-from localnet.server import (
+from mob.localnet.errors import NodeStateError
+from mob.localnet.node import CONFIG_FILE
+from mob.localnet.server import (
     DEFAULT_INDEXER_PORT,
     DEFAULT_KMD_PORT,
     INDEXER_PORT_FILE,
@@ -181,7 +181,7 @@ def start(
     cmd = [
         sys.executable,
         "-m",
-        "localnet.server",
+        "mob.localnet.server",
         "--data-dir",
         str(data_dir),
         "--port",

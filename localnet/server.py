@@ -22,10 +22,10 @@ from typing import Any
 
 import msgpack
 
-from localnet import httpapi
-from localnet.errors import BadRequestError
-from localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, uint
-from localnet.node import LocalnetNode
+from mob.localnet import httpapi
+from mob.localnet.errors import BadRequestError
+from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, uint
+from mob.localnet.node import LocalnetNode
 
 log = logging.getLogger(__name__)
 
@@ -242,7 +242,7 @@ def _swagger(r: Routes) -> dict[str, Any]:
 
 
 def _versions() -> dict[str, Any]:
-    from localnet.evaluator import GENESIS_HASH, GENESIS_ID
+    from mob.localnet.evaluator import GENESIS_HASH, GENESIS_ID
 
     return {
         "build": {
@@ -274,13 +274,13 @@ def _block(node: LocalnetNode, q: _Request) -> Any:
     rnd = _uint(q.params["round"], "round")
     if q.format == "msgpack":
         return _Raw(node.block_msgpack(rnd))
-    from localnet.convert import block_to_json
+    from mob.localnet.convert import block_to_json
 
     return {"block": block_to_json(node.block(rnd)), "cert": {}}
 
 
 def _simulate(node: LocalnetNode, q: _Request) -> Any:
-    from localnet.simulate import simulate
+    from mob.localnet.simulate import simulate
 
     request = _decode_body(q)
     return simulate(node, request)
@@ -363,12 +363,12 @@ class LocalnetServer:
         self.kmd_httpd: ThreadingHTTPServer | None = None
         self.indexer_httpd: ThreadingHTTPServer | None = None
         if kmd_port is not None:
-            from localnet.kmd import Kmd, make_kmd_handler
+            from mob.localnet.kmd import Kmd, make_kmd_handler
 
             self.kmd = Kmd(self.node.data_dir / "kmd", self.node.genesis)
             self.kmd_httpd = self._bind(host, kmd_port, make_kmd_handler(self.kmd, token))
         if indexer_port is not None:
-            from localnet.indexer_api import IndexerService, make_indexer_handler
+            from mob.localnet.indexer_api import IndexerService, make_indexer_handler
 
             self.indexer = IndexerService(self.node)
             self.indexer_httpd = self._bind(

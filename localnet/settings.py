@@ -45,11 +45,11 @@ class AlgodSettings(BaseSettings):
                 parsed = urlparse(server)
                 server = parsed._replace(netloc=f"{parsed.hostname}:{self.algod_port}").geturl()
             return server, self.algod_token or ""
-        from localnet.process import read_status
+        from mob.localnet.process import read_status
 
         st = read_status(self.localnet_dir)
         if not st.running:
-            from localnet.errors import NodeStateError
+            from mob.localnet.errors import NodeStateError
 
             raise NodeStateError(
                 f"no algod configured: ALGOD_SERVER is unset and no localnet runs in "

@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING, Any
 
 from nacl.signing import SigningKey
 
-from localnet import convert
-from localnet.errors import BadRequestError, RejectedError
-from localnet.evaluator import Evaluator, canonical, pack, unpack
+from mob.localnet import convert
+from mob.localnet.errors import BadRequestError, RejectedError
+from mob.localnet.evaluator import Evaluator, canonical, pack, unpack
 
 if TYPE_CHECKING:
-    from localnet.node import LocalnetNode
+    from mob.localnet.node import LocalnetNode
 
 _SIM_KEY = SigningKey(hashlib.sha256(b"mob-localnet simulate key").digest())
 _SIM_ADDR = bytes(_SIM_KEY.verify_key)

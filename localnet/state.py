@@ -15,8 +15,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from localnet.convert import as_bytes, restore_genesis, txid
-from localnet.evaluator import EvalResult, pack, unpack
+from mob.localnet.convert import as_bytes, restore_genesis, txid
+from mob.localnet.evaluator import EvalResult, pack, unpack
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);

@@ -24,7 +24,7 @@ from algosdk.kmd import KMDClient
 from algosdk.v2client.algod import AlgodClient
 from algosdk.v2client.indexer import IndexerClient
 
-from localnet.errors import NodeStateError
+from mob.localnet.errors import NodeStateError
 
 
 @dataclass
@@ -125,7 +125,7 @@ class LocalnetHandle:
 @contextmanager
 def embedded(data_dir: Path | None = None, **node_kw: object) -> Iterator[LocalnetHandle]:
     """Run an embedded localnet in this process for the duration of the block."""
-    from localnet.server import LocalnetServer
+    from mob.localnet.server import LocalnetServer
 
     with tempfile.TemporaryDirectory(prefix="mob-localnet-") as tmp:
         path = Path(data_dir) if data_dir else Path(tmp)

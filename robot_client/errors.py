@@ -35,7 +35,7 @@ class ProcurementError(RobotClientError, RuntimeError):
 
 
 # --- maps and map NFTs (map_artifact, arc3, nft_publish, nft_verify); IPFS errors live in
-# robot_client.ipfs.errors ---------------------------------------------------------------
+# mob.robot_client.ipfs.errors ---------------------------------------------------------------
 
 
 class MapArtifactError(RobotClientError, ValueError):
@@ -58,7 +58,7 @@ class SigningKeyError(RobotClientError, ValueError):
     """No usable signing key (`--key FILE` or `MOB_KEY_FILE` with a 25-word mnemonic)."""
 
 
-# --- mesh transport (robot_client.transport) ---------------------------------------------
+# --- mesh transport (mob.robot_client.mesh.transport) ---------------------------------------------
 
 
 class TransportError(RobotClientError, RuntimeError):
@@ -77,7 +77,7 @@ class AuditError(RobotClientError, RuntimeError):
     """The audit index cannot follow the chain or answer a query."""
 
 
-# --- robot daemons, client orders and the market demo (robot_client.daemon, client_order) --
+# --- robot daemons, client orders and the market demo (mob.robot_client.robot, client_order) --
 
 
 class DaemonError(RobotClientError, RuntimeError):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from scripts import (
+from mob.scripts import (
     cli_audit,
     cli_bench,
     cli_contracts,
@@ -21,7 +21,7 @@ from scripts import (
     cli_robot,
     cli_sim,
 )
-from scripts.common import setup_logging
+from mob.scripts.common import setup_logging
 
 app = typer.Typer(
     name="mob",

@@ -1,4 +1,4 @@
-"""`mob sim allocation`: make-or-buy vs random vs OR-Tools (thin layer over simulation.allocation).
+"""`mob sim allocation`: make-or-buy vs random vs OR-Tools (thin layer over mob.simulation.allocation).
 
 Registered on the `mob sim` group by scripts/cli_sim.py; rendering only, no experiment logic.
 """
@@ -16,7 +16,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
 
 EXPERIMENTS = ("mapping", "heterogeneous", "optimality", "scaling")
 
@@ -60,13 +60,13 @@ def _fmt(x: float | None, spec: str = "+.1f") -> str:
 
 def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_json: bool,
              cmd: str) -> None:  # fmt: skip
-    from simulation.allocation.experiment_mapping import (
+    from mob.simulation.allocation.experiment_mapping import (
         THESIS_CONTRACTED_OVER_ACTUAL,
         THESIS_DISTANCE_REDUCTION_PCT,
         MappingConfig,
         run_mapping,
     )
-    from simulation.allocation.plots import mapping_outputs
+    from mob.simulation.allocation.plots import mapping_outputs
 
     cfg = MappingConfig(scenarios=scenarios, runs=10 if full else runs, seed=seed, exhaustive=full)
     t0 = time.perf_counter()
@@ -118,15 +118,15 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
                    approaches: str, robots: int | None, cmd: str, chain: bool,
                    mb_queue: bool = False, protocol: str = "thesis", ct_unit: str = "s",
                    ort: str = "replan") -> None:  # fmt: skip
-    from simulation.allocation.approaches import approach_names
-    from simulation.allocation.experiment_heterogeneous import (
+    from mob.simulation.allocation.approaches import approach_names
+    from mob.simulation.allocation.experiment_heterogeneous import (
         HeterogeneousConfig,
         Protocol,
         concentration,
         run_heterogeneous,
     )
-    from simulation.allocation.metrics import approach_means, table_4_8
-    from simulation.allocation.plots import heterogeneous_outputs
+    from mob.simulation.allocation.metrics import approach_means, table_4_8
+    from mob.simulation.allocation.plots import heterogeneous_outputs
 
     if full:
         scenarios, runs = 120, 10
@@ -137,7 +137,7 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
         ort_mode=ort, **extra,
     )  # fmt: skip
     if chain:
-        from robot_client.allocation_chain import run_chain_check
+        from mob.robot_client.tools.allocation_chain import run_chain_check
 
         t0 = time.perf_counter()
         with _bar("on-chain auctions", seed, as_json) as update:
@@ -251,7 +251,7 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
 
 def _gaps(runs: list[Any], names: set[str], seed: int) -> dict[str, float]:
     """Operational-cost gaps between MB, MB+ and ORT_mb (ratio of scenario means, in %)."""
-    from simulation.allocation.metrics import deviation, scenario_means
+    from mob.simulation.allocation.metrics import deviation, scenario_means
 
     def dev(a: str, b: str) -> float:
         x, y = (
@@ -274,7 +274,7 @@ def _gaps(runs: list[Any], names: set[str], seed: int) -> dict[str, float]:
 
 
 def _optimality(scenarios: int, seed: int, full: bool, as_json: bool, cmd: str) -> None:
-    from simulation.allocation.optimality import OptimalityConfig, run_optimality
+    from mob.simulation.allocation.optimality import OptimalityConfig, run_optimality
 
     cfg = OptimalityConfig(instances=50 if full else scenarios, seed=seed,
                            n_tasks=8 if full else 6)  # fmt: skip
@@ -310,7 +310,7 @@ def _optimality(scenarios: int, seed: int, full: bool, as_json: bool, cmd: str) 
 
 
 def _scaling(seed: int, full: bool, as_json: bool, cmd: str) -> None:
-    from simulation.allocation.scaling import FULL_SIZES, ScalingConfig, run_scaling
+    from mob.simulation.allocation.scaling import FULL_SIZES, ScalingConfig, run_scaling
 
     cfg = ScalingConfig(seed=seed, sizes=FULL_SIZES) if full else ScalingConfig(seed=seed)
     with _bar("scaling", seed, as_json) as update:

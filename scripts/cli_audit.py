@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console
 
 app = typer.Typer(
     help="Audit the market from blocks alone (any algod: ALGOD_SERVER/ALGOD_TOKEN or the localnet).",
@@ -27,8 +27,8 @@ NoSyncOpt = typer.Option(
 def _open(index: Path | None, no_sync: bool, as_json: bool) -> tuple[Any, Any]:
     from rich.progress import Progress
 
-    from localnet.settings import algod_client
-    from robot_client.audit.service import open_synced
+    from mob.localnet.settings import algod_client
+    from mob.robot_client.audit.service import open_synced
 
     algod = algod_client()
     if no_sync or as_json:
@@ -48,7 +48,7 @@ def _open_market(
     index: Path | None, app_id: int | None, no_sync: bool, as_json: bool
 ) -> tuple[Any, Any, int]:
     """(algod, synced index, Template app id) - call inside `cli_errors()`."""
-    from robot_client.audit.service import resolve_template
+    from mob.robot_client.audit.service import resolve_template
 
     algod, idx = _open(index, no_sync, as_json)
     return algod, idx, resolve_template(algod, app_id)
@@ -115,8 +115,8 @@ def _render_cell(rep: dict[str, Any]) -> None:
 @app.command()
 def sync(index: Path | None = IndexOpt, as_json: bool = JsonOpt) -> None:
     """Follow blocks into the local index (resumable; safe to interrupt)."""
-    from localnet.settings import algod_client
-    from robot_client.audit.service import open_synced
+    from mob.localnet.settings import algod_client
+    from mob.robot_client.audit.service import open_synced
 
     with cli_errors():
         idx, rep = open_synced(algod_client(), index, True)
@@ -141,7 +141,7 @@ def job(
     as_json: bool = JsonOpt,
 ) -> None:
     """Timeline of one job: request, every bid, award, funding (rekey proof), delivery, settlement."""
-    from robot_client.audit.reports import job_timeline
+    from mob.robot_client.audit.reports import job_timeline
 
     with cli_errors():
         _, idx, template = _open_market(index, app_id, no_sync, as_json)
@@ -186,8 +186,8 @@ def cell(
     as_json: bool = JsonOpt,
 ) -> None:
     """Pioneer of a cell, every NFT minted for it, its transfers, resales and commissions."""
-    from robot_client.audit.reports import cell_report
-    from scripts.common import fail
+    from mob.robot_client.audit.reports import cell_report
+    from mob.scripts.common import fail
 
     try:
         cell_int = int(cell) if cell.isdigit() else int(cell, 16)
@@ -209,8 +209,8 @@ def robot(
     """A provider's record: bids, jobs won and lost, outcomes, earnings, collateral returned."""
     from algosdk import encoding
 
-    from robot_client.audit.reports import robot_report
-    from scripts.common import fail
+    from mob.robot_client.audit.reports import robot_report
+    from mob.scripts.common import fail
 
     if not encoding.is_valid_address(address):
         fail(f"ADDRESS: {address!r} is not a valid Algorand address")
@@ -222,7 +222,7 @@ def balance(
     index: Path | None = IndexOpt, no_sync: bool = NoSyncOpt, as_json: bool = JsonOpt
 ) -> None:
     """Money flows per party over the indexed rounds; checks they add up to zero, fees included."""
-    from robot_client.audit.flows import balance_report
+    from mob.robot_client.audit.flows import balance_report
 
     with cli_errors():
         _, idx = _open(index, no_sync, as_json)
@@ -253,9 +253,9 @@ def verify(
     as_json: bool = JsonOpt,
 ) -> None:
     """Re-verify every NFT delivered in the market (CIDs recomputed locally from IPFS content)."""
-    from robot_client.audit.reports import delivered_assets
-    from robot_client.ipfs.client import connect
-    from robot_client.nft_verify import verify_asset
+    from mob.robot_client.audit.reports import delivered_assets
+    from mob.robot_client.ipfs.client import connect
+    from mob.robot_client.maps.verify import verify_asset
 
     with cli_errors():
         algod, idx, template = _open_market(index, app_id, no_sync, as_json)

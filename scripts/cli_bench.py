@@ -22,8 +22,8 @@ def bench_localnet(
 ) -> None:
     """Localnet latency (p50/p95 submit->confirmed) and batching throughput vs the raw evaluator."""
 
-    from localnet.bench import run_bench
-    from scripts.common import console, make_table, print_json
+    from mob.localnet.bench import run_bench
+    from mob.scripts.common import console, make_table, print_json
 
     rows = run_bench(samples=samples, senders=senders, duration_s=duration, seed=seed)
     cmd = f"mob bench localnet --samples {samples} --senders {senders} --duration {duration} --seed {seed}"
@@ -58,8 +58,8 @@ def bench_sim(
     """Simulation core real-time factor (target >= 1000x) and scaling to 1000 robots."""
     import os
 
-    from scripts.common import console, make_table, print_json
-    from simulation.bench import run_bench
+    from mob.scripts.common import console, make_table, print_json
+    from mob.simulation.bench import run_bench
 
     report = run_bench(seed=seed, max_robots=max_robots)
     cmd = f"mob bench sim --seed {seed} --max-robots {max_robots}"
@@ -124,8 +124,8 @@ def bench_pricing(
     """Vectorised price matrix (target: 1000 x 10 000 under 50 ms) vs scalar and naive numpy."""
     from rich.progress import Progress
 
-    from robot_client.pricing_bench import run_pricing_bench
-    from scripts.common import console, err_console, make_table, print_json
+    from mob.robot_client.tools.pricing_bench import run_pricing_bench
+    from mob.scripts.common import console, err_console, make_table, print_json
 
     with Progress(console=err_console, transient=True, disable=as_json) as progress:
         bar = progress.add_task("pricing", total=9)
@@ -171,8 +171,8 @@ def bench_ipfs(
     """Map NFT publish + mint and fetch + verify p50/p95 vs the thesis's 8.7 s (Pinata+PureStake)."""
     from rich.progress import Progress
 
-    from robot_client.ipfs.bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
-    from scripts.common import console, err_console, fail, make_table, print_json
+    from mob.robot_client.ipfs.bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
+    from mob.scripts.common import console, err_console, fail, make_table, print_json
 
     chosen = [s.strip() for s in sizes.split(",") if s.strip()]
     for s in chosen:
@@ -255,8 +255,8 @@ def bench_contracts(
     """Per market flow: txns, fees, MBR locked, wall time (goal: lifecycle with 10 bids < 5 s)."""
     from rich.progress import Progress
 
-    from contracts.bench import bench_embedded
-    from scripts.common import console, err_console, make_table, print_json
+    from mob.contracts.tools.bench import bench_embedded
+    from mob.scripts.common import console, err_console, make_table, print_json
 
     with Progress(console=err_console, transient=True, disable=as_json) as progress:
         progress.add_task(f"contract flows on a fresh localnet (seed {seed})", total=None)
@@ -309,8 +309,8 @@ def bench_allocation(
     """Allocation decision time per approach (vs Random) and per task up to hundreds of robots."""
     from rich.progress import Progress
 
-    from scripts.common import console, err_console, make_table, print_json
-    from simulation.allocation.bench import FULL_SIZES, QUICK_SIZES, run_bench
+    from mob.scripts.common import console, err_console, make_table, print_json
+    from mob.simulation.allocation.bench import FULL_SIZES, QUICK_SIZES, run_bench
 
     sizes = FULL_SIZES if full else QUICK_SIZES
     with Progress(console=err_console, transient=True, disable=as_json) as bar:
@@ -355,8 +355,8 @@ def bench_market(
     direct payments (each against its baseline measured in the same run)."""
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
-    from robot_client.market_bench import run_market_bench
-    from scripts.common import console, err_console, make_table, print_json
+    from mob.robot_client.tools.market_bench import run_market_bench
+    from mob.scripts.common import console, err_console, make_table, print_json
 
     cmd = f"mob bench market --seed {seed} --messages {messages} --payments {payments}"
     with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=err_console) as bar:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit, fail
+from mob.scripts.common import JsonOpt, cli_errors, emit, fail
 
 app = typer.Typer(
     help="Template and Job smart contracts (PyTeal + Beaker, AVM v8).", no_args_is_help=True
@@ -19,7 +19,7 @@ def build(
     as_json: bool = JsonOpt,
 ) -> None:
     """Write TEAL, bytecode, source maps and ARC-32 app specs to contracts/build/."""
-    from contracts import build as builder
+    from mob.contracts.tools import build as builder
 
     with cli_errors():
         if check:
@@ -50,8 +50,8 @@ def audit(
 
     from rich.table import Table
 
-    from contracts import arg_audit
-    from scripts.common import console
+    from mob.contracts.tools import arg_audit
+    from mob.scripts.common import console
 
     with cli_errors():
         checks = arg_audit.audit(Path(build_dir) if build_dir else arg_audit.BUILD_DIR)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit
+from mob.scripts.common import JsonOpt, cli_errors, emit
 
 
 def register(app: typer.Typer) -> None:
@@ -32,10 +32,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Cost and price of one task for one robot, with every term of the cost function."""
-        from robot_client.cost_model import CostModel, CostParams, PricingPolicy
-        from robot_client.datasheet import get_datasheet
-        from robot_client.make_or_buy import check_capability
-        from robot_client.task import Task, TaskKind, TaskSpec
+        from mob.robot_client.engine.cost_model import CostModel, CostParams, PricingPolicy
+        from mob.robot_client.engine.datasheet import get_datasheet
+        from mob.robot_client.engine.make_or_buy import check_capability
+        from mob.robot_client.engine.task import Task, TaskKind, TaskSpec
 
         with cli_errors():
             ds = get_datasheet(datasheet)

@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console
 
 
 def register(app: typer.Typer) -> None:
@@ -33,14 +33,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
         then one resale (a robot buys an existing map instead of making one)."""
-        from localnet.settings import mob_home
+        from mob.localnet.settings import mob_home
 
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"
         if foundation:
             _foundation(base / "localnet", as_json)
             return
-        from robot_client.market_demo import DemoOptions, run_market_demo
+        from mob.robot_client.tools.market_demo import DemoOptions, run_market_demo
 
         with cli_errors():
             opts = DemoOptions(
@@ -122,7 +122,7 @@ def _render_market(result: Any) -> None:
 
 
 def _foundation(data_dir: Path, as_json: bool) -> None:
-    from localnet.demo import run_foundation_demo
+    from mob.localnet.demo import run_foundation_demo
 
     out = err_console if as_json else console
     with cli_errors():

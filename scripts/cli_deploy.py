@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit
+from mob.scripts.common import JsonOpt, cli_errors, emit
 
 
 def register(app: typer.Typer) -> None:
@@ -27,9 +27,9 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Deploy a Template (ALGOD_SERVER/ALGOD_TOKEN, default the embedded localnet)."""
-        from contracts.deploy import deploy as do_deploy
-        from contracts.deploy import deployment_path
-        from contracts.template_client import TemplateParams
+        from mob.contracts.clients.deploy import deploy as do_deploy
+        from mob.contracts.clients.deploy import deployment_path
+        from mob.contracts.clients.template_client import TemplateParams
 
         with cli_errors():
             params = TemplateParams(

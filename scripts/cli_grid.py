@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit
+from mob.scripts.common import JsonOpt, cli_errors, emit
 
 app = typer.Typer(
     help="Moon grid: H3 cells on the lunar sphere and Goldberg polyhedra.", no_args_is_help=True
@@ -18,7 +18,7 @@ def _point_or_cell(text: str) -> tuple[float, float] | str:
         try:
             return float(lat_s), float(lon_s)
         except ValueError:
-            from goldberg.errors import CellError
+            from mob.goldberg.errors import CellError
 
             raise CellError(f"point {text!r} must be 'LAT,LON' in degrees") from None
     return text
@@ -32,7 +32,7 @@ def cell(
     as_json: bool = JsonOpt,
 ) -> None:
     """The H3 cell at a lunar position: centre, edge, area, pentagon flag, neighbours."""
-    from goldberg.moon_grid import MoonGrid
+    from mob.goldberg.moon_grid import MoonGrid
 
     with cli_errors():
         grid = MoonGrid()
@@ -50,7 +50,7 @@ def distance(
     as_json: bool = JsonOpt,
 ) -> None:
     """Great-circle distance on the Moon between two cells (centres) or points."""
-    from goldberg.moon_grid import MoonGrid
+    from mob.goldberg.moon_grid import MoonGrid
 
     with cli_errors():
         grid = MoonGrid()
@@ -68,7 +68,7 @@ def goldberg(
     as_json: bool = JsonOpt,
 ) -> None:
     """Pick Goldberg parameters (l, m) for a wanted cell edge on a body."""
-    from goldberg.polyhedron import solve_for_edge
+    from mob.goldberg.polyhedron import solve_for_edge
 
     with cli_errors():
         s = solve_for_edge(edge_m, radius_m, polyhedron)

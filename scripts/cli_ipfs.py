@@ -1,4 +1,4 @@
-"""`mob ipfs ...`: the embedded IPFS node (thin layer over robot_client.ipfs)."""
+"""`mob ipfs ...`: the embedded IPFS node (thin layer over mob.robot_client.ipfs)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit, fail
+from mob.scripts.common import JsonOpt, cli_errors, emit, fail
 
 app = typer.Typer(
     help="Embedded IPFS node (js-ipfs serving the Kubo RPC API on loopback).",
@@ -34,7 +34,7 @@ def start(
     as_json: bool = JsonOpt,
 ) -> None:
     """Start the node in the background (no-op if it already runs)."""
-    from robot_client.ipfs import node
+    from mob.robot_client.ipfs import node
 
     for name, port in (("--api-port", api_port), ("--swarm-port", swarm_port)):
         if not 0 <= port < 65536:
@@ -47,7 +47,7 @@ def start(
 @app.command()
 def stop(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
     """Stop the node (its repo stays on disk)."""
-    from robot_client.ipfs import node
+    from mob.robot_client.ipfs import node
 
     with cli_errors():
         was = node.status(data_dir, probe=False).running
@@ -58,7 +58,7 @@ def stop(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
 @app.command()
 def status(data_dir: Path | None = DataDirOpt, as_json: bool = JsonOpt) -> None:
     """Whether the node runs, its RPC URL (`api`), peer id and swarm address."""
-    from robot_client.ipfs import node
+    from mob.robot_client.ipfs import node
 
     with cli_errors():
         st = node.status(data_dir)
@@ -75,7 +75,7 @@ def add(
     as_json: bool = JsonOpt,
 ) -> None:
     """Add a file through the RPC with explicit parameters; also shows the locally rebuilt CID."""
-    from robot_client.ipfs import AddParams, IpfsClient, compute_cid
+    from mob.robot_client.ipfs import AddParams, IpfsClient, compute_cid
 
     with cli_errors():
         params = AddParams(cid_version=cid_version, raw_leaves=raw_leaves, chunk_size=chunk_size)
@@ -98,7 +98,7 @@ def cid(
     as_json: bool = JsonOpt,
 ) -> None:
     """Compute a file's CID locally (no node), as `ipfs add` with these parameters would."""
-    from robot_client.ipfs import AddParams, build_dag
+    from mob.robot_client.ipfs import AddParams, build_dag
 
     with cli_errors():
         params = AddParams(cid_version=cid_version, raw_leaves=raw_leaves, chunk_size=chunk_size)
@@ -116,7 +116,7 @@ def cat(
     """Fetch a file by CID (through the swarm if needed), bounded by --timeout."""
     import sys
 
-    from robot_client.ipfs import IpfsClient
+    from mob.robot_client.ipfs import IpfsClient
 
     with cli_errors(), IpfsClient(api) as c:
         data = c.cat(cid, timeout=timeout)
@@ -133,7 +133,7 @@ def connect(
     as_json: bool = JsonOpt,
 ) -> None:
     """Dial another node (swarm/connect) and list the peers."""
-    from robot_client.ipfs import IpfsClient
+    from mob.robot_client.ipfs import IpfsClient
 
     with cli_errors(), IpfsClient(api) as c:
         res = c.swarm_connect(multiaddr)

@@ -1,4 +1,4 @@
-"""`mob localnet ...`: run the embedded Algorand localnet (thin layer over `localnet.process`)."""
+"""`mob localnet ...`: run the embedded Algorand localnet (thin layer over `mob.localnet.process`)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ from pathlib import Path
 
 import typer
 
-from localnet import process
-from localnet.server import DEFAULT_INDEXER_PORT, DEFAULT_KMD_PORT
-from localnet.settings import DEFAULT_PORT, default_localnet_dir
-from scripts.common import JsonOpt, cli_errors, emit, fail
+from mob.localnet import process
+from mob.localnet.server import DEFAULT_INDEXER_PORT, DEFAULT_KMD_PORT
+from mob.localnet.settings import DEFAULT_PORT, default_localnet_dir
+from mob.scripts.common import JsonOpt, cli_errors, emit, fail
 
 app = typer.Typer(
     help="Embedded Algorand localnet: algod v2 REST over the real go-algorand evaluator.",
@@ -154,7 +154,7 @@ def fund(
     as_json: bool = JsonOpt,
 ) -> None:
     """Pay AMOUNT µAlgo to ADDRESS from the localnet dispenser and wait for confirmation."""
-    from localnet.funding import fund_address
+    from mob.localnet.funding import fund_address
 
     with cli_errors():
         result = fund_address(_dir(data_dir), address, amount, key)
@@ -177,8 +177,8 @@ def account(
     is kept, never overwritten, and --fund only tops up, so scripts can run this again."""
     from algosdk import account as sdk_account
 
-    from localnet.funding import top_up
-    from localnet.keys import load_key, write_key
+    from mob.localnet.funding import top_up
+    from mob.localnet.keys import load_key, write_key
 
     with cli_errors():
         created = not key_file.exists()

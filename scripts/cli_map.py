@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, emit, err_console, fail
+from mob.scripts.common import JsonOpt, cli_errors, emit, err_console, fail
 
 app = typer.Typer(
     help="Map artefacts of Moon cells: build, publish (pin + mint).", no_args_is_help=True
@@ -30,7 +30,7 @@ SensorsOpt = typer.Option(
 def _request(
     cell: str, kind: str, layer: str, mpp: float | None, lander: str | None, seed: int, sensors: str
 ) -> Any:
-    from robot_client.map_artifact import MapRequest
+    from mob.robot_client.maps.artifact import MapRequest
 
     origin = None
     if lander:
@@ -65,8 +65,8 @@ def build(
     as_json: bool = JsonOpt,
 ) -> None:
     """Build the map artefact (raster PNG, JSON sidecar, preview PNG) and write it to --out."""
-    from robot_client.ipfs import compute_cid
-    from robot_client.map_artifact import build_map
+    from mob.robot_client.ipfs import compute_cid
+    from mob.robot_client.maps.artifact import build_map
 
     with cli_errors():
         art = build_map(_request(cell, kind, layer, mpp, lander, seed, sensors))
@@ -95,19 +95,19 @@ def build(
 def signing_key(key: Path | None) -> tuple[str, str]:
     """(private key, address) from --key / MOB_KEY_FILE; on the embedded localnet with neither,
     a per-user robot key under $MOB_HOME/keys, created and funded from the dispenser."""
-    from localnet.keys import load_key, write_key
+    from mob.localnet.keys import load_key, write_key
 
     if key is not None or os.environ.get("MOB_KEY_FILE"):
         s = load_key(key)
         return s.private_key, s.address
     if os.environ.get("ALGOD_SERVER"):
-        from robot_client.errors import SigningKeyError
+        from mob.robot_client.errors import SigningKeyError
 
         raise SigningKeyError("no key given: pass --key FILE or set MOB_KEY_FILE")
     from algosdk import account
 
-    from localnet.funding import fund_address
-    from localnet.settings import AlgodSettings, algod_client, mob_home
+    from mob.localnet.funding import fund_address
+    from mob.localnet.settings import AlgodSettings, algod_client, mob_home
 
     path = mob_home() / "keys" / "robot.mnemonic"
     if not path.exists():
@@ -144,11 +144,11 @@ def publish(
     """Build, pin (artefact + preview + metadata) and mint the map NFT; idempotent per map."""
     from rich.progress import Progress
 
-    from localnet.settings import algod_client
-    from robot_client.ipfs import IpfsClient
-    from robot_client.map_artifact import build_map
-    from robot_client.nft_publish import publish_map
-    from robot_client.publish_journal import PublishJournal
+    from mob.localnet.settings import algod_client
+    from mob.robot_client.ipfs import IpfsClient
+    from mob.robot_client.maps.artifact import build_map
+    from mob.robot_client.maps.publish import publish_map
+    from mob.robot_client.maps.publish_journal import PublishJournal
 
     with cli_errors(), Progress(console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("building map", total=3)

@@ -7,7 +7,7 @@ import threading
 
 import typer
 
-from scripts.common import cli_errors, console, fail
+from mob.scripts.common import cli_errors, console, fail
 
 app = typer.Typer(
     help="Zenoh mesh: a router session for setups that need one.", no_args_is_help=True
@@ -23,7 +23,7 @@ def router(
     """Run a Zenoh router (a Python session in router mode) until interrupted."""
     from pydantic import ValidationError
 
-    from robot_client.transport import MeshConfig, run_router
+    from mob.robot_client.mesh.transport import MeshConfig, run_router
 
     try:
         MeshConfig(mode="router", listen=listen)

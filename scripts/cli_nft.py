@@ -7,10 +7,10 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console, print_json
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, print_json
 
 if TYPE_CHECKING:
-    from contracts.template_client import TemplateClient
+    from mob.contracts.clients.template_client import TemplateClient
 
 app = typer.Typer(
     help="Map NFTs (ARC-3): show and verify; sell, buy and delist registered maps on the "
@@ -22,9 +22,9 @@ app = typer.Typer(
 @app.command()
 def show(asset_id: int = typer.Argument(..., help="ASA id."), as_json: bool = JsonOpt) -> None:
     """The NFT's on-chain parameters and its ARC-3 metadata (fetched through IPFS_API)."""
-    from localnet.settings import algod_client
-    from robot_client.ipfs import IpfsClient
-    from robot_client.nft_verify import show_asset
+    from mob.localnet.settings import algod_client
+    from mob.robot_client.ipfs import IpfsClient
+    from mob.robot_client.maps.verify import show_asset
 
     with cli_errors(), IpfsClient() as ipfs:
         data = show_asset(asset_id, algod=algod_client(), ipfs=ipfs)
@@ -59,9 +59,9 @@ def verify(
     """
     from rich.table import Table
 
-    from localnet.settings import algod_client
-    from robot_client.ipfs import IpfsClient
-    from robot_client.nft_verify import MapJobSpec, verify_asset
+    from mob.localnet.settings import algod_client
+    from mob.robot_client.ipfs import IpfsClient
+    from mob.robot_client.maps.verify import MapJobSpec, verify_asset
 
     with cli_errors():
         job = MapJobSpec.model_validate_json(spec.read_bytes()) if spec else None
@@ -101,7 +101,7 @@ AppOpt = typer.Option(None, "--app-id", help="Template (default: deployed).")
 def _microalgo(algo: float, flag: str) -> int:
     import math
 
-    from scripts.common import fail
+    from mob.scripts.common import fail
 
     if not math.isfinite(algo) or algo <= 0:
         fail(f"{flag}: must be a positive number of Algo, got {algo}")
@@ -109,8 +109,8 @@ def _microalgo(algo: float, flag: str) -> int:
 
 
 def _tc(app_id: int | None) -> TemplateClient:
-    from contracts.template_client import TemplateClient
-    from scripts.common import deployed_market
+    from mob.contracts.clients.template_client import TemplateClient
+    from mob.scripts.common import deployed_market
 
     algod, app = deployed_market(app_id)
     return TemplateClient(algod, app)
@@ -125,8 +125,8 @@ def sell(
     as_json: bool = JsonOpt,
 ) -> None:
     """List a cell's registered map for resale (the pioneer earns its commission on the sale)."""
-    from robot_client import resale
-    from scripts.common import client_signer
+    from mob.robot_client.maps import resale
+    from mob.scripts.common import client_signer
 
     with cli_errors():
         out = resale.sell(_tc(app_id), client_signer(key), asset_id, _microalgo(price, "--price"))
@@ -144,8 +144,8 @@ def buy(
     as_json: bool = JsonOpt,
 ) -> None:
     """Buy a listed map at its price (opt-in, payment and transfer in one group)."""
-    from robot_client import resale
-    from scripts.common import client_signer
+    from mob.robot_client.maps import resale
+    from mob.scripts.common import client_signer
 
     with cli_errors():
         limit = None if max_price is None else _microalgo(max_price, "--max-price")
@@ -161,8 +161,8 @@ def delist(
     as_json: bool = JsonOpt,
 ) -> None:
     """Take your map off the market (NFT and listing deposit back)."""
-    from robot_client import resale
-    from scripts.common import client_signer
+    from mob.robot_client.maps import resale
+    from mob.scripts.common import client_signer
 
     with cli_errors():
         out = resale.delist(_tc(app_id), client_signer(key), asset_id)
@@ -172,8 +172,8 @@ def delist(
 @app.command()
 def listings(app_id: int | None = AppOpt, as_json: bool = JsonOpt) -> None:
     """Maps for sale on the Template's resale market."""
-    from robot_client import resale
-    from scripts.common import make_table
+    from mob.robot_client.maps import resale
+    from mob.scripts.common import make_table
 
     with cli_errors():
         rows = resale.listings(_tc(app_id))

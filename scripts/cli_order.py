@@ -1,4 +1,4 @@
-"""`mob order ...`: a client's procurement on chain (logic in robot_client.client_order).
+"""`mob order ...`: a client's procurement on chain (logic in mob.robot_client.customer.order).
 
 Every order is journalled in its state directory (`$MOB_HOME/orders/<name>` unless
 `--state-dir`): a killed `mob order run` is continued by `mob order resume <name>`.
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 from pydantic import ValidationError
 
-from scripts.common import (
+from mob.scripts.common import (
     JsonOpt,
     cli_errors,
     client_signer,
@@ -24,7 +24,7 @@ from scripts.common import (
 )
 
 if TYPE_CHECKING:
-    from robot_client.client_order import Buyer
+    from mob.robot_client.customer.order import Buyer
 
 app = typer.Typer(
     help=(
@@ -50,13 +50,13 @@ RESUME_HINT = "mob order resume"
 
 
 def orders_root() -> Path:
-    from localnet.settings import mob_home
+    from mob.localnet.settings import mob_home
 
     return mob_home() / "orders"
 
 
 def _policy(text: str) -> Any:
-    from robot_client.client_order import Policy
+    from mob.robot_client.customer.order import Policy
 
     try:
         return Policy(text.lower())
@@ -93,13 +93,13 @@ def _decide(res: Any, report: Any) -> tuple[bool, str]:
 def _open_buyer(
     app: int, algod: Any, key: Path | None, ipfs_api: str | None, connect: list[str]
 ) -> Buyer:
-    from robot_client.client_order import Buyer
-    from robot_client.ipfs.client import IpfsClient
+    from mob.robot_client.customer.order import Buyer
+    from mob.robot_client.ipfs.client import IpfsClient
 
     signer = client_signer(key)
     mesh = None
     if connect:
-        from robot_client.transport import MeshConfig, MeshTransport
+        from mob.robot_client.mesh.transport import MeshConfig, MeshTransport
 
         mesh = MeshTransport(MeshConfig(connect=connect), signer.private_key)
     return Buyer(algod, app, signer, ipfs=IpfsClient(ipfs_api), mesh=mesh)
@@ -173,16 +173,16 @@ def run_order(
     `mob order resume NAME` continues the same order without posting a second job, funding
     twice or paying twice.
     """
-    from robot_client.client_order import (
+    from mob.robot_client.customer.order import (
         OrderRequest,
         cell_at,
         check_order_name,
         default_order_name,
         read_order,
     )
-    from robot_client.daemon.config import parse_latlon
-    from robot_client.errors import OrderError
-    from robot_client.task import TaskKind
+    from mob.robot_client.engine.task import TaskKind
+    from mob.robot_client.errors import OrderError
+    from mob.robot_client.robot.config import parse_latlon
 
     if (cell is None) == (at is None):
         fail("give exactly one of --cell H3 or --at LAT,LON")
@@ -274,7 +274,7 @@ def resume_order(
     reject decision. The Template and the order's parameters come from the journal; the key
     must be the one that placed the order. A finished order just prints its result.
     """
-    from robot_client.client_order import Policy, check_order_name, read_order
+    from mob.robot_client.customer.order import Policy, check_order_name, read_order
 
     if (name is None) == (state_dir is None):
         fail("give the order NAME or --state-dir DIR (exactly one)")
@@ -315,14 +315,14 @@ def list_cmd(
     as_json: bool = JsonOpt,
 ) -> None:
     """The journalled orders: job, step reached, outcome, whether anything is pending."""
-    from robot_client.client_order import list_orders
+    from mob.robot_client.customer.order import list_orders
 
     with cli_errors():
         orders = list_orders((root or orders_root()).expanduser())
     if as_json:
         emit([o.model_dump(mode="json", exclude={"result"}) for o in orders], True)
         return
-    from scripts.common import console, make_table
+    from mob.scripts.common import console, make_table
 
     t = make_table(
         "orders",
@@ -337,7 +337,7 @@ def list_cmd(
 
 
 def _render_result(res: Any) -> None:
-    from scripts.common import print_kv
+    from mob.scripts.common import print_kv
 
     chain = [b for b in res.bids if b.source == "chain"]
     print_kv(
@@ -366,8 +366,8 @@ def show(
     as_json: bool = JsonOpt,
 ) -> None:
     """The job's box on the Template and, once awarded, its Job app state."""
-    from contracts.job_client import JobClient
-    from contracts.template_client import TemplateClient
+    from mob.contracts.clients.job_client import JobClient
+    from mob.contracts.clients.template_client import TemplateClient
 
     with cli_errors():
         algod, app = deployed_market(app_id)

@@ -1,4 +1,4 @@
-"""`mob robot ...`: run a robot bidder daemon and show its state (logic in robot_client.daemon)."""
+"""`mob robot ...`: run a robot bidder daemon and show its state (logic in mob.robot_client.robot)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from pathlib import Path
 
 import typer
 
-from scripts.common import JsonOpt, cli_errors, console, emit, fail
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, fail
 
 app = typer.Typer(help="Robot bidder daemons (one robot per process).", no_args_is_help=True)
 
 
 def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
-    from localnet.settings import mob_home
+    from mob.localnet.settings import mob_home
 
     return state_dir or mob_home() / "robots" / datasheet
 
@@ -40,9 +40,9 @@ def run(
     as_json: bool = JsonOpt,
 ) -> None:
     """Run one robot: follow jobs (chain + Zenoh), bid, execute in the simulation, deliver."""
-    from robot_client.daemon.config import DEFAULT_LANDER, DaemonConfig, parse_latlon
-    from robot_client.daemon.robot import RobotDaemon
-    from robot_client.daemon.state import read_status
+    from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig, parse_latlon
+    from mob.robot_client.robot.daemon import RobotDaemon
+    from mob.robot_client.robot.state import read_status
 
     with cli_errors():
         cfg = DaemonConfig(
@@ -82,8 +82,8 @@ def status(
     as_json: bool = JsonOpt,
 ) -> None:
     """Show robots' state: position, job, bids, distance driven, per-job outcomes."""
-    from localnet.settings import mob_home
-    from robot_client.daemon.state import STATUS_FILE, read_status
+    from mob.localnet.settings import mob_home
+    from mob.robot_client.robot.state import STATUS_FILE, read_status
 
     with cli_errors():
         if state_dir or datasheet:
@@ -104,7 +104,7 @@ def status(
 def _render(s: object) -> None:
     from rich.table import Table
 
-    from robot_client.daemon.state import RobotStatusFile
+    from mob.robot_client.robot.state import RobotStatusFile
 
     assert isinstance(s, RobotStatusFile)
     alive = "running" if s.alive else "not running"

@@ -11,8 +11,8 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-from scripts.cli_allocation import allocation as _allocation
-from scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
+from mob.scripts.cli_allocation import allocation as _allocation
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
 
 app = typer.Typer(
     help="Kinematic lunar simulation: terrain, radio mesh, experiments.", no_args_is_help=True
@@ -21,15 +21,15 @@ app = typer.Typer(
 
 def _table_6_4_fleet() -> tuple[Any, ...]:
     """R_o and the relays of Table 6.4 from the shipped robot datasheets."""
-    from robot_client.datasheet import table_6_4
-    from simulation.kinematics import RobotSpec
+    from mob.robot_client.engine.datasheet import table_6_4
+    from mob.simulation.kinematics import RobotSpec
 
     sheets = sorted(table_6_4(), key=lambda d: (not d.name.startswith("husky"), d.name))
     return tuple(RobotSpec.from_datasheet(d) for d in sheets)
 
 
 def _level_payload(result: Any, level: str, shadow: float, outputs: list[Path]) -> dict[str, Any]:
-    from simulation.metrics import (
+    from mob.simulation.metrics import (
         THESIS_TABLE_6_6,
         beyond_thesis,
         relative_to_fba,
@@ -71,7 +71,7 @@ def _ci(iv: dict[str, Any], fmt: str = ".2f") -> str:
 
 
 def _render_level(payload: dict[str, Any], lv: dict[str, Any]) -> None:
-    from simulation.metrics import THESIS_DERIVED
+    from mob.simulation.metrics import THESIS_DERIVED
 
     table = Table(
         title=(
@@ -188,15 +188,15 @@ def connectivity(
 ) -> None:
     """BackPropagation vs force-based connectivity maintenance (thesis chapter 6, Table 6.6)."""
     with cli_errors():
-        from simulation.backpropagation import BPConfig
-        from simulation.connectivity_experiment import (
+        from mob.simulation.backpropagation import BPConfig
+        from mob.simulation.connectivity_experiment import (
             ConnectivityConfig,
             make_scenario,
             run_experiment,
             write_csv,
         )
-        from simulation.plots import plot_all
-        from simulation.shadow import SHADOW_LEVELS, TERRAIN_LEVELS, shadow_fraction
+        from mob.simulation.plots import plot_all
+        from mob.simulation.shadow import SHADOW_LEVELS, TERRAIN_LEVELS, shadow_fraction
 
         if full:
             scenarios, runs = 94, 10

@@ -75,11 +75,11 @@ def fail(message: str, code: int = 2) -> None:
 @contextmanager
 def cli_errors() -> Iterator[None]:
     """Turn the project's errors and validation errors into one clear line and exit code 2."""
-    from contracts.errors import ContractsError
-    from goldberg.errors import GoldbergError
-    from localnet.errors import LocalnetError
-    from robot_client.errors import RobotClientError
-    from simulation.errors import SimulationError
+    from mob.contracts.errors import ContractsError
+    from mob.goldberg.errors import GoldbergError
+    from mob.localnet.errors import LocalnetError
+    from mob.robot_client.errors import RobotClientError
+    from mob.simulation.errors import SimulationError
 
     known = (ContractsError, GoldbergError, LocalnetError, RobotClientError, SimulationError)
     try:
@@ -114,8 +114,8 @@ def make_table(
 # -- the market a command works on, and who signs -----------------------------------------
 def client_signer(key: Path | None) -> Any:
     """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
-    from contracts.deploy import signer_from_key
-    from contracts.errors import ConfigError
+    from mob.contracts.clients.deploy import signer_from_key
+    from mob.contracts.errors import ConfigError
 
     try:
         return signer_from_key(key)
@@ -125,11 +125,11 @@ def client_signer(key: Path | None) -> Any:
 
 def deployed_market(app_id: int | None) -> tuple[Any, int]:
     """(algod client, Template app id): --app-id, else the deployment recorded for this chain."""
-    from localnet.settings import algod_client
+    from mob.localnet.settings import algod_client
 
     algod = algod_client()
     if app_id is None:
-        from contracts.deploy import deployed_app_id
+        from mob.contracts.clients.deploy import deployed_app_id
 
         app_id = deployed_app_id(algod)
     return algod, app_id

@@ -44,9 +44,9 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation import two_ray
-from simulation.errors import PlanningError, SimulationError
-from simulation.world import LANDER, World
+from mob.simulation import two_ray
+from mob.simulation.errors import PlanningError, SimulationError
+from mob.simulation.world import LANDER, World
 
 log = logging.getLogger(__name__)
 

@@ -22,18 +22,18 @@ import networkx as nx
 import numpy as np
 from pydantic import BaseModel
 
-from simulation import two_ray
-from simulation.connectivity_experiment import (
+from mob.simulation import two_ray
+from mob.simulation.connectivity_experiment import (
     START_OFFSETS,
     TABLE_6_4,
     ConnectivityConfig,
     _controller,
     make_scenario,
 )
-from simulation.kinematics import RobotSpec
-from simulation.line_of_sight import line_of_sight
-from simulation.terrain import TerrainParams, generate_terrain
-from simulation.world import World
+from mob.simulation.kinematics import RobotSpec
+from mob.simulation.line_of_sight import line_of_sight
+from mob.simulation.terrain import TerrainParams, generate_terrain
+from mob.simulation.world import World
 
 log = logging.getLogger(__name__)
 

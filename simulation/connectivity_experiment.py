@@ -22,20 +22,20 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from simulation.backpropagation import BackPropagation, BPConfig
-from simulation.errors import SimulationParameterError
-from simulation.force_based import FBA_SETS, ForceBased
-from simulation.kinematics import RobotSpec
-from simulation.metrics import (
+from mob.simulation.backpropagation import BackPropagation, BPConfig
+from mob.simulation.errors import SimulationParameterError
+from mob.simulation.force_based import FBA_SETS, ForceBased
+from mob.simulation.kinematics import RobotSpec
+from mob.simulation.metrics import (
     ApproachSummary,
     RunMetrics,
     capacity_stats,
     count_disconnections,
     summarise,
 )
-from simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
-from simulation.two_ray import RadioParams
-from simulation.world import World
+from mob.simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
+from mob.simulation.two_ray import RadioParams
+from mob.simulation.world import World
 
 log = logging.getLogger(__name__)
 

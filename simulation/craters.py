@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from simulation.errors import SimulationParameterError
+from mob.simulation.errors import SimulationParameterError
 
 log = logging.getLogger(__name__)
 

@@ -22,10 +22,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation import two_ray
-from simulation.backpropagation import SCIENCE
-from simulation.errors import PlanningError, SimulationError
-from simulation.world import LANDER, World
+from mob.simulation import two_ray
+from mob.simulation.backpropagation import SCIENCE
+from mob.simulation.errors import PlanningError, SimulationError
+from mob.simulation.world import LANDER, World
 
 log = logging.getLogger(__name__)
 

@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation.errors import SimulationParameterError
-from simulation.planner import Planner, path_length
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna
+from mob.simulation.errors import SimulationParameterError
+from mob.simulation.planner import Planner, path_length
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,7 @@ SMALL_FLEET = 8  # up to this many robots `Fleet.step` runs in plain Python
 
 
 class DatasheetLike(Protocol):
-    """The fields of `robot_client.datasheet.Datasheet` the simulation needs."""
+    """The fields of `mob.robot_client.engine.datasheet.Datasheet` the simulation needs."""
 
     name: str
     speed_m_s: float
@@ -302,7 +302,7 @@ def estimate_drive(
 
 
 class LocalFrameLike(Protocol):
-    """`goldberg.local_frame.LocalTangentPlane`: selenographic degrees -> east/north/up metres."""
+    """`mob.goldberg.local_frame.LocalTangentPlane`: selenographic degrees -> east/north/up metres."""
 
     def to_enu(self, lat: ArrayLike, lon: ArrayLike, h: ArrayLike = 0.0) -> NDArray[np.float64]: ...
 

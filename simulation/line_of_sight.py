@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from simulation.terrain import MOON_RADIUS_M, Terrain
+from mob.simulation.terrain import MOON_RADIUS_M, Terrain
 
 
 def line_of_sight(

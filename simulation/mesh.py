@@ -25,11 +25,11 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
-from simulation import two_ray
-from simulation.errors import SimulationParameterError
-from simulation.line_of_sight import line_of_sight
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna, RadioParams
+from mob.simulation import two_ray
+from mob.simulation.errors import SimulationParameterError
+from mob.simulation.line_of_sight import line_of_sight
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna, RadioParams
 
 log = logging.getLogger(__name__)
 

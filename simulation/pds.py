@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from simulation.errors import TerrainError
+from mob.simulation.errors import TerrainError
 
 _KV = re.compile(r"^\s*(\^?[A-Z0-9_:]+)\s*=\s*(.+?)\s*$")
 _DTYPES = {

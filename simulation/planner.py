@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from skimage.graph import MCP_Geometric
 
-from simulation.errors import OutOfTerrainError, PlanningError, SimulationParameterError
-from simulation.terrain import Terrain
+from mob.simulation.errors import OutOfTerrainError, PlanningError, SimulationParameterError
+from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 

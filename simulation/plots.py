@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from simulation.connectivity_experiment import ExperimentResult, RunSeries
+from mob.simulation.connectivity_experiment import ExperimentResult, RunSeries
 
 COLOURS = {
     "BP": "tab:blue",

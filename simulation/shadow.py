@@ -15,8 +15,8 @@ from typing import Literal
 
 import numpy as np
 
-from simulation.line_of_sight import line_of_sight
-from simulation.terrain import Terrain, TerrainParams
+from mob.simulation.line_of_sight import line_of_sight
+from mob.simulation.terrain import Terrain, TerrainParams
 
 ShadowLevel = Literal["low", "high"]
 SHADOW_LEVELS: tuple[ShadowLevel, ...] = ("low", "high")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from simulation.errors import SimulationParameterError
+from mob.simulation.errors import SimulationParameterError
 
 BOLTZMANN_J_K = 1.380649e-23
 

@@ -1,7 +1,7 @@
 """Lunar digital elevation models: procedural (seeded, chunked) or loaded from a file.
 
 Coordinates are local east/north metres (x east, y north) with the lander at (0, 0), the same
-plane as `goldberg.local_frame`. A `Terrain` holds a height raster whose pixel (row, col) centre
+plane as `mob.goldberg.local_frame`. A `Terrain` holds a height raster whose pixel (row, col) centre
 sits at (x0 + col * res, y0 + row * res).
 
 The procedural DEM adds two seeded layers, both functions of world position only, so any chunk
@@ -23,14 +23,14 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from scipy import ndimage
 
-from simulation.craters import (
+from mob.simulation.craters import (
     EJECTA_EXTENT,
     FRESH_DEPTH_RATIO,
     FRESH_RIM_RATIO,
     CraterSFD,
     crater_relief,
 )
-from simulation.errors import OptionalDependencyError, OutOfTerrainError, TerrainError
+from mob.simulation.errors import OptionalDependencyError, OutOfTerrainError, TerrainError
 
 log = logging.getLogger(__name__)
 
@@ -365,7 +365,7 @@ def load_dem(path: str | Path, chunk: DemChunk | None = None) -> Terrain:
             ) from exc
         raw = np.asarray(tifffile.imread(p))[::-1]
     elif suffix in {".img", ".lbl"}:
-        from simulation.pds import read_pds3
+        from mob.simulation.pds import read_pds3
 
         raw = read_pds3(p)[::-1]  # PDS line 1 is the northern edge, as in GeoTIFF
     else:

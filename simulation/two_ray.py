@@ -16,8 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation import shannon
-from simulation.errors import SimulationParameterError
+from mob.simulation import shannon
+from mob.simulation.errors import SimulationParameterError
 
 
 class Antenna(BaseModel):

@@ -18,10 +18,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph
 
-from simulation.kinematics import Fleet, RobotSpec
-from simulation.mesh import DENSE_LIMIT, LinkTable, RadioMesh, widest_capacity
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna, RadioParams
+from mob.simulation.kinematics import Fleet, RobotSpec
+from mob.simulation.mesh import DENSE_LIMIT, LinkTable, RadioMesh, widest_capacity
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna, RadioParams
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from localnet.testing import LocalnetHandle, embedded, external
+from mob.localnet.testing import LocalnetHandle, embedded, external
 
 
 @pytest.fixture(scope="session")

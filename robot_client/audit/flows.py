@@ -13,7 +13,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
 
-from robot_client.audit.indexer import AuditIndex
+from mob.robot_client.audit.indexer import AuditIndex
 
 FEE_SINK = "FEES"  # the fee sink as a party; its address is the block header's `fees`
 

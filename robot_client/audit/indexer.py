@@ -6,23 +6,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from localnet.blockindex import (
+from mob.localnet.blockindex import (
     BlockIndex,
     BlockIndexError,
     SyncReport,
     block_txid,
     fetch_block,
 )
-from robot_client.errors import AuditError
+from mob.robot_client.errors import AuditError
 
 
 class AuditIndex(BlockIndex):
-    """The block index with `contracts.events` decoding; raises `AuditError`."""
+    """The block index with `mob.contracts.events` decoding; raises `AuditError`."""
 
     error = AuditError
 
     def __init__(self, path: Path | str) -> None:
-        from contracts.events import decode_event
+        from mob.contracts.events import decode_event
 
         super().__init__(path, decode_event=decode_event)
 

@@ -13,8 +13,8 @@ from typing import Any
 
 from algosdk import logic
 
-from robot_client.audit.indexer import AuditIndex
-from robot_client.errors import AuditError
+from mob.robot_client.audit.indexer import AuditIndex
+from mob.robot_client.errors import AuditError
 
 TEMPLATE_EVENTS = (
     "JobRequested",

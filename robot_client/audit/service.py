@@ -8,13 +8,13 @@ from typing import Any, cast
 
 from algosdk.v2client.algod import AlgodClient
 
-from robot_client.audit.indexer import AuditIndex, SyncReport
-from robot_client.errors import AuditError
+from mob.robot_client.audit.indexer import AuditIndex, SyncReport
+from mob.robot_client.errors import AuditError
 
 
 def default_index_path(algod: AlgodClient) -> Path:
     """One index per network: `$MOB_HOME/audit/<genesis-hash>.sqlite`."""
-    from localnet.settings import mob_home
+    from mob.localnet.settings import mob_home
 
     gh = cast(dict[str, Any], algod.suggested_params().__dict__)["gh"]
     safe = base64.urlsafe_b64encode(base64.b64decode(gh)).decode().rstrip("=")[:16]
@@ -24,7 +24,7 @@ def default_index_path(algod: AlgodClient) -> Path:
 def resolve_template(algod: AlgodClient, app: int | None) -> int:
     if app:
         return app
-    from contracts.deploy import deployed_app_id
+    from mob.contracts.clients.deploy import deployed_app_id
 
     try:
         return deployed_app_id(algod)

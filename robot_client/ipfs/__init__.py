@@ -1,9 +1,9 @@
 """IPFS for mob: the embedded node (js-ipfs serving the Kubo RPC), an RPC client, and a local
 UnixFS DAG builder that recomputes CIDs so nothing a node says has to be trusted."""
 
-from robot_client.ipfs.client import AddResult, IpfsClient, connect, resolve_api
-from robot_client.ipfs.node import NodeStatus, default_data_dir, start, status, stop
-from robot_client.ipfs.unixfs import AddParams, build_dag, compute_cid, verify_block
+from mob.robot_client.ipfs.client import AddResult, IpfsClient, connect, resolve_api
+from mob.robot_client.ipfs.node import NodeStatus, default_data_dir, start, status, stop
+from mob.robot_client.ipfs.unixfs import AddParams, build_dag, compute_cid, verify_block
 
 __all__ = [
     "AddParams",

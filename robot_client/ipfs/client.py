@@ -20,13 +20,13 @@ import httpx
 from multiformats import CID
 from pydantic import BaseModel, ConfigDict, Field
 
-from robot_client.ipfs.errors import (
+from mob.robot_client.ipfs.errors import (
     IpfsNotFoundError,
     IpfsParamError,
     IpfsRpcError,
     IpfsUnavailableError,
 )
-from robot_client.ipfs.unixfs import AddParams
+from mob.robot_client.ipfs.unixfs import AddParams
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +82,7 @@ def resolve_api(api: str | None = None) -> str:
     env = os.environ.get("IPFS_API")
     if env:
         return normalise_api(env)
-    from robot_client.ipfs.node import default_data_dir, read_api_file
+    from mob.robot_client.ipfs.node import default_data_dir, read_api_file
 
     found = read_api_file(default_data_dir())
     return found or DEFAULT_API

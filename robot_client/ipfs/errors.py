@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from robot_client.errors import RobotClientError
+from mob.robot_client.errors import RobotClientError
 
 
 class IpfsError(RobotClientError):

@@ -4,7 +4,7 @@
 ports and peer id under a data directory (default `$MOB_HOME/ipfs`, `MOB_HOME` defaulting to
 `~/.local/share/mob`); `stop` and `status` read them back. The network is loopback only: no
 bootstrap peers, no MDNS, no DHT, no preload, no NAT mapping. Everything else in mob talks to the
-node through the RPC (robot_client.ipfs.client), so a real Kubo daemon can replace it.
+node through the RPC (mob.robot_client.ipfs.client), so a real Kubo daemon can replace it.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict
 
-from localnet.process import pid_alive
-from robot_client.ipfs.errors import IpfsError, IpfsNodeError
+from mob.localnet.process import pid_alive
+from mob.robot_client.ipfs.errors import IpfsError, IpfsNodeError
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +138,7 @@ def status(data_dir: Path | None = None, *, probe: bool = True) -> NodeStatus:
     alive = pid > 0 and pid_alive(pid) and _is_our_node(pid)
     agent = None
     if alive and probe:
-        from robot_client.ipfs.client import IpfsClient
+        from mob.robot_client.ipfs.client import IpfsClient
 
         try:
             with IpfsClient(str(st["api"]), timeout=5.0) as c:

@@ -6,8 +6,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from robot_client.ipfs.client import IpfsClient
-from robot_client.ipfs.node import NodeStatus, start, stop
+from mob.robot_client.ipfs.client import IpfsClient
+from mob.robot_client.ipfs.node import NodeStatus, start, stop
 
 
 @contextmanager

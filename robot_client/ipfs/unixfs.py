@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from multiformats import CID, multihash
 from pydantic import BaseModel, ConfigDict, Field
 
-from robot_client.ipfs.errors import IpfsParamError
+from mob.robot_client.ipfs.errors import IpfsParamError
 
 log = logging.getLogger(__name__)
 

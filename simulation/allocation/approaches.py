@@ -30,19 +30,19 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from robot_client.cost_model import CostModel
-from robot_client.datasheet import Datasheet
-from robot_client.local_market import LocalBus, LocalSettlement, PeerQuotes, SimClock
-from robot_client.make_or_buy import MakeOrBuyBidder, RebidPolicy, check_capability
-from robot_client.pricing_matrix import TaskArrays, price_matrix
-from robot_client.procurement import Outcome, Procurement, ProcurementResult
-from robot_client.task import Task, TaskKind
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.routing import solve_routes
-from simulation.allocation.scenarios import Hexagon, Order, Point
-from simulation.planner import Planner as TerrainPlanner
-from simulation.planner import path_length
-from simulation.terrain import Terrain
+from mob.robot_client.engine.cost_model import CostModel
+from mob.robot_client.engine.datasheet import Datasheet
+from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, PeerQuotes, SimClock
+from mob.robot_client.engine.make_or_buy import MakeOrBuyBidder, RebidPolicy, check_capability
+from mob.robot_client.engine.pricing_matrix import TaskArrays, price_matrix
+from mob.robot_client.engine.procurement import Outcome, Procurement, ProcurementResult
+from mob.robot_client.engine.task import Task, TaskKind
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.routing import solve_routes
+from mob.simulation.allocation.scenarios import Hexagon, Order, Point
+from mob.simulation.planner import Planner as TerrainPlanner
+from mob.simulation.planner import path_length
+from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 

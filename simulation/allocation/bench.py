@@ -19,18 +19,21 @@ import time
 import numpy as np
 from pydantic import BaseModel
 
-from robot_client.cost_model import CostModel
-from robot_client.make_or_buy import check_capability
-from robot_client.task import TaskKind
-from simulation.allocation.approaches import Allocator, Decision, Job, PathLengths, RobotView
-from simulation.allocation.experiment_heterogeneous import HeterogeneousConfig, run_heterogeneous
-from simulation.allocation.optimality import (
+from mob.robot_client.engine.cost_model import CostModel
+from mob.robot_client.engine.make_or_buy import check_capability
+from mob.robot_client.engine.task import TaskKind
+from mob.simulation.allocation.approaches import Allocator, Decision, Job, PathLengths, RobotView
+from mob.simulation.allocation.experiment_heterogeneous import (
+    HeterogeneousConfig,
+    run_heterogeneous,
+)
+from mob.simulation.allocation.optimality import (
     StaticInstance,
     mb_allocation,
     ort_allocation,
     random_instance,
 )
-from simulation.allocation.scenarios import site_terrain
+from mob.simulation.allocation.scenarios import site_terrain
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +114,7 @@ FULL_SIZES: tuple[tuple[int, int], ...] = (*QUICK_SIZES, (100, 200), (200, 400))
 def run_bench(
     seed: int = 0, scenarios: int = 3, sizes: tuple[tuple[int, int], ...] = QUICK_SIZES
 ) -> AllocationBenchReport:
-    from simulation.allocation.approaches import make_allocator
+    from mob.simulation.allocation.approaches import make_allocator
 
     site_terrain(seed)  # build (and cache) the DEM outside the timed runs
     times: dict[str, list[float]] = {}

@@ -1,8 +1,8 @@
-"""Errors of the allocation experiments (leaves of `simulation.errors.SimulationError`)."""
+"""Errors of the allocation experiments (leaves of `mob.simulation.errors.SimulationError`)."""
 
 from __future__ import annotations
 
-from simulation.errors import SimulationError
+from mob.simulation.errors import SimulationError
 
 
 class AllocationError(SimulationError):

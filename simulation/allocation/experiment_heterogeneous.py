@@ -25,9 +25,9 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from robot_client.cost_model import CostModel, CostParams, stationary_profile
-from robot_client.task import Task, TaskKind, TaskSpec
-from simulation.allocation.approaches import (
+from mob.robot_client.engine.cost_model import CostModel, CostParams, stationary_profile
+from mob.robot_client.engine.task import Task, TaskKind, TaskSpec
+from mob.simulation.allocation.approaches import (
     APPROACHES,
     Allocator,
     Assignment,
@@ -39,8 +39,8 @@ from simulation.allocation.approaches import (
     jobs_of,
     make_allocator,
 )
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.scenarios import (
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.scenarios import (
     FleetMember,
     KindWeights,
     Site,
@@ -49,8 +49,8 @@ from simulation.allocation.scenarios import (
     site_terrain,
     table_4_7_fleet,
 )
-from simulation.kinematics import Fleet, RobotSpec
-from simulation.terrain import Terrain
+from mob.simulation.kinematics import Fleet, RobotSpec
+from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 

@@ -20,14 +20,14 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from robot_client.cost_model import CostModel, CostParams
-from robot_client.local_market import LocalBus, LocalSettlement, SimClock
-from robot_client.make_or_buy import Bid, MakeOrBuyBidder, RebidPolicy
-from robot_client.procurement import Outcome, Procurement
-from robot_client.task import Task, TaskKind
-from simulation.allocation.approaches import PathLengths
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.scenarios import (
+from mob.robot_client.engine.cost_model import CostModel, CostParams
+from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, SimClock
+from mob.robot_client.engine.make_or_buy import Bid, MakeOrBuyBidder, RebidPolicy
+from mob.robot_client.engine.procurement import Outcome, Procurement
+from mob.robot_client.engine.task import Task, TaskKind
+from mob.simulation.allocation.approaches import PathLengths
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.scenarios import (
     MAPPING_STARTS,
     MAPPING_T_CENTRE,
     Hexagon,
@@ -37,8 +37,8 @@ from simulation.allocation.scenarios import (
     mapping_subsets,
     site_terrain,
 )
-from simulation.kinematics import RobotSpec, drive_waypoints
-from simulation.terrain import Terrain
+from mob.simulation.kinematics import RobotSpec, drive_waypoints
+from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 

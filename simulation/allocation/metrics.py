@@ -18,7 +18,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 from scipy import stats
 
-from simulation.allocation.experiment_heterogeneous import RunRecord
+from mob.simulation.allocation.experiment_heterogeneous import RunRecord
 
 log = logging.getLogger(__name__)
 

@@ -22,16 +22,16 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from robot_client.cost_model import CostModel, CostParams
-from robot_client.datasheet import Datasheet, table_4_7
-from robot_client.local_market import LocalBus, LocalSettlement, SimClock
-from robot_client.make_or_buy import MakeOrBuyBidder
-from robot_client.pricing_matrix import TaskArrays, price_matrix
-from robot_client.procurement import Outcome, Procurement
-from robot_client.task import Task, TaskKind
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.routing import Search, solve_routes
-from simulation.allocation.scenarios import Hexagon, Point, Site
+from mob.robot_client.engine.cost_model import CostModel, CostParams
+from mob.robot_client.engine.datasheet import Datasheet, table_4_7
+from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, SimClock
+from mob.robot_client.engine.make_or_buy import MakeOrBuyBidder
+from mob.robot_client.engine.pricing_matrix import TaskArrays, price_matrix
+from mob.robot_client.engine.procurement import Outcome, Procurement
+from mob.robot_client.engine.task import Task, TaskKind
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.routing import Search, solve_routes
+from mob.simulation.allocation.scenarios import Hexagon, Point, Site
 
 log = logging.getLogger(__name__)
 

@@ -14,9 +14,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from pydantic import BaseModel
 
-from simulation.allocation.experiment_heterogeneous import HeterogeneousResult
-from simulation.allocation.experiment_mapping import MappingResult
-from simulation.allocation.metrics import TableRow
+from mob.simulation.allocation.experiment_heterogeneous import HeterogeneousResult
+from mob.simulation.allocation.experiment_mapping import MappingResult
+from mob.simulation.allocation.metrics import TableRow
 
 log = logging.getLogger(__name__)
 

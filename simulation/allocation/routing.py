@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 from pydantic import BaseModel, ConfigDict
 
-from simulation.allocation.errors import AllocationConfigError, SolverError
+from mob.simulation.allocation.errors import AllocationConfigError, SolverError
 
 log = logging.getLogger(__name__)
 

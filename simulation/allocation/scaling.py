@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from simulation.allocation.optimality import mb_allocation, ort_allocation, random_instance
+from mob.simulation.allocation.optimality import mb_allocation, ort_allocation, random_instance
 
 log = logging.getLogger(__name__)
 

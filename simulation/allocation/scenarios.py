@@ -1,6 +1,6 @@
 """Scenarios of the allocation experiments: hexagon sets, task files, fleets and the site.
 
-Both experiments live in a flat east-north frame around a lander (as `goldberg.local_frame`
+Both experiments live in a flat east-north frame around a lander (as `mob.goldberg.local_frame`
 defines it). Tasks sit on flat hexagons of 4 m edge (thesis 4.5.2) laid out flat-top, so
 neighbouring centres are sqrt(3) x edge apart; each hexagon also gets the H3 cell of the Moon
 grid under its centre, so a task can be ordered on chain or looked up by cell.
@@ -24,13 +24,13 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from goldberg.coverage import hexagon_coverage
-from goldberg.local_frame import LocalTangentPlane
-from goldberg.moon_grid import MoonGrid
-from robot_client.datasheet import Datasheet, get_datasheet, table_4_7
-from robot_client.task import Task, TaskKind
-from simulation.allocation.errors import AllocationConfigError
-from simulation.terrain import Terrain, TerrainParams, generate_terrain
+from mob.goldberg.coverage import hexagon_coverage
+from mob.goldberg.local_frame import LocalTangentPlane
+from mob.goldberg.moon_grid import MoonGrid
+from mob.robot_client.engine.datasheet import Datasheet, get_datasheet, table_4_7
+from mob.robot_client.engine.task import Task, TaskKind
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.terrain import Terrain, TerrainParams, generate_terrain
 
 log = logging.getLogger(__name__)
 

@@ -17,12 +17,12 @@ from algosdk.account import generate_account
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 from algosdk.v2client.algod import AlgodClient
 
-from contracts.client_base import Signer, execute, suggested, twsig
-from contracts.constants import TaskKind
-from contracts.job_client import JobClient
-from contracts.nft import cell_unit_name, mint_map_nft
-from contracts.template_client import JobRequest, TemplateClient, TemplateParams
-from localnet.testing import LocalnetHandle
+from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.clients.job_client import JobClient
+from mob.contracts.clients.nft import cell_unit_name, mint_map_nft
+from mob.contracts.clients.template_client import JobRequest, TemplateClient, TemplateParams
+from mob.contracts.constants import TaskKind
+from mob.localnet.testing import LocalnetHandle
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

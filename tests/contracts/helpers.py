@@ -7,7 +7,7 @@ from contextlib import contextmanager
 
 import pytest
 
-from contracts.errors import RuleViolation, TransactionRejected
+from mob.contracts.errors import RuleViolation, TransactionRejected
 
 MIN_FEE = 1_000
 

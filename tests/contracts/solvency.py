@@ -1,15 +1,15 @@
-"""Run the solvency invariant (`contracts.solvency`) against a live chain, block by block.
+"""Run the solvency invariant (`mob.contracts.tools.solvency`) against a live chain, block by block.
 
 `SolvencyWatcher.check()` walks every block since its last call (`GET /v2/blocks/{r}`, msgpack,
 apply data included), and for each group in it
 
 * classifies the Algo deltas of every account the group touched and refuses any payment made by a
-  Template or Job inner transaction to a non-party (`contracts.solvency.check_group`);
+  Template or Job inner transaction to a non-party (`mob.contracts.tools.solvency.check_group`);
 * re-reads from algod only what the group can have changed - the accounts it named (senders,
   receivers, close-to, inner transactions), the Template boxes in its box references, the Jobs it
   called or that a touched job box names, their escrows - into caches of the chain state; when
   algod's box count / bytes of a Template differ from the cache, all its boxes are re-read;
-* recomputes every ledger from those caches (`contracts.solvency.check_market`) and requires each
+* recomputes every ledger from those caches (`mob.contracts.tools.solvency.check_market`) and requires each
   contract's surplus to be >= 0 and not lower than before the block.
 
 Templates are found from the chain: every app created with the MobTemplate program (plus the ids
@@ -30,9 +30,9 @@ import msgpack
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from contracts.client_base import box_value, program
-from contracts.constants import JOB_BOX, LISTING_BOX
-from contracts.solvency import (
+from mob.contracts.clients.client_base import box_value, program
+from mob.contracts.constants import JOB_BOX, LISTING_BOX
+from mob.contracts.tools.solvency import (
     AccountView,
     Finding,
     JobView,

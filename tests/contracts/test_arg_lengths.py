@@ -3,10 +3,10 @@ arguments, so `request_job` stored a `byte[32]` spec hash of any length and a lo
 overwrote every later field of the job box (best bidder, collateral, status, job app...).
 
 Every application argument of every method of both apps now has a size rule `<arg>_len`
-(`contracts.pyteal_lib.sized`). These tests send hand-built `ApplicationCallTxn`s with raw
+(`mob.contracts.programs.pyteal_lib.sized`). These tests send hand-built `ApplicationCallTxn`s with raw
 `app_args` bytes - the typed clients cannot encode a wrong length - and read the refusing rule
 from the source map of the program that was called. The cases are the arguments of the
-committed ARC-4 specs (`contracts.arg_audit`), so a new argument is attacked automatically;
+committed ARC-4 specs (`mob.contracts.tools.arg_audit`), so a new argument is attacked automatically;
 `test_rule_coverage` counts the `<arg>_len` rules as covered by `test_fail_arg_len`."""
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from algosdk import abi, transaction
 from algosdk.error import AlgodHTTPError
 from typer.testing import CliRunner
 
-from contracts.arg_audit import ArgCheck, audit, audit_app, static_size
-from contracts.client_base import BUILD_DIR, Signer, program, suggested
-from contracts.constants import JOB_BOX, Status, job_box_name, pioneer_box_name, rep_box_name
-from contracts.nft import cell_unit_name
+from mob.contracts.clients.client_base import BUILD_DIR, Signer, program, suggested
+from mob.contracts.clients.nft import cell_unit_name
+from mob.contracts.constants import JOB_BOX, Status, job_box_name, pioneer_box_name, rep_box_name
+from mob.contracts.tools.arg_audit import ArgCheck, audit, audit_app, static_size
 from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Job, Market, fresh_cell
 
 CASES: list[ArgCheck] = [c for c in audit() if c.app_arg_index is not None]
@@ -264,7 +264,7 @@ def test_pass_request_job_raw_exact_sizes(market: Market, who: Signer, deltas) -
     cell = fresh_cell()
     h = hashlib.sha256(b"honest").digest()
     job_id = tc.job_counter() + 1
-    from contracts.template_client import JobRequest
+    from mob.contracts.clients.template_client import JobRequest
 
     req = JobRequest(
         kind=0,
@@ -304,7 +304,7 @@ def test_pass_request_job_raw_exact_sizes(market: Market, who: Signer, deltas) -
 
 def test_audit_cli_no_unchecked_argument() -> None:
     """The CI gate: every argument of both apps has its size rule in the committed TEAL."""
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     res = CliRunner().invoke(app, ["contracts", "audit", "--json"])
     assert res.exit_code == 0, res.output
@@ -348,7 +348,7 @@ def _broken_build(tmp_path: Path, edit: tuple[str, str]) -> Path:
     ids=["missing", "wrong-index", "wrong-size"],
 )
 def test_audit_fails_when_a_check_is_missing(tmp_path: Path, edit: tuple[str, str]) -> None:
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     d = _broken_build(tmp_path, edit)
     checks = audit_app("MobTemplate", d)
@@ -372,8 +372,8 @@ def test_job_is_a_job_only_through_the_template(market: Market, job_app: int) ->
     """Finding 5: any app can create an app with the Job's bytecode, so off-chain code
     identifies a Job by the app id the Template recorded in its job box (`JobClient.of_job`),
     never by bytecode; an unrecorded job id has no Job."""
-    from contracts.errors import NotFoundError
-    from contracts.job_client import JobClient
+    from mob.contracts.clients.job_client import JobClient
+    from mob.contracts.errors import NotFoundError
 
     st = JobClient(market.algod, job_app).state()
     jc = JobClient.of_job(market.tc, st.job_id)
@@ -388,8 +388,8 @@ def test_follower_learns_jobs_only_from_the_template() -> None:
     Job, an attacker's app) does not make it follow that app; the Template's own does."""
     from algosdk.encoding import decode_address
 
-    from contracts.events import selector
-    from robot_client.daemon.follower import EventFollower
+    from mob.contracts.events import selector
+    from mob.robot_client.chain.follower import EventFollower
 
     template, forged_app, real_job = 5001, 6001, 7001
 
@@ -476,10 +476,10 @@ def test_foreign_app_creates_a_job_lookalike(market: Market, job_app: int) -> No
     job box) is not, and the Template refuses the look-alike's report (`report_by_job`)."""
     from algosdk.logic import get_application_address
 
-    from contracts.build import assemble
-    from contracts.client_base import program_of_app
-    from contracts.constants import Status
-    from contracts.job_client import JobClient
+    from mob.contracts.clients.client_base import program_of_app
+    from mob.contracts.clients.job_client import JobClient
+    from mob.contracts.constants import Status
+    from mob.contracts.tools.build import assemble
     from tests.contracts.helpers import fails
 
     job = program("MobJob")

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from contracts.constants import REP_BOX, box_mbr
-from contracts.errors import RuleViolation
-from contracts.template_client import collateral_for, min_step
+from mob.contracts.clients.template_client import collateral_for, min_step
+from mob.contracts.constants import REP_BOX, box_mbr
+from mob.contracts.errors import RuleViolation
 from tests.contracts.conftest import BID_WINDOW, PARAMS, Market
 
 FEE = 1_000

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from algosdk import logic
 
-from robot_client.audit.flows import balance_report
-from robot_client.audit.indexer import AuditIndex
-from robot_client.audit.reports import cell_report, delivered_assets, job_timeline, robot_report
+from mob.robot_client.audit.flows import balance_report
+from mob.robot_client.audit.indexer import AuditIndex
+from mob.robot_client.audit.reports import cell_report, delivered_assets, job_timeline, robot_report
 from tests.contracts.conftest import Market
 
 
@@ -16,7 +16,7 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     job = market.open_job([9_000_000, 8_000_000, 7_000_000])
     market.past_bid_deadline()
     app_id, _ = market.tc.award(job.client, job.job_id)
-    from contracts.job_client import JobClient
+    from mob.contracts.clients.job_client import JobClient
 
     job.app = JobClient(market.algod, app_id)
     job.escrow = market.empty_account()
@@ -90,7 +90,7 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
             [
                 sys.executable,
                 "-m",
-                "scripts.cli",
+                "mob.scripts.cli",
                 "audit",
                 *args,
                 "--json",
@@ -110,7 +110,7 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert mob("cell", str(job.cell), "--app", str(template))["pioneer"]["asset"] == job.nft
     assert mob("balance")["balanced"] is True
     table = subprocess.run(
-        [sys.executable, "-m", "scripts.cli", "audit", "cell", str(job.cell), "--app",
+        [sys.executable, "-m", "mob.scripts.cli", "audit", "cell", str(job.cell), "--app",
          str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
         env={**env, "COLUMNS": "150"},
         capture_output=True,
@@ -121,7 +121,7 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert f"asset {job.nft}" in table.stdout and "minted" in table.stdout
     assert "delivered (made)" in table.stdout and f"job {job.job_id}" in table.stdout
     bad = subprocess.run(
-        [sys.executable, "-m", "scripts.cli", "audit", "robot", "nope"],
+        [sys.executable, "-m", "mob.scripts.cli", "audit", "robot", "nope"],
         env=env,
         capture_output=True,
         text=True,

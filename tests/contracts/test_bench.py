@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from contracts.bench import _Env, run
-from contracts.budget import Burner
-from contracts.client_base import Signer, budget_probe, metered
-from localnet.testing import LocalnetHandle
+from mob.contracts.clients.client_base import Signer, budget_probe, metered
+from mob.contracts.tools.bench import _Env, run
+from mob.contracts.tools.budget import Burner
+from mob.localnet.testing import LocalnetHandle
 from tests.contracts.conftest import PARAMS, Market
 
 

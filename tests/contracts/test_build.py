@@ -8,10 +8,10 @@ import re
 import pytest
 from typer.testing import CliRunner
 
-from contracts import build
-from contracts.client_base import map_error, program
-from contracts.errors import BidStepError, RuleViolation, TransactionRejected, rule_error
-from contracts.events import EVENTS, decode_event, selector
+from mob.contracts.clients.client_base import map_error, program
+from mob.contracts.errors import BidStepError, RuleViolation, TransactionRejected, rule_error
+from mob.contracts.events import EVENTS, decode_event, selector
+from mob.contracts.tools import build
 
 
 @pytest.mark.parametrize("name", ["MobTemplate", "MobJob"])
@@ -39,7 +39,7 @@ def test_every_assert_names_its_rule(name: str) -> None:
 
 
 def test_cli_build_check_passes_and_detects_staleness(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     runner = CliRunner()
     res = runner.invoke(app, ["contracts", "build", "--check", "--json"])

@@ -8,15 +8,15 @@ import pytest
 from algosdk import mnemonic
 from typer.testing import CliRunner
 
-from contracts.deploy import load_deployment
-from contracts.template_client import TemplateClient
-from localnet.testing import LocalnetHandle
+from mob.contracts.clients.deploy import load_deployment
+from mob.contracts.clients.template_client import TemplateClient
+from mob.localnet.testing import LocalnetHandle
 
 
 # a just-created Template has a 0 balance until the next group funds it (see test_job_code)
 @pytest.mark.solvency_known("mbr_explained", "template_solvent")
 def test_deploy_json_records_app(localnet: LocalnetHandle, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     sk, _addr = localnet.new_account(20_000_000)
     key = tmp_path / "creator.key"
@@ -36,7 +36,7 @@ def test_deploy_json_records_app(localnet: LocalnetHandle, tmp_path, monkeypatch
 
 
 def test_deploy_bad_input_names_field(localnet: LocalnetHandle, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     monkeypatch.setenv("ALGOD_SERVER", localnet.algod_server)
     monkeypatch.setenv("MOB_DEPLOYMENT", str(tmp_path / "d.json"))

@@ -10,10 +10,10 @@ from __future__ import annotations
 from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer, TransactionWithSigner
 
-from contracts.client_base import Signer, execute, suggested, twsig
-from contracts.constants import Status
-from contracts.job_client import INNER, JobClient
-from contracts.template_client import ASSET_OPTIN_MBR
+from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.clients.job_client import INNER, JobClient
+from mob.contracts.clients.template_client import ASSET_OPTIN_MBR
+from mob.contracts.constants import Status
 from tests.contracts.conftest import EXEC_WINDOW, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
 

@@ -13,9 +13,9 @@ from typing import Any
 from algosdk import encoding, transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-from contracts.build import assemble
-from contracts.client_base import Signer, execute, suggested, twsig
-from contracts.constants import Status
+from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.constants import Status
+from mob.contracts.tools.build import assemble
 from tests.contracts.conftest import EXEC_WINDOW, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
 

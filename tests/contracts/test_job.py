@@ -5,9 +5,9 @@ from __future__ import annotations
 from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-from contracts.client_base import Signer, execute, suggested, twsig
-from contracts.constants import Status
-from contracts.job_client import JobClient
+from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.clients.job_client import JobClient
+from mob.contracts.constants import Status
 from tests.contracts.conftest import EXEC_WINDOW, REVIEW, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails, rejected
 
@@ -103,7 +103,7 @@ def test_pass_settle_by_confirm(market: Market, deltas) -> None:  # type: ignore
 
 
 def _job_box_mbr(market: Market, job: Job) -> int:
-    from contracts.constants import JOB_BOX, box_mbr, job_box_name
+    from mob.contracts.constants import JOB_BOX, box_mbr, job_box_name
 
     return box_mbr(job_box_name(job.job_id), JOB_BOX.fixed_size + len("QmSpec" + "x" * 40))
 

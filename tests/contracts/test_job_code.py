@@ -14,9 +14,9 @@ import pytest
 from algosdk import transaction
 from algosdk.error import AlgodHTTPError
 
-from contracts.client_base import Signer, program, suggested
-from contracts.constants import JOB_CODE_BOX, box_mbr
-from contracts.template_client import ACCOUNT_MBR, CODE_CHUNK, TemplateClient
+from mob.contracts.clients.client_base import Signer, program, suggested
+from mob.contracts.clients.template_client import ACCOUNT_MBR, CODE_CHUNK, TemplateClient
+from mob.contracts.constants import JOB_CODE_BOX, box_mbr
 from tests.contracts.conftest import PARAMS, Market
 from tests.contracts.helpers import MIN_FEE, fails
 
@@ -30,7 +30,7 @@ def _bare_template(market: Market, admin: Signer) -> TemplateClient:
     """Create + fund a Template, without installing the Job code."""
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute, twsig
+    from mob.contracts.clients.client_base import execute, twsig
 
     prog = program("MobTemplate")
     uints, byts = prog.global_schema
@@ -83,7 +83,7 @@ def _install_raw(
         txid = market.algod.send_transactions([t.sign(who.private_key) for t in txns])  # type: ignore[no-untyped-call]
         transaction.wait_for_confirmation(market.algod, txid, 4)
     except AlgodHTTPError as exc:
-        from contracts.client_base import map_error
+        from mob.contracts.clients.client_base import map_error
 
         raise map_error(market.algod, exc, {"x": tc.app_id}) from exc
 

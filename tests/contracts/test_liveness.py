@@ -9,9 +9,9 @@ from __future__ import annotations
 from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-from contracts.client_base import Signer, execute, suggested, twsig
-from contracts.constants import JOB_BOX, Status, box_mbr, job_box_name
-from contracts.template_client import ACCOUNT_MBR
+from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.clients.template_client import ACCOUNT_MBR
+from mob.contracts.constants import JOB_BOX, Status, box_mbr, job_box_name
 from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
 

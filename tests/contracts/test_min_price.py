@@ -14,10 +14,10 @@ from typing import Any
 
 from algosdk import abi, transaction
 
-from contracts.client_base import Signer, suggested
-from contracts.constants import JOB_BOX, job_box_name, pioneer_box_name, rep_box_name
-from contracts.nft import cell_unit_name
-from contracts.template_client import ACCOUNT_MBR, JobRequest, collateral_for
+from mob.contracts.clients.client_base import Signer, suggested
+from mob.contracts.clients.nft import cell_unit_name
+from mob.contracts.clients.template_client import ACCOUNT_MBR, JobRequest, collateral_for
+from mob.contracts.constants import JOB_BOX, job_box_name, pioneer_box_name, rep_box_name
 from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, PARAMS, REVIEW, Market, fresh_cell
 from tests.contracts.helpers import MIN_FEE, fails
 
@@ -67,7 +67,7 @@ def _raw_request(market: Market, who: Signer, **over: Any) -> None:
     transaction.assign_group_id(txns)
     from algosdk.error import AlgodHTTPError
 
-    from contracts.client_base import map_error
+    from mob.contracts.clients.client_base import map_error
 
     try:
         txid = market.algod.send_transactions([t.sign(who.private_key) for t in txns])  # type: ignore[no-untyped-call]

@@ -6,9 +6,9 @@ from typing import Any
 
 import pytest
 
-from contracts.client_base import Signer
-from contracts.constants import LISTING_BOX, Status, box_mbr, listing_box_name, pioneer_box_name
-from contracts.template_client import ASSET_OPTIN_MBR
+from mob.contracts.clients.client_base import Signer
+from mob.contracts.clients.template_client import ASSET_OPTIN_MBR
+from mob.contracts.constants import LISTING_BOX, Status, box_mbr, listing_box_name, pioneer_box_name
 from tests.contracts.conftest import PARAMS, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails
 
@@ -175,7 +175,7 @@ def test_pass_deliver_bought_map(market: Market, settled: Job, deltas) -> None: 
 def test_fail_map_registered_other_kind(market: Market, settled: Job) -> None:
     """The registry entry is per (cell, kind): the cell's *map* NFT does not pass as its
     imaging product."""
-    from contracts.constants import TaskKind
+    from mob.contracts.constants import TaskKind
 
     tc = market.tc
     tc.list_nft(settled.client, settled.nft, settled.cell, 0, 1_000_000)
@@ -202,8 +202,8 @@ def test_cli_sell_listings_buy_delist(market: Market, settled: Job, tmp_path) ->
 
     from typer.testing import CliRunner
 
-    from localnet.keys import write_key
-    from scripts.cli import app
+    from mob.localnet.keys import write_key
+    from mob.scripts.cli import app
 
     tc = market.tc
     (buyer,) = market.accounts(1)
@@ -251,7 +251,7 @@ def _opt_out(market: Market, who: Signer, nft: int, to: str) -> None:
     from algosdk import transaction
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute, suggested, twsig
+    from mob.contracts.clients.client_base import execute, suggested, twsig
 
     atc = AtomicTransactionComposer()
     out = transaction.AssetTransferTxn(
@@ -306,7 +306,7 @@ def test_pass_liquidate_after_prepare_alone_refused(market: Market, settled: Job
     from algosdk import transaction
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute, suggested, twsig
+    from mob.contracts.clients.client_base import execute, suggested, twsig
     from tests.contracts.conftest import EXEC_WINDOW
 
     job, reseller = _bought_and_funded(market, settled)

@@ -9,7 +9,7 @@ import re
 from itertools import pairwise
 from pathlib import Path
 
-from contracts.client_base import BUILD_DIR
+from mob.contracts.clients.client_base import BUILD_DIR
 
 TESTS = Path(__file__).parent
 APPS = ("MobTemplate", "MobJob")
@@ -56,9 +56,9 @@ def rules_with_tests() -> set[str]:
         found.update(re.findall(r"^\s*def (?:test_fail_)(\w+)\s*\(", src, re.MULTILINE))
         found.update(re.findall(r"\bfails\(\s*[\"'](\w+)[\"']\s*\)", src))
     # `<arg>_len`: test_arg_lengths.test_fail_arg_len is parametrized over every application
-    # argument of the committed ARC-4 specs (contracts.arg_audit) and asserts that rule name
-    from contracts.arg_audit import audit
-    from contracts.pyteal_lib import arg_rule_name
+    # argument of the committed ARC-4 specs (mob.contracts.tools.arg_audit) and asserts that rule name
+    from mob.contracts.programs.pyteal_lib import arg_rule_name
+    from mob.contracts.tools.arg_audit import audit
 
     found.update(arg_rule_name(c.arg) for c in audit() if c.app_arg_index is not None)
     return found

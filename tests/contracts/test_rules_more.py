@@ -21,9 +21,11 @@ from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer, TransactionWithSigner
 from algosdk.error import AlgodHTTPError
 
-from contracts.build import assemble
-from contracts.client_base import Signer, execute, map_error, program, suggested, twsig
-from contracts.constants import (
+from mob.contracts.clients.client_base import Signer, execute, map_error, program, suggested, twsig
+from mob.contracts.clients.job_client import INNER, JobClient
+from mob.contracts.clients.nft import cell_unit_name, metadata_hash
+from mob.contracts.clients.template_client import ASSET_OPTIN_MBR
+from mob.contracts.constants import (
     MAX_PRICE,
     MAX_REASON_LEN,
     Status,
@@ -32,10 +34,8 @@ from contracts.constants import (
     pioneer_box_name,
     rep_box_name,
 )
-from contracts.errors import RuleViolation, TransactionRejected
-from contracts.job_client import INNER, JobClient
-from contracts.nft import cell_unit_name, metadata_hash
-from contracts.template_client import ASSET_OPTIN_MBR
+from mob.contracts.errors import RuleViolation, TransactionRejected
+from mob.contracts.tools.build import assemble
 from tests.contracts.conftest import LONG, PARAMS, Job, Market, fresh_cell
 from tests.contracts.helpers import MIN_FEE, fails
 
@@ -150,7 +150,7 @@ def _axfer(
 
 
 def _lmbr() -> int:
-    from contracts.constants import LISTING_BOX, box_mbr
+    from mob.contracts.constants import LISTING_BOX, box_mbr
 
     return ASSET_OPTIN_MBR + box_mbr(listing_box_name(1), LISTING_BOX.fixed_size)
 
@@ -281,7 +281,7 @@ def _assert_funded_untouched(job: Job) -> None:
 
 def _mint(market: Market, creator: Signer, cell: int, **over: Any) -> int:
     """A map NFT of the right shape for `cell`, with AssetConfigTxn overrides (e.g. freeze,
-    which `contracts.nft.mint_map_nft` does not expose)."""
+    which `mob.contracts.clients.nft.mint_map_nft` does not expose)."""
     unit = cell_unit_name(cell)
     cid = "QmMap" + str(cell)[:41]
     fields: dict[str, Any] = {

@@ -7,8 +7,8 @@ import pytest
 from algosdk.encoding import decode_address, encode_address
 from algosdk.logic import get_application_address
 
-from contracts.constants import JOB_BOX, REP_BOX, BoxLayout, Status, job_box_name, rep_box_name
-from contracts.solvency import (
+from mob.contracts.constants import JOB_BOX, REP_BOX, BoxLayout, Status, job_box_name, rep_box_name
+from mob.contracts.tools.solvency import (
     PROTOCOL,
     AccountView,
     JobView,
@@ -287,8 +287,8 @@ def test_liveness_provider_closes_account_price_below_min_balance(market: Market
     from algosdk import transaction
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute, suggested, twsig
-    from contracts.errors import ContractsError
+    from mob.contracts.clients.client_base import execute, suggested, twsig
+    from mob.contracts.errors import ContractsError
     from tests.contracts.conftest import REVIEW
 
     first = market.delivered_job()

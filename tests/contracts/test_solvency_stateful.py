@@ -38,16 +38,16 @@ from hypothesis.stateful import (
     run_state_machine_as_test,
 )
 
-from contracts.client_base import Signer, execute, program, suggested, twsig
-from contracts.constants import (
+from mob.contracts.clients.client_base import Signer, execute, program, suggested, twsig
+from mob.contracts.clients.job_client import JobClient
+from mob.contracts.constants import (
     JOB_BOX,
     Status,
     job_box_name,
     pioneer_box_name,
     rep_box_name,
 )
-from contracts.errors import ContractsError
-from contracts.job_client import JobClient
+from mob.contracts.errors import ContractsError
 from tests.contracts.conftest import Market, fresh_cell
 from tests.contracts.solvency import SolvencyWatcher
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from contracts import static_analysis
+from mob.contracts.tools import static_analysis
 
 SOURCES = {"MobJob": "job.py", "MobTemplate": "template.py"}
 
@@ -16,7 +16,7 @@ def test_tealer_detect_only_explained_findings() -> None:
 
 
 def test_every_explained_finding_is_commented_in_source() -> None:
-    root = Path(static_analysis.__file__).parent
+    root = Path(static_analysis.__file__).resolve().parents[1] / "programs"
     for app, check, _method in static_analysis.EXPLAINED:
         text = (root / SOURCES[app]).read_text()
         tealer_lines = [ln for ln in text.splitlines() if "# tealer:" in ln]

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from algosdk import transaction
 
-from contracts.client_base import Signer, suggested, twsig
-from contracts.constants import (
+from mob.contracts.clients.client_base import Signer, suggested, twsig
+from mob.contracts.clients.job_client import JobClient
+from mob.contracts.clients.template_client import collateral_for
+from mob.contracts.constants import (
     JOB_BOX,
     MAX_PRICE,
     PIONEER_BOX,
@@ -16,8 +18,6 @@ from contracts.constants import (
     pioneer_box_name,
     rep_box_name,
 )
-from contracts.job_client import JobClient
-from contracts.template_client import collateral_for
 from tests.contracts.conftest import BID_WINDOW, Job, Market
 from tests.contracts.helpers import MIN_FEE, fails, rejected
 
@@ -45,7 +45,7 @@ def test_pass_request_job(market: Market, deltas) -> None:  # type: ignore[no-un
 
 def test_pass_request_event(market: Market) -> None:
     (client,) = market.accounts(1)
-    from contracts.template_client import JobRequest
+    from mob.contracts.clients.template_client import JobRequest
 
     now = market.now()
     req = JobRequest(
@@ -311,7 +311,7 @@ def test_fail_one_payment_counts_once(market: Market) -> None:
                 (market.tc.app_id, rep_box_name(a.address)),
             ],
         )
-    from contracts.client_base import execute
+    from mob.contracts.clients.client_base import execute
 
     with rejected(""):  # algosdk refuses to reuse the txn, or the chain refuses the group
         execute(market.algod, atc)
@@ -487,7 +487,7 @@ def test_fail_no_update_no_delete(market: Market) -> None:
 def _bare(market: Market, oc: transaction.OnComplete) -> None:
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute
+    from mob.contracts.clients.client_base import execute
 
     prog = market.tc.prog
     if oc == transaction.OnComplete.UpdateApplicationOC:
@@ -529,7 +529,7 @@ def test_fail_call_rekey_to_zero(market: Market) -> None:
     """The app call itself may not rekey its sender (e.g. a client tricked into signing)."""
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute
+    from mob.contracts.clients.client_base import execute
 
     job = market.open_job([5_000_000, 4_000_000])
     first, attacker = job.providers[0], market.accounts(1)[0]
@@ -554,7 +554,7 @@ def test_fail_opt_in_and_close_out_have_no_route(market: Market) -> None:
     (`err`), for the Template and for a Job."""
     from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
-    from contracts.client_base import execute
+    from mob.contracts.clients.client_base import execute
 
     (a,) = market.accounts(1)
     job = market.awarded_job()

@@ -6,7 +6,7 @@ import json
 
 from typer.testing import CliRunner
 
-from scripts.cli import app
+from mob.scripts.cli import app
 
 runner = CliRunner()
 

@@ -8,9 +8,9 @@ import h3
 import numpy as np
 import pytest
 
-from goldberg.coverage import cell_coverage, coverage_plan, exec_distance_m, hexagon_coverage
-from goldberg.errors import CellError
-from goldberg.moon_grid import MoonGrid
+from mob.goldberg.coverage import cell_coverage, coverage_plan, exec_distance_m, hexagon_coverage
+from mob.goldberg.errors import CellError
+from mob.goldberg.moon_grid import MoonGrid
 
 
 def test_thesis_hexagon_of_4_m() -> None:

@@ -7,13 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from goldberg.encoding import (
+from mob.goldberg.encoding import (
     asset_name_to_cell,
     cell_asset_name,
     cell_unit_name,
     unit_name_to_cell,
 )
-from goldberg.errors import EncodingError
+from mob.goldberg.errors import EncodingError
 
 # Golden values: changing the encoding would orphan minted NFTs, so these must never change.
 GOLDEN = [

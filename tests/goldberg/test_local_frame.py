@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from goldberg.constants import MOON_RADIUS_M
-from goldberg.errors import CellError
-from goldberg.local_frame import LocalTangentPlane, flattening_error
+from mob.goldberg.constants import MOON_RADIUS_M
+from mob.goldberg.errors import CellError
+from mob.goldberg.local_frame import LocalTangentPlane, flattening_error
 
 
 def test_origin_and_axes() -> None:

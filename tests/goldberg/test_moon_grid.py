@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from goldberg.constants import MOON_RADIUS_M
-from goldberg.errors import CellError, GoldbergError
-from goldberg.moon_grid import MoonGrid
+from mob.goldberg.constants import MOON_RADIUS_M
+from mob.goldberg.errors import CellError, GoldbergError
+from mob.goldberg.moon_grid import MoonGrid
 
 GRID = MoonGrid()
 

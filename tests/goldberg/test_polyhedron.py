@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from goldberg.errors import GoldbergError, GoldbergParameterError
-from goldberg.polyhedron import (
+from mob.goldberg.errors import GoldbergError, GoldbergParameterError
+from mob.goldberg.polyhedron import (
     GoldbergPolyhedron,
     face_counts,
     mean_edge_from_area,

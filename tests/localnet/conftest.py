@@ -9,7 +9,7 @@ import pytest
 from algosdk import transaction
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 
 
 @pytest.fixture

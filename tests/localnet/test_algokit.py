@@ -18,7 +18,7 @@ from algokit_utils import (
 from algosdk import account
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 
 pytestmark = pytest.mark.conformance
 

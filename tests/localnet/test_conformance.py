@@ -18,7 +18,7 @@ from algosdk.atomic_transaction_composer import (
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 from tests.localnet.conftest import send
 
 pytestmark = pytest.mark.conformance

@@ -22,7 +22,7 @@ from algosdk.v2client.algod import AlgodClient
 from algosdk.v2client.models import SimulateRequest, SimulateTraceConfig
 from algosdk.v2client.models.simulate_request import SimulateRequestTransactionGroup
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 from tests.localnet.conftest import send
 
 pytestmark = pytest.mark.conformance

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="em
 def test_demo_prints_rounds_balances_and_app_state(tmp_path: Path) -> None:
     env = {**os.environ, "MOB_HOME": str(tmp_path)}
     out = subprocess.run(
-        [sys.executable, "-m", "scripts.cli", "demo", "--foundation", "--json"],
+        [sys.executable, "-m", "mob.scripts.cli", "demo", "--foundation", "--json"],
         env=env,
         capture_output=True,
         text=True,

@@ -18,7 +18,7 @@ from algosdk.error import IndexerHTTPError
 from algosdk.v2client.algod import AlgodClient
 from algosdk.v2client.indexer import IndexerClient
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 from tests.localnet.conftest import send
 from tests.localnet.test_conformance import APPROVAL, CLEAR
 
@@ -264,7 +264,7 @@ def test_the_indexer_serves_the_audit_schema(
     if not localnet.embedded or localnet.data_dir is None:
         pytest.skip("looks at the embedded node's data directory")
     localnet.indexer().health()
-    from robot_client.audit.indexer import AuditIndex
+    from mob.robot_client.audit.indexer import AuditIndex
 
     index = AuditIndex(localnet.data_dir / "blocks.sqlite")
     try:

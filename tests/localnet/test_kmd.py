@@ -18,7 +18,7 @@ from algosdk.kmd import KMDClient
 from algosdk.transaction import LogicSig, LogicSigTransaction, Multisig, MultisigTransaction
 from algosdk.v2client.algod import AlgodClient
 
-from localnet.testing import LocalnetHandle
+from mob.localnet.testing import LocalnetHandle
 from tests.localnet.conftest import send
 
 
@@ -214,7 +214,7 @@ def test_keys_at_rest_are_sealed_under_the_password(
     assert stored["kdf"]["alg"] == "argon2id"
     assert len(base64.b64decode(stored["kdf"]["salt"])) == 16
     # The sealed box opens with the password only.
-    from localnet.kmd import KdfParams, WalletFile, _derive
+    from mob.localnet.kmd import KdfParams, WalletFile, _derive
 
     wf = WalletFile.model_validate(stored)
     import nacl.exceptions

@@ -19,9 +19,9 @@ from algosdk import account, transaction
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from localnet import process
-from localnet.accounts import genesis_accounts
-from localnet.testing import embedded
+from mob.localnet import process
+from mob.localnet.accounts import genesis_accounts
+from mob.localnet.testing import embedded
 
 pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
 
@@ -197,7 +197,7 @@ def test_batching_mode_shares_blocks_and_isolates_a_failing_group(tmp_path: Path
 
 def test_cli_start_status_stop(tmp_path: Path) -> None:
     env = {**os.environ, "MOB_HOME": str(tmp_path)}
-    mob = [sys.executable, "-m", "scripts.cli"]
+    mob = [sys.executable, "-m", "mob.scripts.cli"]
     out = subprocess.run(
         [*mob, "localnet", "start", "--port", "0", "--json"],
         env=env,

@@ -14,10 +14,10 @@ from algosdk.error import AlgodHTTPError
 from algosdk.v2client.models import SimulateRequest
 from algosdk.v2client.models.simulate_request import SimulateRequestTransactionGroup
 
-from localnet.errors import NodeStateError
-from localnet.evaluator import BINARY_GENESIS_ID, GENESIS_ID
-from localnet.settings import AlgodSettings
-from localnet.testing import LocalnetHandle, embedded, service_from_env
+from mob.localnet.errors import NodeStateError
+from mob.localnet.evaluator import BINARY_GENESIS_ID, GENESIS_ID
+from mob.localnet.settings import AlgodSettings
+from mob.localnet.testing import LocalnetHandle, embedded, service_from_env
 
 
 def test_algokit_environment_variables(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -46,7 +46,7 @@ def test_handle_env_round_trips(localnet: LocalnetHandle, monkeypatch: pytest.Mo
 def test_ledger_from_before_the_genesis_id_change_is_refused(tmp_path: Path) -> None:
     with embedded(tmp_path) as h:
         assert h.algod().suggested_params().gen == GENESIS_ID
-    from localnet.evaluator import Evaluator
+    from mob.localnet.evaluator import Evaluator
 
     Evaluator(tmp_path)._patch_header(1, {"gen": BINARY_GENESIS_ID})
     with pytest.raises(NodeStateError, match="mob localnet reset"), embedded(tmp_path):
@@ -54,7 +54,7 @@ def test_ledger_from_before_the_genesis_id_change_is_refused(tmp_path: Path) -> 
 
 
 def test_shutdown_route_stops_the_node(tmp_path: Path) -> None:
-    from localnet.server import LocalnetServer
+    from mob.localnet.server import LocalnetServer
 
     server = LocalnetServer(tmp_path, port=0)
     server.serve_in_thread()

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from robot_client.ipfs.client import IpfsClient
-from robot_client.ipfs.node import NodeStatus
-from robot_client.ipfs.testing import running_node
+from mob.robot_client.ipfs.client import IpfsClient
+from mob.robot_client.ipfs.node import NodeStatus
+from mob.robot_client.ipfs.testing import running_node
 
 
 @pytest.fixture(scope="session")

@@ -7,7 +7,7 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from scripts.cli import app
+from mob.scripts.cli import app
 
 runner = CliRunner()
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulation.terrain import Terrain, TerrainParams, generate_terrain
+from mob.simulation.terrain import Terrain, TerrainParams, generate_terrain
 
 
 @pytest.fixture(scope="session")

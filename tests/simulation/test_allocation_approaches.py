@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_client.cost_model import CostModel
-from robot_client.datasheet import get_datasheet
-from robot_client.task import TaskKind
-from simulation.allocation.approaches import (
+from mob.robot_client.engine.cost_model import CostModel
+from mob.robot_client.engine.datasheet import get_datasheet
+from mob.robot_client.engine.task import TaskKind
+from mob.simulation.allocation.approaches import (
     MarketAllocator,
     PathLengths,
     RandomAllocator,
@@ -18,8 +18,8 @@ from simulation.allocation.approaches import (
     jobs_of,
     make_allocator,
 )
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.scenarios import Order, Site
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.scenarios import Order, Site
 
 SITE = Site()
 HEX = SITE.hexagons(2)

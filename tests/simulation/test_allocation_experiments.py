@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from robot_client.datasheet import get_datasheet
-from scripts.cli import app
-from simulation.allocation.experiment_heterogeneous import (
+from mob.robot_client.engine.datasheet import get_datasheet
+from mob.scripts.cli import app
+from mob.simulation.allocation.experiment_heterogeneous import (
     HeterogeneousConfig,
     HeterogeneousResult,
     run_heterogeneous,
 )
-from simulation.allocation.experiment_mapping import MappingConfig, run_mapping
-from simulation.allocation.metrics import TABLE_4_8_ROWS, bootstrap_mean, deviation, table_4_8
-from simulation.allocation.plots import heterogeneous_outputs, mapping_outputs
+from mob.simulation.allocation.experiment_mapping import MappingConfig, run_mapping
+from mob.simulation.allocation.metrics import TABLE_4_8_ROWS, bootstrap_mean, deviation, table_4_8
+from mob.simulation.allocation.plots import heterogeneous_outputs, mapping_outputs
 
 
 @pytest.fixture(scope="module")

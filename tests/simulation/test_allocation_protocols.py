@@ -8,19 +8,19 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from robot_client.cost_model import CostModel
-from robot_client.datasheet import get_datasheet
-from scripts.cli import app
-from simulation.allocation.approaches import PathLengths, RobotView, RoutingAllocator, jobs_of
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.experiment_heterogeneous import (
+from mob.robot_client.engine.cost_model import CostModel
+from mob.robot_client.engine.datasheet import get_datasheet
+from mob.scripts.cli import app
+from mob.simulation.allocation.approaches import PathLengths, RobotView, RoutingAllocator, jobs_of
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.experiment_heterogeneous import (
     HeterogeneousConfig,
     concentration,
     fleet_for,
     protocol_settings,
     run_heterogeneous,
 )
-from simulation.allocation.scenarios import Order, Site
+from mob.simulation.allocation.scenarios import Order, Site
 
 HEX = Site().hexagons(2)
 

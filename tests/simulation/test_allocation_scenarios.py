@@ -10,9 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from robot_client.task import TaskKind
-from simulation.allocation.errors import AllocationConfigError
-from simulation.allocation.scenarios import (
+from mob.robot_client.engine.task import TaskKind
+from mob.simulation.allocation.errors import AllocationConfigError
+from mob.simulation.allocation.scenarios import (
     HEX_EDGE_M,
     KindWeights,
     Site,

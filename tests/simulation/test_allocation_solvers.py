@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simulation.allocation.errors import AllocationConfigError, SolverError
-from simulation.allocation.optimality import (
+from mob.simulation.allocation.errors import AllocationConfigError, SolverError
+from mob.simulation.allocation.optimality import (
     OptimalityConfig,
     brute_force,
     exact_optimum,
@@ -17,8 +17,8 @@ from simulation.allocation.optimality import (
     random_instance,
     run_optimality,
 )
-from simulation.allocation.routing import solve_routes
-from simulation.allocation.scaling import ScalingConfig, run_scaling
+from mob.simulation.allocation.routing import solve_routes
+from mob.simulation.allocation.scaling import ScalingConfig, run_scaling
 
 
 def _line_costs(starts: list[float], tasks: list[float]) -> np.ndarray:

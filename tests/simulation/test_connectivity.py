@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulation import two_ray
-from simulation.backpropagation import BackPropagation, BPConfig
-from simulation.connectivity_experiment import TABLE_6_4, run_controller
-from simulation.force_based import FBA_SETS, ForceBased, spring_force
-from simulation.kinematics import RobotSpec
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna, RadioParams
-from simulation.world import World
+from mob.simulation import two_ray
+from mob.simulation.backpropagation import BackPropagation, BPConfig
+from mob.simulation.connectivity_experiment import TABLE_6_4, run_controller
+from mob.simulation.force_based import FBA_SETS, ForceBased, spring_force
+from mob.simulation.kinematics import RobotSpec
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna, RadioParams
+from mob.simulation.world import World
 
 RADIO = RadioParams()
 ANT = Antenna()

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from simulation.connectivity_experiment import (
+from mob.simulation.connectivity_experiment import (
     APPROACHES,
     ConnectivityConfig,
     make_scenario,
     run_experiment,
     write_csv,
 )
-from simulation.metrics import (
+from mob.simulation.metrics import (
     THESIS_TABLE_6_6,
     RunMetrics,
     count_disconnections,
@@ -69,7 +69,7 @@ def test_small_experiment_end_to_end_is_bit_for_bit_reproducible(tmp_path) -> No
     assert all(p.stat().st_size > 0 for p in paths)
     header = paths[0].read_text().splitlines()[0]
     assert header.startswith("approach,scenario,run,seed,disconnections")
-    from simulation.plots import plot_all
+    from mob.simulation.plots import plot_all
 
     pngs = plot_all(a, tmp_path)
     assert [p.name for p in pngs][-1] == "connectivity.png"
@@ -115,7 +115,7 @@ def test_summary_and_thesis_comparison() -> None:
 
 
 def test_cli_connectivity_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     res = CliRunner().invoke(
         app,
@@ -157,7 +157,7 @@ def test_cli_connectivity_json(tmp_path) -> None:  # type: ignore[no-untyped-def
 
 
 def test_cli_rejects_unknown_approach(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from scripts.cli import app
+    from mob.scripts.cli import app
 
     res = CliRunner().invoke(
         app, ["sim", "connectivity", "--approaches", "XYZ", "--out", str(tmp_path), "--json"]

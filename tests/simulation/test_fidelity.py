@@ -9,26 +9,26 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simulation import two_ray
-from simulation.backpropagation import BackPropagation, BPConfig
-from simulation.connectivity_experiment import (
+from mob.simulation import two_ray
+from mob.simulation.backpropagation import BackPropagation, BPConfig
+from mob.simulation.connectivity_experiment import (
     ConnectivityConfig,
     make_scenario,
     run_experiment,
 )
-from simulation.kinematics import RobotSpec
-from simulation.metrics import (
+from mob.simulation.kinematics import RobotSpec
+from mob.simulation.metrics import (
     RunMetrics,
     beyond_thesis,
     bootstrap_interval,
     paired_difference,
     robust_table,
 )
-from simulation.pds import parse_label, read_pds3
-from simulation.shadow import TERRAIN_LEVELS, shadow_fraction
-from simulation.terrain import DemChunk, Terrain, load_dem
-from simulation.two_ray import Antenna, RadioParams
-from simulation.world import World
+from mob.simulation.pds import parse_label, read_pds3
+from mob.simulation.shadow import TERRAIN_LEVELS, shadow_fraction
+from mob.simulation.terrain import DemChunk, Terrain, load_dem
+from mob.simulation.two_ray import Antenna, RadioParams
+from mob.simulation.world import World
 
 from .conftest import wall_terrain
 

@@ -6,10 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from simulation.errors import PlanningError, SimulationParameterError
-from simulation.kinematics import Fleet, RobotSpec, drive_latlon, drive_waypoints, estimate_drive
-from simulation.planner import Planner, path_length
-from simulation.terrain import Terrain
+from mob.simulation.errors import PlanningError, SimulationParameterError
+from mob.simulation.kinematics import (
+    Fleet,
+    RobotSpec,
+    drive_latlon,
+    drive_waypoints,
+    estimate_drive,
+)
+from mob.simulation.planner import Planner, path_length
+from mob.simulation.terrain import Terrain
 
 from .conftest import wall_terrain
 
@@ -87,7 +93,7 @@ def test_fleet_steps_robots_at_their_speed_with_caps(flat: Terrain) -> None:
 
 
 def test_specs_from_datasheets_and_bad_input() -> None:
-    from robot_client.datasheet import get_datasheet
+    from mob.robot_client.engine.datasheet import get_datasheet
 
     spec = RobotSpec.from_datasheet(get_datasheet("jackal_r1"))
     assert spec.speed_m_s == 2.0 and spec.antenna.height_m == 0.3
@@ -98,7 +104,7 @@ def test_specs_from_datasheets_and_bad_input() -> None:
 
 
 def test_drive_in_selenographic_coordinates_through_the_local_frame(flat: Terrain) -> None:
-    from goldberg.local_frame import LocalTangentPlane
+    from mob.goldberg.local_frame import LocalTangentPlane
 
     frame = LocalTangentPlane(-89.5, 20.0)
     north = 100.0 / 1_737_400.0 * 180.0 / math.pi  # 100 m of latitude in degrees
@@ -108,7 +114,7 @@ def test_drive_in_selenographic_coordinates_through_the_local_frame(flat: Terrai
 
 
 def test_plain_python_fleet_step_matches_the_vectorised_one(monkeypatch, lunar) -> None:  # type: ignore[no-untyped-def]
-    import simulation.kinematics as kin
+    import mob.simulation.kinematics as kin
 
     specs = [RobotSpec(name=f"r{i}", speed_m_s=1.0 + i % 2) for i in range(4)]
     paths = [np.array([[0.0, 0.0], [120.0, 10.0 * k], [3.0, 4.0], [-90.0, 60.0]]) for k in range(4)]

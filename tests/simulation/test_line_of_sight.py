@@ -2,8 +2,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulation.line_of_sight import line_of_sight
-from simulation.terrain import Terrain
+from mob.simulation.line_of_sight import line_of_sight
+from mob.simulation.terrain import Terrain
 
 from .conftest import wall_terrain
 

@@ -3,16 +3,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulation import two_ray
-from simulation.mesh import (
+from mob.simulation import two_ray
+from mob.simulation.mesh import (
     RadioMesh,
     bottleneck_capacity_small,
     hops_from,
     reachable_from,
     widest_route,
 )
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna, RadioParams
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna, RadioParams
 
 from .conftest import wall_terrain
 
@@ -76,7 +76,7 @@ def test_kdtree_path_matches_dense_path() -> None:
 
 
 def test_plain_python_path_matches_the_vectorised_one(monkeypatch, lunar) -> None:  # type: ignore[no-untyped-def]
-    import simulation.mesh as mesh_mod
+    import mob.simulation.mesh as mesh_mod
 
     rng = np.random.default_rng(5)
     fast = RadioMesh(lunar, RADIO, [ANT] * 6)
@@ -94,7 +94,7 @@ def test_plain_python_path_matches_the_vectorised_one(monkeypatch, lunar) -> Non
 
 
 def test_widest_capacity_matches_the_max_min_closure(lunar) -> None:  # type: ignore[no-untyped-def]
-    from simulation.mesh import widest_capacity
+    from mob.simulation.mesh import widest_capacity
 
     rng = np.random.default_rng(9)
     mesh = RadioMesh(lunar, RADIO, [ANT] * 7)

@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from simulation import shannon, two_ray
-from simulation.errors import SimulationParameterError
-from simulation.mesh import RadioMesh
-from simulation.terrain import Terrain
-from simulation.two_ray import Antenna, RadioParams
+from mob.simulation import shannon, two_ray
+from mob.simulation.errors import SimulationParameterError
+from mob.simulation.mesh import RadioMesh
+from mob.simulation.terrain import Terrain
+from mob.simulation.two_ray import Antenna, RadioParams
 
 ANT = Antenna()
 distances = st.floats(min_value=0.05, max_value=5000.0, allow_nan=False)

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from simulation.craters import CraterSFD, crater_relief
-from simulation.errors import OutOfTerrainError, SimulationParameterError, TerrainError
-from simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
+from mob.simulation.craters import CraterSFD, crater_relief
+from mob.simulation.errors import OutOfTerrainError, SimulationParameterError, TerrainError
+from mob.simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
 
 
 def test_procedural_terrain_is_seeded_and_reproducible() -> None:

@@ -1,0 +1,1 @@
+"""Off-chain clients: the only place that composes transaction groups for the apps."""

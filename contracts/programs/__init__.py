@@ -1,0 +1,1 @@
+"""On-chain programs (PyTeal + Beaker): the Template auction and the Job escrow."""

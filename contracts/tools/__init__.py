@@ -1,0 +1,1 @@
+"""Contract tools: build, ABI argument audit, opcode budget, benchmarks, solvency, tealer."""

@@ -1,0 +1,1 @@
+"""Chain plumbing of a participant: crash-safe journal and block follower."""

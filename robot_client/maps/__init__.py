@@ -1,0 +1,1 @@
+"""Maps: the artefact, ARC-3 metadata, publishing to IPFS + minting, verification, resale."""

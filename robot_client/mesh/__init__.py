@@ -1,0 +1,1 @@
+"""Mesh transport: signed Zenoh messages between the market's participants."""

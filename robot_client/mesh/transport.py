@@ -1,0 +1,300 @@
+"""Signed market messages over Eclipse Zenoh.
+
+Every message travels in an `Envelope` signed with the sender's Algorand ed25519 key: the sender
+field *is* the Algorand address, so verification needs no key registry and no robot can speak for
+another. Sessions use explicit `listen`/`connect` endpoints and never multicast scouting (it does
+not work on loopback-only or emulated networks); shared memory can be switched off so traffic
+really crosses an emulated link.
+
+Key expressions (one market = one Template app id):
+
+    mob/v1/<market>/jobs/<job_id>           job announcements (client -> robots)
+    mob/v1/<market>/bids/<job_id>/<robot>    bid notices (robot -> client, informational)
+    mob/v1/<market>/status/<robot>           robot status
+    mob/v1/<market>/alive/<robot>            liveliness tokens
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import logging
+import os
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from typing import Any, Literal
+
+from algosdk import encoding
+from nacl.exceptions import BadSignatureError
+from nacl.signing import SigningKey, VerifyKey
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from mob.robot_client.errors import MessageRejected, TransportError
+
+log = logging.getLogger(__name__)
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 64 * 1024
+MAX_CLOCK_SKEW_S = 300.0  # messages older/newer than this are replays or from a broken clock
+_DOMAIN = b"mob-zenoh-v1:"
+
+MessageKind = Literal["job", "bid", "status"]
+
+
+# -- message bodies ------------------------------------------------------------------------
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class JobAnnouncement(_Body):
+    """A client announces a job it posted on chain (robots still verify it on chain)."""
+
+    market: int = Field(ge=1, description="Template app id")
+    job_id: int = Field(ge=0)
+    kind: Literal["map", "image", "process", "relay"]
+    cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$", description="H3 index")
+    reserve_microalgo: int = Field(ge=0)
+    bid_deadline: int = Field(ge=0, description="unix seconds")
+    spec_cid: str = Field(default="", max_length=128)
+
+
+class BidNotice(_Body):
+    """A robot tells the mesh it bid (the bid itself is the on-chain transaction)."""
+
+    market: int = Field(ge=1)
+    job_id: int = Field(ge=0)
+    price_microalgo: int = Field(ge=0)
+    txid: str = Field(default="", max_length=64)
+
+
+class RobotStatus(_Body):
+    market: int = Field(ge=1)
+    state: Literal["idle", "bidding", "driving", "mapping", "buying", "delivering", "offline"]
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    job_id: int | None = None
+    battery_wh: float | None = Field(default=None, ge=0)
+
+
+BODY_TYPES: dict[str, type[_Body]] = {
+    "job": JobAnnouncement,
+    "bid": BidNotice,
+    "status": RobotStatus,
+}
+
+
+class Envelope(BaseModel):
+    """Version, sender, time, nonce, body and the sender's signature over all of them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    v: int
+    kind: MessageKind
+    sender: str
+    ts: float
+    nonce: str = Field(min_length=16, max_length=64)
+    body: dict[str, Any]
+    sig: str = ""
+
+    @field_validator("v")
+    @classmethod
+    def _version(cls, v: int) -> int:
+        if v != PROTOCOL_VERSION:
+            raise ValueError(
+                f"unsupported protocol version {v} (this node speaks {PROTOCOL_VERSION})"
+            )
+        return v
+
+    @field_validator("sender")
+    @classmethod
+    def _address(cls, v: str) -> str:
+        if not encoding.is_valid_address(v):
+            raise ValueError("sender is not a valid Algorand address")
+        return v
+
+    def signing_bytes(self) -> bytes:
+        unsigned = self.model_dump(exclude={"sig"})
+        return _DOMAIN + json.dumps(unsigned, sort_keys=True, separators=(",", ":")).encode()
+
+
+def sign_message(kind: MessageKind, body: _Body, private_key: str) -> bytes:
+    """Serialise and sign `body` with an algosdk private key (base64 seed||pk)."""
+    raw = base64.b64decode(private_key)
+    signing = SigningKey(raw[:32])
+    sender = str(encoding.encode_address(bytes(signing.verify_key)))
+    env = Envelope(
+        v=PROTOCOL_VERSION,
+        kind=kind,
+        sender=sender,
+        ts=time.time(),
+        nonce=os.urandom(12).hex(),
+        body=body.model_dump(mode="json"),
+    )
+    env.sig = base64.b64encode(signing.sign(env.signing_bytes()).signature).decode()
+    data = env.model_dump_json().encode()
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise MessageRejected(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    return data
+
+
+class Verifier:
+    """Checks size, schema, signature, clock skew and replays of incoming messages."""
+
+    def __init__(self, max_skew_s: float = MAX_CLOCK_SKEW_S, memory: int = 10_000) -> None:
+        self.max_skew_s = max_skew_s
+        self._seen: OrderedDict[tuple[str, str], float] = OrderedDict()
+        self._memory = memory
+        self._lock = threading.Lock()
+
+    def verify(
+        self, data: bytes, expected_kind: MessageKind | None = None
+    ) -> tuple[Envelope, _Body]:
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise MessageRejected(f"size: {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+        try:
+            env = Envelope.model_validate_json(data)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            field = ".".join(str(p) for p in first["loc"]) or "message"
+            raise MessageRejected(f"{field}: {first['msg']}") from None
+        if expected_kind is not None and env.kind != expected_kind:
+            raise MessageRejected(f"kind: expected {expected_kind!r}, got {env.kind!r}")
+        try:
+            sig = base64.b64decode(env.sig, validate=True)
+            VerifyKey(bytes(encoding.decode_address(env.sender))).verify(env.signing_bytes(), sig)
+        except (BadSignatureError, ValueError):
+            raise MessageRejected(
+                f"sig: signature does not verify for sender {env.sender}"
+            ) from None
+        now = time.time()
+        if abs(now - env.ts) > self.max_skew_s:
+            raise MessageRejected(f"ts: {env.ts:.0f} is more than {self.max_skew_s:.0f} s from now")
+        with self._lock:
+            key = (env.sender, env.nonce)
+            if key in self._seen:
+                raise MessageRejected(f"nonce: replay of message {env.nonce} from {env.sender}")
+            self._seen[key] = env.ts
+            while len(self._seen) > self._memory:
+                self._seen.popitem(last=False)
+        try:
+            body = BODY_TYPES[env.kind].model_validate(env.body)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            field = "body." + ".".join(str(p) for p in first["loc"])
+            raise MessageRejected(f"{field}: {first['msg']}") from None
+        return env, body
+
+
+# -- Zenoh session -------------------------------------------------------------------------
+class MeshConfig(BaseModel):
+    """Zenoh session settings: explicit endpoints, no multicast scouting."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = Field(default_factory=list)
+    connect: list[str] = Field(default_factory=list)
+    shared_memory: bool = False  # off: traffic must cross (emulated) links, not shared pages
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        for ep in v:
+            if not ep.startswith(("tcp/", "udp/", "quic/", "tls/", "unixsock-stream/")):
+                raise ValueError(f"endpoint {ep!r} must look like tcp/127.0.0.1:7447")
+        return v
+
+    def zenoh_config(self) -> Any:
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/shared_memory/enabled", json.dumps(self.shared_memory))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(self.listen))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(self.connect))
+        return conf
+
+
+def key_expr(market: int, kind: MessageKind, *parts: str | int) -> str:
+    section = {"job": "jobs", "bid": "bids", "status": "status"}[kind]
+    return "/".join(["mob", f"v{PROTOCOL_VERSION}", str(market), section, *map(str, parts)])
+
+
+Handler = Callable[[Envelope, Any], None]
+
+
+class MeshTransport:
+    """A Zenoh session that publishes signed messages and delivers only verified ones."""
+
+    def __init__(self, config: MeshConfig, private_key: str | None = None) -> None:
+        import zenoh
+
+        self.config = config
+        self.private_key = private_key
+        self.verifier = Verifier()
+        self.dropped: list[str] = []  # reasons of rejected messages, newest last
+        try:
+            self.session = zenoh.open(config.zenoh_config())
+        except Exception as exc:
+            raise TransportError(f"cannot open Zenoh session: {exc}") from exc
+        self._subs: list[Any] = []
+        self._tokens: list[Any] = []
+
+    def __enter__(self) -> MeshTransport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:  # already closed with the session
+                pass
+        self._subs.clear()
+        if not self.session.is_closed():
+            self.session.close()
+
+    def publish(self, key: str, kind: MessageKind, body: _Body) -> None:
+        if not self.private_key:
+            raise TransportError("this transport has no signing key; it can only listen")
+        self.session.put(key, sign_message(kind, body, self.private_key))
+
+    def subscribe(self, key: str, kind: MessageKind, handler: Handler) -> None:
+        """Call `handler(envelope, body)` for every verified message on `key` (wildcards ok)."""
+
+        def on_sample(sample: Any) -> None:
+            data = bytes(sample.payload.to_bytes())
+            try:
+                env, body = self.verifier.verify(data, kind)
+            except MessageRejected as exc:
+                self.dropped.append(str(exc))
+                log.warning("dropped message on %s: %s", sample.key_expr, exc)
+                return
+            try:
+                handler(env, body)
+            except Exception:
+                log.exception("handler failed for message on %s", sample.key_expr)
+
+        self._subs.append(self.session.declare_subscriber(key, on_sample))
+
+    def declare_alive(self, key: str) -> None:
+        self._tokens.append(self.session.liveliness().declare_token(key))
+
+    def alive(self, prefix: str, timeout_s: float = 1.0) -> list[str]:
+        replies = self.session.liveliness().get(prefix, timeout=timeout_s)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+
+def run_router(listen: list[str], stop: threading.Event | None = None) -> None:
+    """Run a Zenoh router session until `stop` is set (or forever)."""
+    cfg = MeshConfig(mode="router", listen=listen)
+    with MeshTransport(cfg) as _t:
+        log.info("zenoh router listening on %s", ", ".join(listen))
+        (stop or threading.Event()).wait()

@@ -1,0 +1,86 @@
+"""Configuration of one robot daemon (what `mob robot run` flags become)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+#: Where the demo lander stands (selenographic degrees); robots and cells are placed around it.
+DEFAULT_LANDER = (-43.3, -11.2)
+
+#: Deliberate misbehaviour for the fault tests: `never-deliver` bids (at `floor_margin`, which
+#: may be negative, i.e. below cost) and then never executes; `crash-after-funded` exits hard
+#: (as a kill -9 would) when its job is funded; `crash-after-buy` exits hard once per job right
+#: after its purchase of a listed map confirmed, before it noted the asset anywhere but in the
+#: journal.
+Fault = Literal["none", "never-deliver", "crash-after-funded", "crash-after-buy"]
+
+
+class DaemonConfig(BaseModel):
+    """Everything a robot daemon needs; JSON-serialisable so it can be handed to a process."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    datasheet: str = Field(min_length=1, description="datasheet name, e.g. j100_0003")
+    key_file: Path = Field(description="25-word mnemonic of the robot owner's account")
+    state_dir: Path = Field(description="journal, publish journal and status.json live here")
+    start: tuple[float, float] | None = Field(
+        default=None, description="(lat, lon) start position; default the lander"
+    )
+    lander: tuple[float, float] = DEFAULT_LANDER
+    app_id: int | None = Field(
+        default=None, ge=1, description="Template app id; default the deployment"
+    )
+    algod_server: str | None = None
+    algod_token: str | None = None
+    ipfs_api: str | None = Field(default=None, description="IPFS RPC URL; default the running node")
+    mesh_connect: list[str] = Field(default_factory=list, description="Zenoh endpoints")
+    mesh_listen: list[str] = Field(default_factory=list)
+    time_scale: float = Field(
+        default=1.0,
+        gt=0,
+        le=10_000,
+        description="simulated seconds per wall second while executing",
+    )
+    poll_s: float = Field(default=0.5, gt=0, le=30, description="chain poll interval")
+    award_grace_s: float = Field(
+        default=3.0,
+        ge=0,
+        description="after the bid deadline, wait this long for the client to award",
+    )
+    capacity: int = Field(
+        default=1,
+        ge=1,
+        le=16,
+        description="auctions led + jobs won at once (thesis robots do one task)",
+    )
+    margin: float = Field(default=0.2, ge=0, le=10, description="profit margin of the first bid")
+    floor_margin: float = Field(
+        default=0.0, ge=-0.99, le=10, description="re-bid floor = cost x (1 + floor_margin)"
+    )
+    usd_per_algo: float = Field(default=0.2, gt=0, description="exchange rate used for pricing")
+    terrain_seed: int = Field(default=0, ge=0)
+    fault: Fault = "none"
+
+    @field_validator("start", "lander")
+    @classmethod
+    def _latlon(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        if v is not None and not (-90 <= v[0] <= 90 and -180 <= v[1] <= 180):
+            raise ValueError(f"({v[0]}, {v[1]}) is not a lat, lon pair in degrees")
+        return v
+
+
+def parse_latlon(text: str, field: str = "start") -> tuple[float, float]:
+    """'LAT,LON' -> (lat, lon), naming the field on bad input."""
+    from mob.robot_client.errors import DaemonError
+
+    try:
+        lat_s, lon_s = text.split(",")
+        lat, lon = float(lat_s), float(lon_s)
+    except ValueError:
+        raise DaemonError(f"{field}: expected LAT,LON in degrees, got {text!r}") from None
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise DaemonError(f"{field}: {text!r} is outside lat [-90, 90], lon [-180, 180]")
+    return lat, lon

@@ -1,0 +1,161 @@
+"""Executing a won task in the simulation: drive to the cell at the robot's speed, cover it (or
+stand still for the picture / processing time), then build the map artefact.
+
+Positions are ENU metres in the lander's local tangent plane. The drive is stepped by
+`mob.simulation.kinematics.drive_waypoints` on the procedural terrain around the path; its simulated
+duration is played out in wall time divided by `time_scale`, so a 10-minute traverse can take
+seconds in the demo while odometry and energy stay those of the full drive.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+from pydantic import BaseModel
+
+from mob.goldberg import LocalTangentPlane, MoonGrid
+from mob.goldberg.coverage import cell_coverage
+from mob.robot_client.engine.cost_model import stationary_profile
+from mob.robot_client.engine.datasheet import Datasheet
+from mob.robot_client.engine.task import Task, TaskKind
+from mob.robot_client.maps.artifact import MOON_RADIUS_M, MapArtifact, MapRequest, build_map
+
+log = logging.getLogger(__name__)
+
+TERRAIN_MARGIN_M = 25.0
+DRIVE_DT_S = 0.5
+
+
+class DriveResult(BaseModel):
+    """What the simulated execution cost (persisted in the journal as a fact)."""
+
+    distance_m: float
+    time_s: float
+    energy_j: float
+    stationary_s: float
+    start: tuple[float, float]
+    end: tuple[float, float]
+    simulated: bool  # False when the DEM refused the path and a straight line was assumed
+
+
+class Frame:
+    """Lat/lon <-> lander ENU metres."""
+
+    def __init__(self, lander: tuple[float, float]) -> None:
+        self.lander = lander
+        self.plane = LocalTangentPlane(lander[0], lander[1], radius_m=MOON_RADIUS_M)
+        self.grid = MoonGrid()
+
+    def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
+        e = self.plane.to_enu([lat], [lon])[0]
+        return float(e[0]), float(e[1])
+
+    def to_latlon(self, x: float, y: float) -> tuple[float, float]:
+        out = self.plane.from_enu([x], [y], [0.0])
+        arr = np.asarray(out, dtype=np.float64).reshape(-1)
+        return float(arr[0]), float(arr[1])
+
+    def task_waypoints(self, cell: str, kind: TaskKind) -> list[tuple[float, float]]:
+        """Cell centre, then (mapping) the centroids of its six triangles."""
+        c = self.grid.centre(cell)
+        cx, cy = self.to_xy(c[0], c[1])
+        wps = [(cx, cy)]
+        if kind is TaskKind.MAP:
+            wps += [(cx + x, cy + y) for x, y in cell_coverage(cell, self.grid).waypoints]
+        return wps
+
+
+def simulate_drive(
+    ds: Datasheet,
+    start: tuple[float, float],
+    waypoints: list[tuple[float, float]],
+    terrain_seed: int = 0,
+) -> tuple[float, float, float, tuple[float, float], bool]:
+    """(distance m, time s, energy J, end, simulated) of driving `waypoints` from `start`."""
+    from mob.simulation.errors import SimulationError
+    from mob.simulation.kinematics import RobotSpec, drive_waypoints
+    from mob.simulation.terrain import ProceduralTerrain, TerrainParams
+
+    pts = np.array([start, *waypoints], dtype=np.float64)
+    lo = pts.min(axis=0) - TERRAIN_MARGIN_M
+    hi = pts.max(axis=0) + TERRAIN_MARGIN_M
+    params = TerrainParams(seed=terrain_seed, resolution_m=2.0)
+    r = params.resolution_m
+    nx = max(math.ceil((hi[0] - lo[0]) / r) + 1, 2)
+    ny = max(math.ceil((hi[1] - lo[1]) / r) + 1, 2)
+    try:
+        terrain = ProceduralTerrain(params).chunk(float(lo[0]), float(lo[1]), nx, ny)
+        spec = RobotSpec.from_datasheet(ds, max_slope_deg=35.0)
+        rep = drive_waypoints(terrain, spec, start, waypoints, dt=DRIVE_DT_S)
+        if rep.waypoints_reached == len(waypoints):
+            return rep.distance_m, rep.time_s, rep.energy_j, rep.final_position, True
+        log.warning("DEM drive reached %d/%d waypoints", rep.waypoints_reached, len(waypoints))
+    except SimulationError as exc:
+        log.warning("DEM drive failed (%s); assuming straight segments", exc)
+    dist = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    end = (float(pts[-1, 0]), float(pts[-1, 1]))
+    return dist, dist / ds.speed_m_s, dist * ds.energy_per_m, end, False
+
+
+def execute_task(
+    ds: Datasheet,
+    frame: Frame,
+    start: tuple[float, float],
+    cell: str,
+    kind: TaskKind,
+    *,
+    time_scale: float,
+    terrain_seed: int = 0,
+    on_progress: Callable[[str, tuple[float, float]], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> DriveResult:
+    """Drive and work in simulated time, played out at `time_scale` x real time."""
+    wps = frame.task_waypoints(cell, kind)
+    dist, t_drive, energy, end, simulated = simulate_drive(ds, start, wps, terrain_seed)
+    # the same stationary part (picture / processing time and power) the cost model priced
+    p_stat, t_stat = stationary_profile(ds, Task(task_id="exec", kind=kind, cell=cell))
+    total_wall = (t_drive + t_stat) / time_scale
+    t0 = time.monotonic()
+    sx, sy = start
+    while True:
+        el = time.monotonic() - t0
+        if el >= total_wall or (stop is not None and stop()):
+            break
+        frac = min(1.0, el * time_scale / t_drive) if t_drive > 0 else 1.0
+        pos = (sx + (end[0] - sx) * frac, sy + (end[1] - sy) * frac)
+        if on_progress is not None:
+            on_progress("driving" if frac < 1.0 else "mapping", pos)
+        time.sleep(min(0.25, max(0.0, total_wall - el)))
+    return DriveResult(
+        distance_m=dist,
+        time_s=t_drive,
+        energy_j=energy + t_stat * p_stat,
+        stationary_s=t_stat,
+        start=start,
+        end=end,
+        simulated=simulated,
+    )
+
+
+def build_artifact(
+    cell: str,
+    kind: TaskKind,
+    lander: tuple[float, float],
+    terrain_seed: int,
+    metres_per_pixel: float | None = None,
+) -> MapArtifact:
+    """The deliverable of the task (deterministic: a restart rebuilds the same bytes)."""
+    art_kind = kind.value if kind.value in ("map", "image", "process", "relay") else "map"
+    return build_map(
+        MapRequest(
+            cell=cell,
+            kind=art_kind,  # type: ignore[arg-type]
+            lander=lander,
+            terrain_seed=terrain_seed,
+            metres_per_pixel=metres_per_pixel,
+        )
+    )

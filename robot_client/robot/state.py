@@ -1,0 +1,98 @@
+"""What a robot daemon shows about itself: `status.json` in its state directory.
+
+The file is rewritten atomically (temp file + rename) on every tick, so `mob robot status` and
+the demo can read it at any moment without locking; `pid` lets readers tell a live daemon from a
+stale file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+from mob.robot_client.errors import DaemonError
+
+STATUS_FILE = "status.json"
+
+RobotState = Literal[
+    "starting", "idle", "bidding", "driving", "mapping", "buying", "delivering", "offline"
+]
+
+
+class JobRecord(BaseModel):
+    """One job as this robot saw it."""
+
+    job_id: int
+    kind: str = ""
+    cell: str = ""
+    decision: str = ""  # bid | declined:<reason> | lost | won
+    mode: str = ""  # make | buy: how the bid was priced (buy: a listed registered map)
+    buy_asset: int = 0  # the listed map a buy bid will purchase
+    buy_price: int = 0  # its listing price when the bid was priced: never pay more
+    cost_usd: float | None = None
+    floor_microalgo: int | None = None
+    my_best_microalgo: int | None = None  # first (highest) price it would bid
+    last_bid_microalgo: int | None = None
+    bids: int = 0
+    outcome: str = ""  # settled | rejected | liquidated | lapsed | lost | ""
+    job_app: int = 0
+    client: str = ""
+    asset_id: int = 0
+    distance_m: float = 0.0
+    price_microalgo: int = 0
+
+
+class RobotStatusFile(BaseModel):
+    robot: str
+    address: str
+    datasheet: str
+    pid: int
+    market: int
+    state: RobotState = "starting"
+    lat: float = 0.0
+    lon: float = 0.0
+    x_m: float = 0.0
+    y_m: float = 0.0
+    job_id: int | None = None
+    distance_m: float = 0.0
+    bids_placed: int = 0
+    jobs: dict[int, JobRecord] = Field(default_factory=dict)
+    dropped_messages: int = 0
+    dropped_reasons: list[str] = Field(default_factory=list)
+    announcements_heard: int = 0
+    mesh: bool = False
+    started: float = Field(default_factory=time.time)
+    updated: float = Field(default_factory=time.time)
+
+    @property
+    def alive(self) -> bool:
+        try:
+            os.kill(self.pid, 0)
+        except OSError:
+            return False
+        return True
+
+
+def write_status(state_dir: Path, st: RobotStatusFile) -> None:
+    st.updated = time.time()
+    path = Path(state_dir) / STATUS_FILE
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(st.model_dump_json(indent=1))
+    tmp.replace(path)
+
+
+def read_status(state_dir: Path) -> RobotStatusFile:
+    path = Path(state_dir) / STATUS_FILE
+    try:
+        return RobotStatusFile.model_validate(json.loads(path.read_text()))
+    except FileNotFoundError:
+        raise DaemonError(
+            f"state_dir: no {STATUS_FILE} in {state_dir} (has `mob robot run` started there?)"
+        ) from None
+    except (ValueError, OSError) as exc:
+        raise DaemonError(f"state_dir: cannot read {path}: {exc}") from exc

@@ -1,0 +1,104 @@
+"""The embedded node's lifecycle and every RPC call mob uses, against a real js-ipfs."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from mob.robot_client.ipfs import node
+from mob.robot_client.ipfs.client import IpfsClient, canonical_cid, normalise_api, resolve_api
+from mob.robot_client.ipfs.errors import (
+    IpfsNotFoundError,
+    IpfsParamError,
+    IpfsUnavailableError,
+)
+from mob.robot_client.ipfs.node import NodeStatus
+from mob.robot_client.ipfs.unixfs import AddParams, build_dag, compute_cid
+
+
+def test_lifecycle_start_status_stop(tmp_path: Path) -> None:
+    d = tmp_path / "n"
+    assert not node.status(d).running
+    st = node.start(d, api_port=None, swarm_port=None)
+    try:
+        assert st.running and st.api and st.peer_id and st.pid
+        assert (d / "node.pid").read_text().strip() == str(st.pid)
+        assert node.read_api_file(d) == st.api
+        again = node.start(d, api_port=None, swarm_port=None)  # idempotent
+        assert again.pid == st.pid
+        with IpfsClient(st.api) as c:
+            assert c.id().peer_id == st.peer_id
+    finally:
+        stopped = node.stop(d)
+    assert not stopped.running and not (d / "node.pid").exists()
+    assert not node.status(d).running
+    with pytest.raises(httpx.TransportError):
+        httpx.post(f"{st.api}/api/v0/id", timeout=2)
+    node.stop(d)  # stopping twice is fine
+
+
+def test_stale_state_reads_as_stopped(tmp_path: Path) -> None:
+    (tmp_path / "node.json").write_text(json.dumps({"pid": 2**22 + 7, "api": "http://x:1"}))
+    assert not node.status(tmp_path).running
+
+
+def test_port_in_use_is_refused(tmp_path: Path, ipfs_node: NodeStatus) -> None:
+    from mob.robot_client.ipfs.errors import IpfsNodeError
+
+    with pytest.raises(IpfsNodeError, match="api_port"):
+        node.start(tmp_path, api_port=ipfs_node.api_port, swarm_port=None)
+
+
+def test_add_cat_block_pin(ipfs: IpfsClient) -> None:
+    data = bytes(range(256)) * 2000  # 512000 bytes: 2 chunks + root
+    params = AddParams()
+    res = ipfs.add(data, params, name="x.bin")
+    dag = build_dag(data, params)
+    assert res.cid == dag.cid
+    assert ipfs.cat(res.cid) == data
+    assert ipfs.cat(res.cid, max_bytes=10) == data[:11]
+    for cid, block in dag.blocks.items():
+        assert ipfs.block_get(cid) == block
+        assert ipfs.block_stat(cid).size == len(block)
+    assert ipfs.pin_ls(res.cid) == {res.cid: "recursive"}
+    assert res.cid in ipfs.pin_ls()
+    ipfs.pin_rm(res.cid)
+    assert ipfs.pin_ls(res.cid) == {}
+    ipfs.pin_add(res.cid)
+    assert ipfs.pin_ls(res.cid) == {res.cid: "recursive"}
+
+
+def test_id_version_swarm(ipfs: IpfsClient, ipfs_node: NodeStatus) -> None:
+    nid = ipfs.id()
+    assert nid.peer_id == ipfs_node.peer_id
+    assert "js-ipfs" in nid.agent_version
+    assert ipfs.version()["Version"]
+    assert isinstance(ipfs.swarm_peers(), list)
+
+
+def test_missing_cid_is_a_bounded_wait(ipfs: IpfsClient) -> None:
+    nobody = compute_cid(b"no node anywhere has these bytes " + str(time.time()).encode())
+    t0 = time.monotonic()
+    with pytest.raises(IpfsNotFoundError, match=r"not found within|no answer within"):
+        ipfs.cat(nobody, timeout=1.0)
+    assert time.monotonic() - t0 < 8.0
+
+
+def test_bad_cid_and_unavailable_node() -> None:
+    with IpfsClient("http://127.0.0.1:9") as c:
+        with pytest.raises(IpfsParamError, match="cid: not a valid CID"):
+            c.cat("not-a-cid")
+        with pytest.raises(IpfsUnavailableError, match="IPFS_API"):
+            c.id()
+
+
+def test_api_address_forms(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert normalise_api("/ip4/127.0.0.1/tcp/5001") == "http://127.0.0.1:5001"
+    assert normalise_api("127.0.0.1:5001/") == "http://127.0.0.1:5001"
+    monkeypatch.setenv("IPFS_API", "http://10.0.0.1:5001")
+    assert resolve_api() == "http://10.0.0.1:5001"
+    assert canonical_cid("zb2rhfwkfq7UWMBcsjPymkLAsTkzNCEfZMctVq1GoTqh1yZ4S").startswith("bafkrei")

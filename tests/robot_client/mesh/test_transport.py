@@ -1,0 +1,137 @@
+"""Signed Zenoh messages between real sessions on loopback."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+
+import pytest
+from algosdk import account
+
+from mob.robot_client.errors import MessageRejected
+from mob.robot_client.mesh.transport import (
+    MAX_MESSAGE_BYTES,
+    BidNotice,
+    Envelope,
+    JobAnnouncement,
+    MeshConfig,
+    MeshTransport,
+    Verifier,
+    key_expr,
+    sign_message,
+)
+
+JOB = JobAnnouncement(
+    market=1001,
+    job_id=7,
+    kind="map",
+    cell="8c2a100d2a2b1ff",
+    reserve_microalgo=5_000_000,
+    bid_deadline=1_800_000_000,
+)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_sign_and_verify_roundtrip() -> None:
+    sk, addr = account.generate_account()
+    env, body = Verifier().verify(sign_message("job", JOB, sk), "job")
+    assert env.sender == addr and body == JOB
+
+
+def test_forged_signature_and_impersonation_are_rejected() -> None:
+    sk, _ = account.generate_account()
+    _, victim = account.generate_account()
+    raw = json.loads(sign_message("job", JOB, sk))
+    raw["sender"] = victim  # speak for another robot
+    with pytest.raises(MessageRejected, match="sig"):
+        Verifier().verify(json.dumps(raw).encode())
+    raw = json.loads(sign_message("job", JOB, sk))
+    raw["body"]["reserve_microalgo"] = 1  # tamper with the body
+    with pytest.raises(MessageRejected, match="sig"):
+        Verifier().verify(json.dumps(raw).encode())
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda m: m.update(v=2), "v"),
+        (lambda m: m.update(kind="gossip"), "kind"),
+        (lambda m: m.update(sender="NOT-AN-ADDRESS"), "sender"),
+        (lambda m: m.update(extra=1), "extra"),
+    ],
+)
+def test_malformed_envelopes_name_the_field(mutate, field: str) -> None:  # type: ignore[no-untyped-def]
+    sk, _ = account.generate_account()
+    raw = json.loads(sign_message("job", JOB, sk))
+    mutate(raw)
+    with pytest.raises(MessageRejected, match=field):
+        Verifier().verify(json.dumps(raw).encode())
+
+
+def test_replay_oversize_and_bad_body_rejected() -> None:
+    sk, _ = account.generate_account()
+    v = Verifier()
+    data = sign_message("job", JOB, sk)
+    v.verify(data)
+    with pytest.raises(MessageRejected, match="replay"):
+        v.verify(data)
+    with pytest.raises(MessageRejected, match="size"):
+        v.verify(b"{" + b" " * MAX_MESSAGE_BYTES + b"}")
+    # A correctly signed envelope whose body breaks the schema.
+    import base64
+
+    from nacl.signing import SigningKey
+
+    signing = SigningKey(base64.b64decode(sk)[:32])
+    env = Envelope.model_validate(
+        {**json.loads(sign_message("job", JOB, sk)), "body": {**JOB.model_dump(), "kind": "dance"}}
+    )
+    env.sig = base64.b64encode(signing.sign(env.signing_bytes()).signature).decode()
+    with pytest.raises(MessageRejected, match=r"body\.kind"):
+        Verifier().verify(env.model_dump_json().encode())
+
+
+def test_two_real_sessions_deliver_only_verified_messages() -> None:
+    port = _free_port()
+    sk_client, client_addr = account.generate_account()
+    sk_robot, _ = account.generate_account()
+    got: list[tuple[str, object]] = []
+    event = threading.Event()
+    listener_cfg = MeshConfig(listen=[f"tcp/127.0.0.1:{port}"])
+    speaker_cfg = MeshConfig(connect=[f"tcp/127.0.0.1:{port}"])
+    with (
+        MeshTransport(listener_cfg, sk_robot) as robot,
+        MeshTransport(speaker_cfg, sk_client) as client,
+    ):
+
+        def on_job(env: Envelope, body: object) -> None:
+            got.append((env.sender, body))
+            event.set()
+
+        robot.subscribe(key_expr(1001, "job", "**"), "job", on_job)
+        time.sleep(0.5)  # let the sessions connect and the subscription propagate
+        # A forged message straight onto the wire is dropped and logged, not delivered.
+        client.session.put(key_expr(1001, "job", 7), b'{"v":1,"kind":"job"}')
+        client.publish(key_expr(1001, "job", 7), "job", JOB)
+        assert event.wait(5)
+        time.sleep(0.2)
+        assert got == [(client_addr, JOB)]
+        assert len(robot.dropped) == 1
+        # Wrong kind on the job topic is dropped too.
+        client.publish(
+            key_expr(1001, "job", 8), "bid", BidNotice(market=1001, job_id=8, price_microalgo=1)
+        )
+        time.sleep(0.3)
+        assert len(got) == 1 and "kind" in robot.dropped[-1]
+
+
+def test_endpoint_validation() -> None:
+    with pytest.raises(ValueError, match="endpoint"):
+        MeshConfig(listen=["127.0.0.1:7447"])

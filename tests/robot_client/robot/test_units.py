@@ -1,0 +1,100 @@
+"""The daemon's pieces in-process: journalled signed groups (built before sending, sent once,
+resumed from the recorded bytes), the event decoding, the simulated execution and the Frame."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from mob.contracts.clients.client_base import Signer
+from mob.localnet.testing import LocalnetHandle
+from mob.robot_client.chain.follower import EventFollower
+from mob.robot_client.chain.journal import TxnJournal
+from mob.robot_client.customer.order import Buyer, OrderRequest
+from mob.robot_client.engine.datasheet import get_datasheet
+from mob.robot_client.engine.task import TaskKind
+from mob.robot_client.robot.chain import Market, chain_now
+from mob.robot_client.robot.config import DEFAULT_LANDER
+from mob.robot_client.robot.executor import Frame, build_artifact, execute_task
+from tests.robot_client.robot.daemon_helpers import cell_near, new_market
+
+pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
+
+
+def test_bid_group_is_journalled_sent_once_and_resumed(
+    localnet: LocalnetHandle, tmp_path: Path
+) -> None:
+    tc, client = new_market(localnet)
+    follower = EventFollower(localnet.algod(), tc.app_id)  # from the next round on
+    buyer = Buyer(localnet.algod(), tc.app_id, client)  # no IPFS: spec CID computed locally
+    job_id = buyer.post(
+        OrderRequest(cell=cell_near(5, 5), reserve_microalgo=50_000_000, bid_window_s=60)
+    )
+    sk, addr = localnet.new_account(200_000_000)
+    journal = TxnJournal(tmp_path / "j.sqlite")
+    m = Market(localnet.algod(), tc.app_id, Signer(addr, sk), journal)
+    job = tc.job(job_id)
+    intent = m.send("bid:a", "bid", lambda: m.build_bid(job, 40_000_000))
+    assert intent.state == "confirmed"
+    (ev,) = [e for e in m.events(intent) if e["event"] == "BidPlaced"]
+    assert (ev["job_id"], ev["bidder"], ev["price"], ev["collateral"]) == (
+        job_id,
+        addr,
+        40_000_000,
+        8_000_000,
+    )
+
+    def never() -> list[object]:
+        raise AssertionError("a recorded key must not be signed again")
+
+    assert m.send("bid:a", "bid", never).state == "confirmed"  # type: ignore[arg-type]
+    assert tc.job(job_id).bid_count == 1
+    # recorded but never sent (a crash right after `record`): the next send resends those bytes
+    lower = m.build_bid(tc.job(job_id), 30_000_000)
+    journal.record("bid:b", "bid", lower)
+    again = m.send("bid:b", "bid", never)  # type: ignore[arg-type]
+    assert again.state == "confirmed" and again.txids == [str(s.get_txid()) for s in lower]  # type: ignore[no-untyped-call]
+    st = tc.job(job_id)
+    assert (st.bid_count, st.best_price, st.best_bidder) == (2, 30_000_000, addr)
+    # a refused group is marked failed, never retried under the same key
+    refused = m.send("bid:c", "bid", lambda: m.build_bid(tc.job(job_id), 30_000_000))
+    assert refused.state == "failed" and "pc=" in (refused.error or "")
+    assert tc.job(job_id).bid_count == 2
+    assert abs(chain_now(localnet.algod()) - localnet.latest_timestamp()) < 30
+    # the block follower saw the request and both bids (not the refused one), in order
+    events = [e for e in follower.poll() if e["event"] in ("JobRequested", "BidPlaced")]
+    assert [(e["event"], e.get("price")) for e in events] == [
+        ("JobRequested", None),
+        ("BidPlaced", 40_000_000),
+        ("BidPlaced", 30_000_000),
+    ]
+    assert events[0]["job_id"] == job_id and events[1]["round"] < events[2]["round"]
+    assert follower.poll() == []  # nothing is read twice
+    journal.close()
+
+
+def test_execution_is_simulated_and_the_artefact_deterministic() -> None:
+    ds = get_datasheet("j100_0003")
+    frame = Frame(DEFAULT_LANDER)
+    lat, lon = frame.to_latlon(12.5, -7.25)
+    x, y = frame.to_xy(lat, lon)
+    assert abs(x - 12.5) < 1e-6 and abs(y + 7.25) < 1e-6
+    cell = cell_near(10.0, 4.0)
+    wps = frame.task_waypoints(cell, TaskKind.MAP)
+    assert len(wps) >= 7  # centre + one centroid per triangle
+    res = execute_task(ds, frame, (0.0, 0.0), cell, TaskKind.MAP, time_scale=10_000)
+    straight = sum(
+        ((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5
+        for a, b in zip([(0.0, 0.0), *wps[:-1]], wps, strict=True)
+    )
+    assert res.simulated and res.distance_m >= straight - 1e-6
+    assert res.time_s == pytest.approx(res.distance_m / ds.speed_m_s, rel=0.05)
+    img = execute_task(
+        get_datasheet("j100_0005"), frame, (0.0, 0.0), cell, TaskKind.IMAGE, time_scale=10_000
+    )
+    assert img.stationary_s == get_datasheet("j100_0005").picture_time_s
+    a = build_artifact(cell, TaskKind.MAP, DEFAULT_LANDER, terrain_seed=3)
+    b = build_artifact(cell, TaskKind.MAP, DEFAULT_LANDER, terrain_seed=3)
+    assert a.raster.data == b.raster.data and a.sidecar.data == b.sidecar.data

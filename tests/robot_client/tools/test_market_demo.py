@@ -1,0 +1,108 @@
+"""`mob demo` (the market demo) runs end to end in a subprocess and stops everything it started;
+plus the input checks of the robot / order CLIs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from mob.robot_client.customer.order import OrderRequest
+from mob.robot_client.errors import DaemonError
+from mob.robot_client.robot.config import parse_latlon
+from mob.robot_client.tools.market_demo import DemoOptions, robot_starts, task_plan
+from mob.scripts.cli import app
+
+embedded_only = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded only")
+
+
+@embedded_only
+def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
+    env = {**os.environ, "MOB_HOME": str(tmp_path)}
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mob.scripts.cli",
+            "demo",
+            "--robots",
+            "3",
+            "--tasks",
+            "2",
+            "--json",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads(out.stdout)
+    assert [j["outcome"] for j in result["jobs"]] == ["settled"] * 3
+    assert all(j["verified"] for j in result["jobs"])
+    made, bought = result["jobs"][:2], result["jobs"][2]
+    assert all(j["distance_m"] > 0 and j["mode"] == "make" for j in made)
+    # make or buy: the third order is of a cell already mapped, whose map is listed for
+    # less than driving there costs - the winner buys that NFT and delivers it again
+    assert bought["mode"] == "buy" and bought["distance_m"] == 0
+    assert bought["asset"] in {j["asset"] for j in made}
+    assert result["nfts_minted"] == 2
+    rs = result["resale"]
+    assert rs["delivered_same_nft"] and rs["outcome"] == "settled" and rs["bought_by"]
+    assert rs["commission_algo"] == pytest.approx(rs["list_price_algo"] * 0.05)
+    winners = {j["winner"] for j in result["jobs"]}
+    assert winners <= {"a200_0001", "j100_0002", "j100_0003"}
+    money = result["money"]
+    if "audit_balanced" in money:  # the audit index balances every µAlgo, fees included
+        assert money["audit_balanced"] is True and money["audit_total_net_microalgo"] == 0
+    # what the client paid the robots received (minus the robots' own fees and MBRs)
+    assert money["client_net_algo"] < 0 < money["robots_net_algo"] <= -money["client_net_algo"]
+    for step in (
+        "robot daemons stopped",
+        "Zenoh router stopped",
+        "IPFS node stopped",
+        "localnet stopped",
+    ):
+        assert step in out.stderr
+    root = tmp_path / "demo" / "market"
+    assert not (root / "localnet" / "localnet.pid").exists()
+    for d in (root / "robots").iterdir():
+        pid = json.loads((d / "status.json").read_text())["pid"]
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_demo_plan_is_seeded_and_near_the_lander() -> None:
+    opts = DemoOptions(seed=3)
+    assert task_plan(opts) == task_plan(DemoOptions(seed=3))
+    assert task_plan(opts) != task_plan(DemoOptions(seed=4))
+    kinds = [k.value for k, _ in task_plan(opts)]
+    assert kinds == ["map", "image", "map", "image", "map"]
+    starts = robot_starts(opts, 6)
+    assert len(set(starts)) == 6
+    assert all(abs(lat - opts.lander[0]) < 0.002 for lat, _ in starts)
+
+
+def test_bad_inputs_name_the_field() -> None:
+    with pytest.raises(DaemonError, match="start"):
+        parse_latlon("12;3")
+    with pytest.raises(DaemonError, match="outside"):
+        parse_latlon("95,0")
+    with pytest.raises(ValueError, match="valid H3"):
+        OrderRequest.model_validate({"cell": "nothex", "reserve_microalgo": 1})
+    with pytest.raises(ValueError, match="task kind"):
+        OrderRequest.model_validate(
+            {"kind": "dance", "cell": "8cc0d5312b2e5ff", "reserve_microalgo": 1}
+        )
+    runner = CliRunner()
+    r = runner.invoke(app, ["order", "run", "--reserve", "1"])
+    assert r.exit_code == 2 and "exactly one of --cell" in r.output
+    r = runner.invoke(app, ["robot", "run", "--datasheet", "nope", "--key", "/nonexistent.key"])
+    assert r.exit_code == 2 and "unknown datasheet 'nope'" in r.output
+    r = runner.invoke(app, ["robot", "status", "--state-dir", "/nonexistent/robot", "--json"])
+    assert r.exit_code == 2 and "status.json" in r.output
