@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+from mob.core import kinds
+
 AVM_VERSION = 8  # the embedded evaluator is go-algorand v3.17: no v9/v10 opcodes
 
 BPS = 10_000  # basis points in one
@@ -24,12 +26,17 @@ MAX_FEE_MULTIPLE = 16
 
 
 class TaskKind(IntEnum):
-    """Task kinds a client can request (thesis 4.5.3: exploration/imaging/processing + relay)."""
+    """On-chain codes of the task kinds (`mob.core.kinds.TaskKind`: same names, same order,
+    checked below at import)."""
 
     MAP = 0
     IMAGE = 1
     PROCESS = 2
     RELAY = 3
+
+
+if [k.name for k in TaskKind] != [k.name for k in kinds.TaskKind]:  # pragma: no cover
+    raise ImportError("contracts.constants.TaskKind drifted from mob.core.kinds.TaskKind")
 
 
 class Status(IntEnum):

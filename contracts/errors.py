@@ -8,8 +8,11 @@ so callers can `except BidStepError` or read `.rule`.
 
 from __future__ import annotations
 
+from mob.core.errors import MobError
+from mob.core.errors import NotFoundError as CoreNotFoundError
 
-class ContractsError(Exception):
+
+class ContractsError(MobError):
     """Base class of every error the `contracts` package raises on purpose."""
 
 
@@ -21,7 +24,7 @@ class ConfigError(ContractsError, ValueError):
     """Bad client configuration or input (names the field)."""
 
 
-class NotFoundError(ContractsError, LookupError):
+class NotFoundError(ContractsError, CoreNotFoundError):
     """An app, box or deployment record does not exist."""
 
 

@@ -15,15 +15,16 @@ import re
 
 import h3
 
+from mob.core.kinds import TASK_KINDS
 from mob.goldberg.errors import EncodingError
 from mob.goldberg.moon_grid import check_cell
 
 ALPHABET = "0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
 UNIT_NAME_LEN = 8
 MAX_UNIT_RES = 14
-ASSET_KINDS = ("map", "image", "process", "relay")
+ASSET_KINDS = TASK_KINDS
 N_BASE_CELLS = 122
-_ASSET_RE = re.compile(r"^mob-(map|image|process|relay)-([0-9a-f]{15})$")
+_ASSET_RE = re.compile(rf"^mob-({'|'.join(TASK_KINDS)})-([0-9a-f]{{15}})$")
 
 
 def _offset(res: int) -> int:

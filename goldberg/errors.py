@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from mob.core.errors import MobError
 
-class GoldbergError(Exception):
+
+class GoldbergError(MobError):
     """Base class of every error the `goldberg` package raises on purpose."""
 
 

@@ -343,3 +343,28 @@ def block_to_json(block: dict[str, Any]) -> dict[str, Any]:
         else:
             out[k] = _jsonish(v)
     return out
+
+
+_BYTES_KEYS = {
+    "key",
+    "bytes",
+    "logs",
+    "approval-program",
+    "clear-state-program",
+    "metadata-hash",
+    "name-b64",
+    "unit-name-b64",
+    "url-b64",
+    "value",
+}
+
+
+def b64_to_bytes(obj: Any, key: str = "") -> Any:
+    """Our JSON shapes carry bytes as base64; msgpack clients expect them as bin."""
+    if isinstance(obj, dict):
+        return {k: b64_to_bytes(v, k) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [b64_to_bytes(v, key) for v in obj]
+    if key in _BYTES_KEYS and isinstance(obj, str):
+        return base64.b64decode(obj)
+    return obj

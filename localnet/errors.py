@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from mob.core.errors import MobError
+from mob.core.errors import NotFoundError as CoreNotFoundError
 
-class LocalnetError(Exception):
+
+class LocalnetError(MobError):
     """Base class of every error the `localnet` package raises on purpose."""
 
 
@@ -24,7 +27,7 @@ class BadRequestError(LocalnetError, ValueError):
     """A request the node refuses before evaluation (malformed, oversized, incomplete group)."""
 
 
-class NotFoundError(LocalnetError, LookupError):
+class NotFoundError(LocalnetError, CoreNotFoundError):
     """An id (account resource, app, asset, box, txid, round) the ledger does not know."""
 
 

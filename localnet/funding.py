@@ -9,9 +9,9 @@ from algosdk import encoding, transaction
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
+from mob.core.keys import load_key
 from mob.localnet.accounts import genesis_accounts
 from mob.localnet.errors import BadRequestError, NodeStateError, RejectedError
-from mob.localnet.keys import load_key
 from mob.localnet.node import NodeConfig
 from mob.localnet.process import read_status
 

@@ -3,6 +3,7 @@ error bodies, JSON/msgpack answers. Each service brings its route table and its 
 
 from __future__ import annotations
 
+import base64
 import hmac
 import json
 import logging
@@ -232,3 +233,26 @@ def make_handler(
             self.wfile.write(payload)
 
     return ServiceHandler
+
+
+def box_name(encoded: str) -> bytes:
+    """algod's box name encodings: `b64:`, `str:`, `int:` and `addr:`."""
+    kind, sep, value = encoded.partition(":")
+    if not sep:
+        raise BadRequestError("box name must be prefixed with b64:, str:, int: or addr:")
+    try:
+        if kind == "b64":
+            return base64.b64decode(value, validate=True)
+        if kind == "str":
+            return value.encode()
+        if kind == "int":
+            return uint(value, "box name").to_bytes(8, "big")
+        if kind == "addr":
+            from algosdk import encoding
+
+            return bytes(encoding.decode_address(value))
+    except (ValueError, Exception) as exc:
+        if isinstance(exc, BadRequestError):
+            raise
+        raise BadRequestError(f"could not decode box name {encoded!r}: {exc}") from None
+    raise BadRequestError(f"unknown box name encoding {kind!r}")

@@ -24,7 +24,7 @@ from mob.localnet import convert, httpapi
 from mob.localnet.blockindex import BlockIndex
 from mob.localnet.errors import BadRequestError, NotFoundError
 from mob.localnet.evaluator import GENESIS_HASH, GENESIS_ID
-from mob.localnet.httpapi import Request, Routes, uint
+from mob.localnet.httpapi import Request, Routes, box_name, uint
 
 if TYPE_CHECKING:
     from mob.localnet.node import LocalnetNode
@@ -842,9 +842,8 @@ def _app(q: Request) -> int:
 
 
 def _box_name(q: Request) -> bytes:
-    from mob.localnet.server import _box_name as algod_box_name
 
-    return algod_box_name(q.query.get("name", ""))
+    return box_name(q.query.get("name", ""))
 
 
 def make_indexer_handler(svc: IndexerService, token: str) -> type[BaseHTTPRequestHandler]:

@@ -566,7 +566,6 @@ class LocalnetNode:
 
     def pending_msgpack(self, tx: str) -> bytes:
         """The pending response as algod's msgpack: `txn` is the raw signed transaction map."""
-        from mob.localnet.server import _b64_to_bytes
 
         loc = self.index.txn_location(tx)
         if loc is None:
@@ -574,7 +573,7 @@ class LocalnetNode:
         rnd, idx = loc
         stib = dict(self.block(rnd)["txns"][idx])
         stib["txn"] = convert.restore_genesis(stib["txn"], bool(stib.get("hgi")))
-        shaped = _b64_to_bytes(convert.apply_data_to_pending(stib, rnd, []))
+        shaped = convert.b64_to_bytes(convert.apply_data_to_pending(stib, rnd, []))
 
         def raw_txns(resp: dict[str, Any], ad: dict[str, Any]) -> None:
             resp["txn"] = {k: ad[k] for k in ("sig", "msig", "lsig", "sgnr", "txn") if k in ad}

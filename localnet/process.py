@@ -14,6 +14,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
+from mob.core.process import pid_alive
 from mob.localnet.errors import NodeStateError
 from mob.localnet.node import CONFIG_FILE
 from mob.localnet.server import (
@@ -95,25 +96,6 @@ def _read_int(path: Path) -> int | None:
         return int(path.read_text().strip())
     except (FileNotFoundError, ValueError):
         return None
-
-
-def pid_alive(pid: int | None) -> bool:
-    """True while process `pid` exists and is not a zombie."""
-    if not pid:
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # A zombie child still answers kill(0); look at its state.
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            # the command name in parentheses may contain spaces: the state follows the last ")"
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return True
 
 
 def _token(data_dir: Path) -> str:

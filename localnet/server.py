@@ -23,8 +23,9 @@ from typing import Any
 import msgpack
 
 from mob.localnet import httpapi
+from mob.localnet.convert import b64_to_bytes
 from mob.localnet.errors import BadRequestError
-from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, uint
+from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, box_name, uint
 from mob.localnet.node import LocalnetNode
 
 log = logging.getLogger(__name__)
@@ -43,29 +44,6 @@ _Raw = Raw
 _uint = uint
 
 NOT_SERVED = "not served by the embedded localnet (see docs/localnet.md)"
-
-
-def _box_name(encoded: str) -> bytes:
-    """algod's box name encodings: `b64:`, `str:`, `int:` and `addr:`."""
-    kind, sep, value = encoded.partition(":")
-    if not sep:
-        raise BadRequestError("box name must be prefixed with b64:, str:, int: or addr:")
-    try:
-        if kind == "b64":
-            return base64.b64decode(value, validate=True)
-        if kind == "str":
-            return value.encode()
-        if kind == "int":
-            return _uint(value, "box name").to_bytes(8, "big")
-        if kind == "addr":
-            from algosdk import encoding
-
-            return bytes(encoding.decode_address(value))
-    except (ValueError, Exception) as exc:
-        if isinstance(exc, BadRequestError):
-            raise
-        raise BadRequestError(f"could not decode box name {encoded!r}: {exc}") from None
-    raise BadRequestError(f"unknown box name encoding {kind!r}")
 
 
 def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None) -> Routes:
@@ -141,7 +119,7 @@ def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None)
         "GET",
         "/v2/applications/{app}/box",
         lambda q: _box_response(
-            node.box(_uint(q.params["app"], "application-id"), _box_name(q.query.get("name", ""))),
+            node.box(_uint(q.params["app"], "application-id"), box_name(q.query.get("name", ""))),
             q.format,
         ),
     )
@@ -312,36 +290,11 @@ def make_handler(
         open_paths=frozenset(
             {"/health", "/ready", "/versions", "/genesis", "/metrics", "/swagger.json"}
         ),
-        to_msgpack=_b64_to_bytes,
+        to_msgpack=b64_to_bytes,
     )
 
 
 # JSON fields that are `[]byte` in algod's models: base64 in JSON, bin in msgpack.
-_BYTES_KEYS = {
-    "key",
-    "bytes",
-    "logs",
-    "approval-program",
-    "clear-state-program",
-    "metadata-hash",
-    "name-b64",
-    "unit-name-b64",
-    "url-b64",
-    "value",
-}
-
-
-def _b64_to_bytes(obj: Any, key: str = "") -> Any:
-    """Our JSON shapes carry bytes as base64; msgpack clients expect them as bin."""
-    if isinstance(obj, dict):
-        return {k: _b64_to_bytes(v, k) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_b64_to_bytes(v, key) for v in obj]
-    if key in _BYTES_KEYS and isinstance(obj, str):
-        return base64.b64decode(obj)
-    return obj
-
-
 class LocalnetServer:
     """A node plus its HTTP servers (algod, and KMD and the indexer unless their port is None),
     for a background process or an in-process test fixture."""

@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from mob.core.settings import mob_home
+
 DEFAULT_PORT = 4001
-
-
-def mob_home() -> Path:
-    """Base data directory: $MOB_HOME, else $XDG_DATA_HOME/mob, else ~/.local/share/mob."""
-    if os.environ.get("MOB_HOME"):
-        return Path(os.environ["MOB_HOME"]).expanduser()
-    xdg = os.environ.get("XDG_DATA_HOME")
-    base = Path(xdg).expanduser() if xdg else Path.home() / ".local" / "share"
-    return base / "mob"
 
 
 def default_localnet_dir() -> Path:

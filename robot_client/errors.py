@@ -2,36 +2,11 @@
 
 from __future__ import annotations
 
+from mob.core.errors import MobError
 
-class RobotClientError(Exception):
+
+class RobotClientError(MobError):
     """Base class of every error the `robot_client` package raises on purpose."""
-
-
-class DatasheetError(RobotClientError, ValueError):
-    """A datasheet is unknown or its data is invalid."""
-
-
-class UnknownDatasheetError(DatasheetError, KeyError):
-    """No shipped datasheet has the requested name."""
-
-    def __str__(self) -> str:  # KeyError would quote the message
-        return str(self.args[0]) if self.args else "unknown datasheet"
-
-
-class TaskError(RobotClientError, ValueError):
-    """A task or job description is invalid."""
-
-
-class CostModelError(RobotClientError, ValueError):
-    """The cost model got parameters it cannot price with."""
-
-
-class PricingError(RobotClientError, ValueError):
-    """Vectorised pricing inputs are inconsistent."""
-
-
-class ProcurementError(RobotClientError, RuntimeError):
-    """The client-side procurement could not proceed."""
 
 
 # --- maps and map NFTs (map_artifact, arc3, nft_publish, nft_verify); IPFS errors live in

@@ -17,6 +17,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
+from mob.scripts.executor_opts import ExecutorOpt, SchedulerOpt, WorkersOpt, executor_spec
+from mob.simulation.executor import ExecutorSpec
 
 EXPERIMENTS = ("mapping", "heterogeneous", "optimality", "scaling")
 
@@ -59,7 +61,7 @@ def _fmt(x: float | None, spec: str = "+.1f") -> str:
 
 
 def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_json: bool,
-             cmd: str) -> None:  # fmt: skip
+             cmd: str, spec: ExecutorSpec | None = None) -> None:  # fmt: skip
     from mob.simulation.allocation.experiment_mapping import (
         THESIS_CONTRACTED_OVER_ACTUAL,
         THESIS_DISTANCE_REDUCTION_PCT,
@@ -71,7 +73,7 @@ def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_jso
     cfg = MappingConfig(scenarios=scenarios, runs=10 if full else runs, seed=seed, exhaustive=full)
     t0 = time.perf_counter()
     with _bar("mapping", seed, as_json) as update:
-        result = run_mapping(cfg, progress=update)
+        result = run_mapping(cfg, progress=update, executor=spec)
     outputs = mapping_outputs(result, out)
     s = result.summary
     payload: dict[str, Any] = {
@@ -88,6 +90,7 @@ def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_jso
         "thesis_contracted_over_actual": THESIS_CONTRACTED_OVER_ACTUAL,
         "by_size": s.by_size,
         "outputs": [str(p) for p in outputs],
+        "executor": (spec or ExecutorSpec()).describe(),
         "elapsed_s": round(time.perf_counter() - t0, 2),
     }
 
@@ -117,7 +120,7 @@ def _mapping(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_jso
 def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, as_json: bool,
                    approaches: str, robots: int | None, cmd: str, chain: bool,
                    mb_queue: bool = False, protocol: str = "thesis", ct_unit: str = "s",
-                   ort: str = "replan") -> None:  # fmt: skip
+                   ort: str = "replan", spec: ExecutorSpec | None = None) -> None:  # fmt: skip
     from mob.simulation.allocation.approaches import approach_names
     from mob.simulation.allocation.experiment_heterogeneous import (
         HeterogeneousConfig,
@@ -169,7 +172,7 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
         return
     t0 = time.perf_counter()
     with _bar("heterogeneous", seed, as_json) as update:
-        result = run_heterogeneous(cfg, progress=update)
+        result = run_heterogeneous(cfg, progress=update, executor=spec)
     table = table_4_8(result.runs, seed)
     means = approach_means(result.runs, seed)
     outputs = heterogeneous_outputs(result, table, out)
@@ -192,6 +195,7 @@ def _heterogeneous(scenarios: int, runs: int, seed: int, full: bool, out: Path, 
         "table_4_8": [r.model_dump() for r in table],
         "means": {a: {m: e.model_dump() for m, e in d.items()} for a, d in means.items()},
         "outputs": [str(p) for p in outputs],
+        "executor": (spec or ExecutorSpec()).describe(),
         "elapsed_s": round(time.perf_counter() - t0, 2),
     }
 
@@ -376,10 +380,14 @@ def allocation(
         False, "--mb-queue", help="Heterogeneous variant: busy MB robots bid from their queue end."
     ),
     out: Path = typer.Option(Path("out/allocation"), "--out", help="Directory for CSV/PNG."),
+    executor: str = ExecutorOpt,
+    workers: int | None = WorkersOpt,
+    scheduler: str | None = SchedulerOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """Make-or-buy vs random vs centralised OR-Tools allocation (thesis 4.5.2, 4.5.3, Table 4.8)."""
     with cli_errors():
+        spec = executor_spec(executor, workers, scheduler)
         if experiment not in EXPERIMENTS:
             fail(f"--experiment must be one of {', '.join(EXPERIMENTS)} (got {experiment!r})")
         if chain and experiment != "heterogeneous":
@@ -418,11 +426,11 @@ def allocation(
                 parts.append(f"--approaches {approaches}")
         cmd = " ".join(parts)
         if experiment == "mapping":
-            _mapping(scenarios or 12, runs or 2, seed, full, out, as_json, cmd)
+            _mapping(scenarios or 12, runs or 2, seed, full, out, as_json, cmd, spec)
         elif experiment == "heterogeneous":
             _heterogeneous(scenarios or (2 if chain else 3), runs or (1 if chain else 2), seed,
                            full, out, as_json, approaches, robots, cmd, chain,
-                           mb_queue, protocol, ct_unit, ort)  # fmt: skip
+                           mb_queue, protocol, ct_unit, ort, spec)  # fmt: skip
         elif experiment == "optimality":
             _optimality(scenarios or 6, seed, full, as_json, cmd)
         else:

@@ -53,16 +53,32 @@ def bench_localnet(
 def bench_sim(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of terrain, scenario and fleet."),
     max_robots: int = typer.Option(1000, "--max-robots", min=4, help="Largest fleet to time."),
+    experiment: bool = typer.Option(
+        True,
+        "--experiment/--no-experiment",
+        help="Also time a Table 6.6 subset serially and on the pool, and extrapolate --full.",
+    ),
+    workers: int | None = typer.Option(
+        None, "--workers", help="Pool size of the experiment timing, >= 1 (default: every core)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
-    """Simulation core real-time factor (target >= 1000x) and scaling to 1000 robots."""
+    """Simulation core steps/s vs a naive baseline, scaling to 1000 robots, where a run's time
+    goes, the executor speed-up and the full Table 6.6 time."""
     import os
 
-    from mob.scripts.common import console, make_table, print_json
+    from mob.scripts.common import console, fail, make_table, print_json
     from mob.simulation.bench import run_bench
 
-    report = run_bench(seed=seed, max_robots=max_robots)
+    if workers is not None and workers < 1:
+        fail(f"--workers must be >= 1 (got {workers})")
+
+    report = run_bench(seed=seed, max_robots=max_robots, experiment=experiment, workers=workers)
     cmd = f"mob bench sim --seed {seed} --max-robots {max_robots}"
+    if not experiment:
+        cmd += " --no-experiment"
+    if workers is not None:
+        cmd += f" --workers {workers}"
     if as_json:
         print_json({"command": cmd, **report.model_dump()})
         return
@@ -74,6 +90,7 @@ def bench_sim(
             "wall s",
             "cpu s",
             "us/step",
+            "steps/s",
             "x real time",
             "x real (cpu)",
             "x baseline",
@@ -88,6 +105,7 @@ def bench_sim(
             f"{r.seconds:.2f}",
             f"{r.cpu_seconds:.2f}",
             f"{r.us_per_step:.0f}",
+            f"{r.steps / r.seconds:.0f}",
             f"{r.realtime_factor:.0f}",
             f"{r.realtime_factor_cpu:.0f}",
             ratio,
@@ -107,6 +125,35 @@ def bench_sim(
             f"{s.realtime_factor_10hz:.1f}",
         )
     console.print(scale)
+    if report.split:
+        split = make_table(
+            "where one experiment run goes (cProfile, one scenario x 5 approaches; nested)",
+            ("part", "s per run (profiled)", "share", "note"),
+            left=("part", "note"),
+        )
+        for p in report.split:
+            split.add_row(p.part, f"{p.seconds_per_run:.3f}", f"{p.share * 100:.0f} %", p.note)
+        console.print(split)
+    if report.experiment:
+        ex = make_table(
+            "Table 6.6 subset (2 scenarios x 2 runs x 5 approaches x 2 terrain levels), same run",
+            ("executor", "runs", "wall s", "s per run", "cpu s", "cpu s per run", "x serial",
+             "identical to serial"),
+            left=("executor",),
+        )  # fmt: skip
+        for e in report.experiment:
+            ex.add_row(e.executor, str(e.runs), f"{e.seconds:.1f}", f"{e.seconds_per_run:.3f}",
+                       f"{e.cpu_seconds:.1f}", f"{e.cpu_seconds / e.runs:.3f}",
+                       f"{e.speedup_vs_serial:.2f}", "yes" if e.identical_to_serial else "NO")  # fmt: skip
+        console.print(ex)
+    if report.full_run is not None:
+        f = report.full_run
+        label = f"extrapolated from {f.measured_runs} measured runs" if f.extrapolated else "run"
+        console.print(
+            f"full Table 6.6 ({f.runs} runs) on the pool: {f.seconds / 60:.1f} min at this run's"
+            f" wall-clock pace, {f.seconds_idle / 60:.1f} min on {f.cores} idle cores (CPU per"
+            f" run / cores) ({label}); target < 10 min; reproduce: {f.command}"
+        )
     console.print(
         f"load average (1 min) at start: {report.load_average_1m:.2f} on {os.cpu_count()} cores"
     )
@@ -171,7 +218,7 @@ def bench_ipfs(
     """Map NFT publish + mint and fetch + verify p50/p95 vs the thesis's 8.7 s (Pinata+PureStake)."""
     from rich.progress import Progress
 
-    from mob.robot_client.ipfs.bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
+    from mob.robot_client.tools.ipfs_bench import SIZES, THESIS_PUBLISH_MINT_S, engines, run_bench
     from mob.scripts.common import console, err_console, fail, make_table, print_json
 
     chosen = [s.strip() for s in sizes.split(",") if s.strip()]

@@ -32,10 +32,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Cost and price of one task for one robot, with every term of the cost function."""
-        from mob.robot_client.engine.cost_model import CostModel, CostParams, PricingPolicy
-        from mob.robot_client.engine.datasheet import get_datasheet
-        from mob.robot_client.engine.make_or_buy import check_capability
-        from mob.robot_client.engine.task import Task, TaskKind, TaskSpec
+        from mob.engine.cost_model import CostModel, CostParams, PricingPolicy
+        from mob.engine.datasheet import get_datasheet
+        from mob.engine.make_or_buy import check_capability
+        from mob.engine.task import Task, TaskKind, TaskSpec
 
         with cli_errors():
             ds = get_datasheet(datasheet)

@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
         then one resale (a robot buys an existing map instead of making one)."""
-        from mob.localnet.settings import mob_home
+        from mob.core.settings import mob_home
 
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"

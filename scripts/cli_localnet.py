@@ -177,8 +177,8 @@ def account(
     is kept, never overwritten, and --fund only tops up, so scripts can run this again."""
     from algosdk import account as sdk_account
 
+    from mob.core.keys import load_key, write_key
     from mob.localnet.funding import top_up
-    from mob.localnet.keys import load_key, write_key
 
     with cli_errors():
         created = not key_file.exists()

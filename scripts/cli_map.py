@@ -95,7 +95,7 @@ def build(
 def signing_key(key: Path | None) -> tuple[str, str]:
     """(private key, address) from --key / MOB_KEY_FILE; on the embedded localnet with neither,
     a per-user robot key under $MOB_HOME/keys, created and funded from the dispenser."""
-    from mob.localnet.keys import load_key, write_key
+    from mob.core.keys import load_key, write_key
 
     if key is not None or os.environ.get("MOB_KEY_FILE"):
         s = load_key(key)
@@ -106,8 +106,9 @@ def signing_key(key: Path | None) -> tuple[str, str]:
         raise SigningKeyError("no key given: pass --key FILE or set MOB_KEY_FILE")
     from algosdk import account
 
+    from mob.core.settings import mob_home
     from mob.localnet.funding import fund_address
-    from mob.localnet.settings import AlgodSettings, algod_client, mob_home
+    from mob.localnet.settings import AlgodSettings, algod_client
 
     path = mob_home() / "keys" / "robot.mnemonic"
     if not path.exists():

@@ -1,4 +1,4 @@
-"""`mob order ...`: a client's procurement on chain (logic in mob.robot_client.customer.order).
+"""`mob order ...`: a client's procurement on chain (logic in mob.robot_client.customer).
 
 Every order is journalled in its state directory (`$MOB_HOME/orders/<name>` unless
 `--state-dir`): a killed `mob order run` is continued by `mob order resume <name>`.
@@ -24,7 +24,7 @@ from mob.scripts.common import (
 )
 
 if TYPE_CHECKING:
-    from mob.robot_client.customer.order import Buyer
+    from mob.robot_client.customer import Buyer
 
 app = typer.Typer(
     help=(
@@ -50,13 +50,13 @@ RESUME_HINT = "mob order resume"
 
 
 def orders_root() -> Path:
-    from mob.localnet.settings import mob_home
+    from mob.core.settings import mob_home
 
     return mob_home() / "orders"
 
 
 def _policy(text: str) -> Any:
-    from mob.robot_client.customer.order import Policy
+    from mob.robot_client.customer import Policy
 
     try:
         return Policy(text.lower())
@@ -93,7 +93,7 @@ def _decide(res: Any, report: Any) -> tuple[bool, str]:
 def _open_buyer(
     app: int, algod: Any, key: Path | None, ipfs_api: str | None, connect: list[str]
 ) -> Buyer:
-    from mob.robot_client.customer.order import Buyer
+    from mob.robot_client.customer import Buyer
     from mob.robot_client.ipfs.client import IpfsClient
 
     signer = client_signer(key)
@@ -173,14 +173,14 @@ def run_order(
     `mob order resume NAME` continues the same order without posting a second job, funding
     twice or paying twice.
     """
-    from mob.robot_client.customer.order import (
+    from mob.engine.task import TaskKind
+    from mob.robot_client.customer import (
         OrderRequest,
         cell_at,
         check_order_name,
         default_order_name,
         read_order,
     )
-    from mob.robot_client.engine.task import TaskKind
     from mob.robot_client.errors import OrderError
     from mob.robot_client.robot.config import parse_latlon
 
@@ -274,7 +274,7 @@ def resume_order(
     reject decision. The Template and the order's parameters come from the journal; the key
     must be the one that placed the order. A finished order just prints its result.
     """
-    from mob.robot_client.customer.order import Policy, check_order_name, read_order
+    from mob.robot_client.customer import Policy, check_order_name, read_order
 
     if (name is None) == (state_dir is None):
         fail("give the order NAME or --state-dir DIR (exactly one)")
@@ -315,7 +315,7 @@ def list_cmd(
     as_json: bool = JsonOpt,
 ) -> None:
     """The journalled orders: job, step reached, outcome, whether anything is pending."""
-    from mob.robot_client.customer.order import list_orders
+    from mob.robot_client.customer import list_orders
 
     with cli_errors():
         orders = list_orders((root or orders_root()).expanduser())

@@ -13,7 +13,7 @@ app = typer.Typer(help="Robot bidder daemons (one robot per process).", no_args_
 
 
 def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
-    from mob.localnet.settings import mob_home
+    from mob.core.settings import mob_home
 
     return state_dir or mob_home() / "robots" / datasheet
 
@@ -82,7 +82,7 @@ def status(
     as_json: bool = JsonOpt,
 ) -> None:
     """Show robots' state: position, job, bids, distance driven, per-job outcomes."""
-    from mob.localnet.settings import mob_home
+    from mob.core.settings import mob_home
     from mob.robot_client.robot.state import STATUS_FILE, read_status
 
     with cli_errors():
@@ -133,7 +133,7 @@ def _render(s: object) -> None:
             str(j.job_id),
             j.kind,
             j.cell,
-            j.decision,
+            j.decision_text,
             j.mode,
             f"{j.last_bid_microalgo:,}" if j.last_bid_microalgo else "",
             f"{j.floor_microalgo:,}" if j.floor_microalgo else "",

@@ -6,13 +6,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from mob.scripts.cli_allocation import allocation as _allocation
 from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
+from mob.scripts.executor_opts import ExecutorOpt, SchedulerOpt, WorkersOpt, executor_spec
 
 app = typer.Typer(
     help="Kinematic lunar simulation: terrain, radio mesh, experiments.", no_args_is_help=True
@@ -21,7 +21,7 @@ app = typer.Typer(
 
 def _table_6_4_fleet() -> tuple[Any, ...]:
     """R_o and the relays of Table 6.4 from the shipped robot datasheets."""
-    from mob.robot_client.engine.datasheet import table_6_4
+    from mob.engine.datasheet import table_6_4
     from mob.simulation.kinematics import RobotSpec
 
     sheets = sorted(table_6_4(), key=lambda d: (not d.name.startswith("husky"), d.name))
@@ -149,7 +149,9 @@ def _render_connectivity(payload: dict[str, Any]) -> None:
         _render_level(payload, lv)
     console.print("* thesis value derived as distance-per-task x tasks (missing in the text)")
     console.print(f"BP decision latency: {payload['decision_latency']}")
-    console.print(f"reproduce: {payload['command']}  ({payload['elapsed_s']} s)")
+    console.print(
+        f"reproduce: {payload['command']}  ({payload['elapsed_s']} s on {payload['executor']})"
+    )
 
 
 @app.command("connectivity")
@@ -184,19 +186,22 @@ def connectivity(
         help="Delay BP messages by each call's real wall time (not bit-reproducible).",
     ),
     out: Path = typer.Option(Path("out/connectivity"), "--out", help="Directory for CSV/PNG."),
+    executor: str = ExecutorOpt,
+    workers: int | None = WorkersOpt,
+    scheduler: str | None = SchedulerOpt,
     as_json: bool = JsonOpt,
 ) -> None:
     """BackPropagation vs force-based connectivity maintenance (thesis chapter 6, Table 6.6)."""
     with cli_errors():
+        spec = executor_spec(executor, workers, scheduler)
         from mob.simulation.backpropagation import BPConfig
         from mob.simulation.connectivity_experiment import (
             ConnectivityConfig,
-            make_scenario,
-            run_experiment,
+            run_experiments,
             write_csv,
         )
         from mob.simulation.plots import plot_all
-        from mob.simulation.shadow import SHADOW_LEVELS, TERRAIN_LEVELS, shadow_fraction
+        from mob.simulation.shadow import SHADOW_LEVELS, TERRAIN_LEVELS
 
         if full:
             scenarios, runs = 94, 10
@@ -227,6 +232,21 @@ def connectivity(
         per_level = scenarios * runs * len(aps)
         total = per_level * len(levels)
         payload_levels = []
+        cfgs = [
+            ConnectivityConfig(
+                scenarios=scenarios,
+                runs=runs,
+                seed=seed,
+                duration_s=duration,
+                approaches=aps,
+                bp=bp,
+                terrain_label=level,
+                terrain=TERRAIN_LEVELS.get(level, TERRAIN_LEVELS["high"]),
+                dem_path=dem,
+                dem_resolution_m=dem_resolution,
+            )
+            for level in levels
+        ]
         with Progress(
             TextColumn("[bold]connectivity[/] seed " + str(seed)),
             BarColumn(),
@@ -238,34 +258,16 @@ def connectivity(
             transient=True,
         ) as progress:
             task = progress.add_task("runs", total=total)
-            for li, level in enumerate(levels):
-                cfg = ConnectivityConfig(
-                    scenarios=scenarios,
-                    runs=runs,
-                    seed=seed,
-                    duration_s=duration,
-                    approaches=aps,
-                    bp=bp,
-                    terrain_label=level,
-                    terrain=TERRAIN_LEVELS.get(level, TERRAIN_LEVELS["high"]),
-                    dem_path=dem,
-                    dem_resolution_m=dem_resolution,
-                )
-                base = li * per_level
 
-                def advance(done: int, _total: int, base: int = base) -> None:
-                    progress.update(task, completed=base + done)
+            def advance(done: int, _total: int) -> None:
+                progress.update(task, completed=done)
 
-                result = run_experiment(cfg, fleet, progress=advance)
-                shadow = float(
-                    np.mean(
-                        [shadow_fraction(make_scenario(cfg, i, fleet).terrain)
-                         for i in range(scenarios)]
-                    )
-                )  # fmt: skip
-                lvl_out = out / level
-                outputs = write_csv(result, lvl_out) + plot_all(result, lvl_out)
-                payload_levels.append(_level_payload(result, level, shadow, outputs))
+            results = run_experiments(cfgs, fleet, progress=advance, executor=spec)
+        for level, result in zip(levels, results, strict=True):
+            lvl_out = out / level
+            outputs = write_csv(result, lvl_out) + plot_all(result, lvl_out)
+            payload_levels.append(_level_payload(result, level, result.shadow_fraction, outputs))
+        elapsed = round(time.perf_counter() - t0, 2)
         payload = {
             "command": " ".join(parts),
             "seed": seed,
@@ -275,7 +277,8 @@ def connectivity(
             "dt_s": 0.1,
             "decision_latency": "measured wall time" if measured else f"{latency:g} s per call",
             "levels": payload_levels,
-            "elapsed_s": round(time.perf_counter() - t0, 2),
+            "executor": spec.describe(),
+            "elapsed_s": elapsed,
         }
         emit(payload, as_json, render=_render_connectivity)
 

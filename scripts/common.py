@@ -75,13 +75,8 @@ def fail(message: str, code: int = 2) -> None:
 @contextmanager
 def cli_errors() -> Iterator[None]:
     """Turn the project's errors and validation errors into one clear line and exit code 2."""
-    from mob.contracts.errors import ContractsError
-    from mob.goldberg.errors import GoldbergError
-    from mob.localnet.errors import LocalnetError
-    from mob.robot_client.errors import RobotClientError
-    from mob.simulation.errors import SimulationError
+    from mob.core.errors import MobError  # every package's error tree hangs from it
 
-    known = (ContractsError, GoldbergError, LocalnetError, RobotClientError, SimulationError)
     try:
         yield
     except ValidationError as exc:
@@ -90,7 +85,7 @@ def cli_errors() -> Iterator[None]:
             loc = ".".join(str(p) for p in e["loc"]) or "input"
             parts.append(f"{loc}: {e['msg']}")
         fail("invalid input: " + "; ".join(parts))
-    except known as exc:
+    except MobError as exc:
         fail(str(exc))
 
 

@@ -7,6 +7,10 @@ Every timing is the best of 3 repetitions (the machine is shared).
    run (per-pair Python loop, no LOS cache, networkx reachability and widest path).
 2. The same 600 s with each connectivity controller (BP, BP+, FBA1) in the loop.
 3. Time per step against fleet size, up to 1000 robots (k-d tree pruning above 48 nodes).
+4. Where one experiment run's time goes (cProfile of one scenario, every approach).
+5. A measured subset of Table 6.6 (both terrain levels, every approach) run serially and on the
+   process pool in the same run: the executor speed-up, a check that both gave bit-identical
+   results, and the full run's (94 x 10 x 5 x 2) time extrapolated from the pool's pace.
 """
 
 from __future__ import annotations
@@ -57,11 +61,41 @@ class ScalingRow(BaseModel):
     realtime_factor_10hz: float
 
 
+class SplitRow(BaseModel):
+    part: str
+    seconds_per_run: float  # cumulative (nested parts overlap; see `note`)
+    share: float  # of the whole run
+    note: str = ""
+
+
+class ExperimentRow(BaseModel):
+    executor: str
+    runs: int
+    seconds: float
+    seconds_per_run: float
+    cpu_seconds: float  # this process + its (joined) worker processes
+    speedup_vs_serial: float
+    identical_to_serial: bool
+
+
+class FullRunEstimate(BaseModel):
+    runs: int  # 94 scenarios x 10 runs x 5 approaches x 2 terrain levels
+    measured_runs: int
+    seconds: float  # at the pool's measured wall-clock pace (as loaded as the machine was)
+    seconds_idle: float  # CPU-bound: the measured CPU per run spread over `cores` idle cores
+    cores: int
+    extrapolated: bool  # True: from the measured subset's pace, not a full run
+    command: str
+
+
 class BenchReport(BaseModel):
     seed: int
     load_average_1m: float  # other jobs on the machine slow every row down
     core: list[BenchRow]
     scaling: list[ScalingRow]
+    split: list[SplitRow] = []
+    experiment: list[ExperimentRow] = []
+    full_run: FullRunEstimate | None = None
 
 
 def _tour_world(seed: int) -> tuple[World, int]:
@@ -235,12 +269,136 @@ def bench_scaling(
     return rows
 
 
-def run_bench(seed: int = 0, max_robots: int = 1000) -> BenchReport:
+# (label, (file, function) pairs whose cumulative time counts, note)
+_SPLIT_PARTS: tuple[tuple[str, tuple[tuple[str, str], ...], str], ...] = (
+    ("terrain generation (once per scenario)",
+     (("connectivity_experiment.py", "make_scenario"),), "5 runs share it"),
+    ("kinematics (Fleet.step)", (("kinematics.py", "step"),), ""),
+    ("link table (two-ray + LOS cache)", (("mesh.py", "links"),), "includes its LOS"),
+    ("components / reach", (("world.py", "_components"),), ""),
+    ("widest-route capacity", (("mesh.py", "widest_capacity"),), ""),
+    ("controller decisions (BP / FBA)",
+     (("backpropagation.py", "on_step"), ("force_based.py", "on_step")),
+     "includes its planning and LOS"),
+    ("path planning (straight check + MCP)", (("planner.py", "plan"),), "inside decisions"),
+    ("line of sight (every caller)", (("line_of_sight.py", "line_of_sight"),),
+     "inside links and decisions"),
+)  # fmt: skip
+
+
+def bench_split(seed: int = 0) -> list[SplitRow]:
+    """cProfile of one scenario (terrain included) and one run of every approach: where a
+    run's time goes (profiling slows Python code ~2x; the shares are what matters)."""
+    import cProfile
+    import pstats
+
+    from mob.simulation.connectivity_experiment import run_once
+
+    cfg = ConnectivityConfig(seed=seed)
+    make_scenario(cfg, 0)  # first-call warm-up (imports, caches) stays out of the profile
+    prof = cProfile.Profile()
+    prof.enable()
+    sc = make_scenario(cfg, 1)
+    for name in cfg.approaches:
+        run_once(sc, name, cfg, 0)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    n = len(cfg.approaches)
+
+    def cum(pairs: tuple[tuple[str, str], ...]) -> float:
+        return float(
+            sum(
+                v[3]
+                for (file, _line, func), v in stats.items()
+                if "simulation" in file and (os.path.basename(file), func) in pairs
+            )
+        )
+
+    total = cum((("connectivity_experiment.py", "run_once"),)) + cum(_SPLIT_PARTS[0][1])
+    return [
+        SplitRow(part=label, seconds_per_run=cum(pairs) / n, share=cum(pairs) / total, note=note)
+        for label, pairs, note in _SPLIT_PARTS
+    ]
+
+
+def bench_experiment(
+    seed: int = 0,
+    scenarios: int = 2,
+    runs: int = 2,
+    workers: int | None = None,
+    duration_s: float = 600.0,
+) -> tuple[list[ExperimentRow], FullRunEstimate]:
+    """A subset of Table 6.6 serially and on the pool (same run), and the full-run estimate."""
+    from mob.simulation.connectivity_experiment import run_experiments
+    from mob.simulation.executor import ExecutorSpec
+    from mob.simulation.shadow import TERRAIN_LEVELS
+
+    cfgs = [
+        ConnectivityConfig(scenarios=scenarios, runs=runs, seed=seed, terrain=TERRAIN_LEVELS[lv],
+                           terrain_label=lv, duration_s=duration_s)
+        for lv in ("low", "high")
+    ]  # fmt: skip
+    n = sum(c.scenarios * c.runs * len(c.approaches) for c in cfgs)
+
+    def fingerprint(results: list[object]) -> list[object]:
+        out: list[object] = []
+        for res in results:
+            for r in res.runs:  # type: ignore[attr-defined]
+                out.append(r.model_dump(exclude={"decision_ms_mean", "decision_ms_max"}))
+            for series in res.series.values():  # type: ignore[attr-defined]
+                out += [(s.capacity_mbps.tolist(), s.reachable.tolist()) for s in series]
+        return out
+
+    rows: list[ExperimentRow] = []
+    ref: list[object] = []
+    base = 0.0
+    pool = ExecutorSpec(kind="pool", workers=workers)
+    for spec in (ExecutorSpec(kind="serial"), pool):
+        c0 = _cpu_with_children()
+        w0 = time.perf_counter()
+        res = run_experiments(cfgs, executor=spec)
+        wall = time.perf_counter() - w0
+        cpu = _cpu_with_children() - c0
+        fp = fingerprint(list(res))
+        if spec.kind == "serial":
+            ref, base = fp, wall
+        rows.append(ExperimentRow(executor=spec.describe(), runs=n, seconds=wall,
+                                  seconds_per_run=wall / n, cpu_seconds=cpu,
+                                  speedup_vs_serial=base / wall,
+                                  identical_to_serial=fp == ref))  # fmt: skip
+    full = 94 * 10 * 5 * 2
+    scale = 600.0 / duration_s  # a shorter test run extrapolates to 600 s runs
+    cores = pool.n_workers
+    est = FullRunEstimate(runs=full, measured_runs=n,
+                          seconds=rows[-1].seconds_per_run * full * scale,
+                          seconds_idle=rows[-1].cpu_seconds / n * full * scale / cores,
+                          cores=cores, extrapolated=True,
+                          command=f"nice -n 5 mob sim connectivity --full --seed {seed}")  # fmt: skip
+    return rows, est
+
+
+def _cpu_with_children() -> float:
+    """CPU seconds of this process and of its children that have exited (pool workers are
+    joined when the pool closes), so a loaded machine does not inflate the figure."""
+    import resource
+
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def run_bench(
+    seed: int = 0, max_robots: int = 1000, experiment: bool = True, workers: int | None = None
+) -> BenchReport:
     sizes = tuple(s for s in (4, 16, 64, 256, 1000) if s <= max_robots)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+    exp_rows, full = bench_experiment(seed, workers=workers) if experiment else ([], None)
     return BenchReport(
         seed=seed,
         load_average_1m=load,
         core=bench_core(seed),
         scaling=bench_scaling(seed, sizes),
+        split=bench_split(seed) if experiment else [],
+        experiment=exp_rows,
+        full_run=full,
     )

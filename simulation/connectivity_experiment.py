@@ -13,7 +13,7 @@ import hashlib
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mob.simulation.backpropagation import BackPropagation, BPConfig
 from mob.simulation.errors import SimulationParameterError
+from mob.simulation.executor import ExecutorSpec, run_tasks
 from mob.simulation.force_based import FBA_SETS, ForceBased
 from mob.simulation.kinematics import RobotSpec
 from mob.simulation.metrics import (
@@ -33,6 +34,7 @@ from mob.simulation.metrics import (
     count_disconnections,
     summarise,
 )
+from mob.simulation.shadow import shadow_fraction
 from mob.simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
 from mob.simulation.two_ray import RadioParams
 from mob.simulation.world import World
@@ -107,6 +109,13 @@ class ExperimentResult:
     runs: list[RunMetrics]
     series: dict[str, list[RunSeries]]
     summaries: dict[str, ApproachSummary]
+    shadow_fractions: dict[int, float] = field(default_factory=dict)  # per scenario
+
+    @property
+    def shadow_fraction(self) -> float:
+        """Mean share of the 400 m disc out of L's sight over the scenarios (nan if none)."""
+        v = list(self.shadow_fractions.values())
+        return float(np.mean(v)) if v else math.nan
 
 
 def derive_seed(*parts: int | str) -> int:
@@ -291,27 +300,110 @@ def run_controller(
     return metrics, RunSeries(t, reach, cap, dist, tasks)
 
 
+@dataclass(frozen=True)
+class RunTask:
+    """One independent unit of the experiment: one approach on one (scenario, run).
+
+    Everything that seeds it is in the task (master seed in `cfg`, scenario, run), so its
+    result does not depend on which worker runs it or when (see simulation.executor).
+    """
+
+    cfg: ConnectivityConfig
+    scenario: int
+    run: int
+    approach: str
+    fleet: tuple[RobotSpec, ...] = TABLE_6_4
+
+
+@dataclass
+class RunTaskResult:
+    task: RunTask
+    metrics: RunMetrics
+    series: RunSeries
+    shadow_fraction: float | None  # of the scenario's terrain, measured by its first task only
+
+
+@lru_cache(maxsize=4)
+def cached_scenario(
+    cfg: ConnectivityConfig, index: int, fleet: tuple[RobotSpec, ...] = TABLE_6_4
+) -> Scenario:
+    """`make_scenario`, kept per worker process: the runs of a scenario share its terrain
+    (and the terrain's slope, traversability labels, planner rasters and single-pair LOS
+    answers) instead of generating it again. The scenario is a pure function of its arguments."""
+    return make_scenario(cfg, index, fleet)
+
+
+def run_task(task: RunTask) -> RunTaskResult:
+    """One approach on one scenario and run (the executor's unit of work)."""
+    scenario = cached_scenario(task.cfg, task.scenario, task.fleet)
+    m, s = run_once(scenario, task.approach, task.cfg, task.run, task.fleet)
+    first = task.run == 0 and task.approach == task.cfg.approaches[0]
+    return RunTaskResult(task, m, s, shadow_fraction(scenario.terrain) if first else None)
+
+
+def experiment_tasks(
+    cfg: ConnectivityConfig, fleet: tuple[RobotSpec, ...] = TABLE_6_4
+) -> list[RunTask]:
+    """Every (scenario, run, approach) in the order the results are reported."""
+    return [
+        RunTask(cfg, si, run, approach, fleet)
+        for si in range(cfg.scenarios)
+        for run in range(cfg.runs)
+        for approach in cfg.approaches
+    ]
+
+
+def collect(cfg: ConnectivityConfig, done: list[RunTaskResult]) -> ExperimentResult:
+    """The experiment's result from its task results, in (scenario, run, approach) order."""
+    order = {a: i for i, a in enumerate(cfg.approaches)}
+    runs: list[RunMetrics] = []
+    series: dict[str, list[RunSeries]] = {a: [] for a in cfg.approaches}
+    shadows: dict[int, float] = {}
+    for r in sorted(done, key=lambda r: (r.task.scenario, r.task.run, order[r.task.approach])):
+        runs.append(r.metrics)
+        series[r.task.approach].append(r.series)
+        if r.shadow_fraction is not None:
+            shadows[r.task.scenario] = r.shadow_fraction
+    return ExperimentResult(cfg, runs, series, summarise(runs), shadows)
+
+
+def run_experiments(
+    cfgs: list[ConnectivityConfig],
+    fleet: tuple[RobotSpec, ...] = TABLE_6_4,
+    progress: Callable[[int, int], None] | None = None,
+    executor: ExecutorSpec | None = None,
+) -> list[ExperimentResult]:
+    """Several experiments (e.g. the terrain levels) as one batch of tasks on one executor,
+    so a pool stays busy across them; `progress(done, total)` counts runs."""
+    tasks = [t for cfg in cfgs for t in experiment_tasks(cfg, fleet)]
+    total = len(tasks)
+    done = 0
+
+    def advance(_i: int) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    results = run_tasks(run_task, tasks, executor, advance)
+    out, start = [], 0
+    for cfg in cfgs:
+        # Results come back in task order (pickled copies: match by position, not identity).
+        n = cfg.scenarios * cfg.runs * len(cfg.approaches)
+        out.append(collect(cfg, results[start : start + n]))
+        start += n
+    return out
+
+
 def run_experiment(
     cfg: ConnectivityConfig,
     fleet: tuple[RobotSpec, ...] = TABLE_6_4,
     progress: Callable[[int, int], None] | None = None,
+    executor: ExecutorSpec | None = None,
 ) -> ExperimentResult:
-    """Every approach on every scenario and run; `progress(done, total)` after each run."""
-    total = cfg.scenarios * cfg.runs * len(cfg.approaches)
-    runs: list[RunMetrics] = []
-    series: dict[str, list[RunSeries]] = {a: [] for a in cfg.approaches}
-    done = 0
-    for si in range(cfg.scenarios):
-        scenario = make_scenario(cfg, si, fleet)
-        for run in range(cfg.runs):
-            for approach in cfg.approaches:
-                m, s = run_once(scenario, approach, cfg, run, fleet)
-                runs.append(m)
-                series[approach].append(s)
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-    return ExperimentResult(cfg, runs, series, summarise(runs))
+    """Every approach on every scenario and run (serial unless `executor` says otherwise);
+    `progress(done, total)` counts runs."""
+    return run_experiments([cfg], fleet, progress, executor)[0]
 
 
 def write_csv(result: ExperimentResult, out_dir: str | Path) -> list[Path]:

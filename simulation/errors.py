@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from mob.core.errors import MobError
 
-class SimulationError(Exception):
+
+class SimulationError(MobError):
     """Base class of every error the `simulation` package raises on purpose."""
 
 

@@ -28,7 +28,7 @@ SMALL_FLEET = 8  # up to this many robots `Fleet.step` runs in plain Python
 
 
 class DatasheetLike(Protocol):
-    """The fields of `mob.robot_client.engine.datasheet.Datasheet` the simulation needs."""
+    """The fields of `mob.engine.datasheet.Datasheet` the simulation needs."""
 
     name: str
     speed_m_s: float
@@ -96,6 +96,7 @@ class Fleet:
         self.moving = np.zeros(self.n, dtype=bool)
         self._paths: list[list[NDArray[np.float64]]] = [[] for _ in range(self.n)]
         self._z = terrain.height_at(p)
+        self._z_exact = False  # `_step_small` has not yet re-read heights point by point
         self._planners: dict[float, Planner] = {}
 
     def planner(self, i: int) -> Planner:
@@ -180,19 +181,24 @@ class Fleet:
         self.energy += self.energy_per_m * step_surface
 
     def _step_small(self, dt: float) -> None:
-        """`step` for a few robots in plain Python (numpy's per-call overhead dominates)."""
-        pos = self.pos.tolist()
-        tgt = self.target.tolist()
+        """`step` for a few robots in plain Python (numpy's per-call overhead dominates).
+
+        Only the rows of robots that moved are written back (usually R_o alone), and heights
+        are looked up for those only: a robot that did not move keeps its height and adds
+        nothing to its odometers, exactly as the full update would."""
         moving = self.moving.tolist()
         vmax = self.max_speed.tolist()
         cap = self.speed_cap.tolist()
-        travelled = [0.0] * self.n
+        pos, tgt, paths = self.pos, self.target, self._paths
+        z_old = self._z
+        moved: list[tuple[int, float, float, float]] = []  # (robot, x, y, horizontal m)
         for i in range(self.n):
             if not moving[i]:
                 continue
             budget = (vmax[i] if vmax[i] < cap[i] else cap[i]) * dt
-            x, y = pos[i]
-            tx, ty = tgt[i]
+            x, y = pos[i].tolist()
+            tx, ty = tgt[i].tolist()
+            travelled = 0.0
             for _ in range(8):
                 dx, dy = tx - x, ty - y
                 dist = math.sqrt(dx * dx + dy * dy)
@@ -201,37 +207,44 @@ class Fleet:
                         f = budget / dist
                         x += dx * f
                         y += dy * f
-                    travelled[i] += budget
+                    travelled += budget
                     break
                 # Reach the vertex, then spend what is left on the next one.
                 x, y = tx, ty
-                travelled[i] += dist
+                travelled += dist
                 budget -= dist
-                if self._paths[i]:
-                    tx, ty = self._paths[i].pop(0).tolist()
+                if paths[i]:
+                    tx, ty = paths[i].pop(0).tolist()
                 else:
-                    moving[i] = False
+                    self.moving[i] = False
                     break
                 if budget <= 1e-12:
                     break
-            pos[i] = [x, y]
-            tgt[i] = [tx, ty]
-        self.pos[:] = pos
-        self.target[:] = tgt
-        self.moving[:] = moving
-        z = self.terrain.height_at_points([q[0] for q in pos], [q[1] for q in pos])
-        z_old = self._z.tolist()
-        surf = [
-            math.sqrt(t * t + (a - b) * (a - b))
-            for t, a, b in zip(travelled, z, z_old, strict=True)
-        ]
-        self._z = np.array(z)
-        e_per_m = self.energy_per_m.tolist()
-        for i in range(self.n):
-            if travelled[i] or surf[i]:
-                self.odometer[i] += travelled[i]
-                self.surface_odometer[i] += surf[i]
-                self.energy[i] += e_per_m[i] * surf[i]
+            pos[i, 0] = x
+            pos[i, 1] = y
+            tgt[i, 0] = tx
+            tgt[i, 1] = ty
+            moved.append((i, x, y, travelled))
+        if not self._z_exact:
+            # The first step re-reads every robot's height with `height_at_points` (the start
+            # heights came from `height_at`, which may differ in the last bit): idle robots too.
+            done = {m[0] for m in moved}
+            p = pos.tolist()
+            moved += [(i, p[i][0], p[i][1], 0.0) for i in range(self.n) if i not in done]
+            moved.sort()
+            self._z_exact = True
+        if not moved:
+            return
+        z = self.terrain.height_at_points([m[1] for m in moved], [m[2] for m in moved])
+        e_per_m = self.energy_per_m
+        for (i, _x, _y, t), zi in zip(moved, z, strict=True):
+            dz = zi - float(z_old[i])
+            surf = math.sqrt(t * t + dz * dz)
+            z_old[i] = zi
+            if t or surf:
+                self.odometer[i] += t
+                self.surface_odometer[i] += surf
+                self.energy[i] += e_per_m[i] * surf
 
 
 def drive_waypoints(

@@ -129,6 +129,18 @@ class RadioMesh:
         self._cells_l: list[tuple[int, int]] = [(-(2**62), 0)] * self.n
         self._valid_l = [False] * npairs
         self._val_l = [False] * npairs
+        self._pair_consts = [
+            (a, b, self._base_l[k], self._hh2_l[k], self._dc_l[k])
+            for k, (a, b) in enumerate(self._pairs_l)
+        ]
+        self._last_p: list[list[float]] = []
+        # Radio constants of every table (pydantic properties cost a few us per read).
+        self._rate_scale = radio.theoretical_to_real * radio.bandwidth_hz
+        self._noise_w = radio.noise_w
+        self._d_l = [0.0] * npairs
+        self._pw_l = [0.0] * npairs
+        self._strong_l = [False] * npairs
+        self._last_table: LinkTable | None = None
 
     def _pairs(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         if self.n <= DENSE_LIMIT:
@@ -176,8 +188,13 @@ class RadioMesh:
         """Same table as the vectorised path, in plain Python: for a handful of nodes the
         per-call overhead of numpy (~1 us x ~60 calls) costs more than the arithmetic."""
         p = pos.tolist()
+        if p == self._last_p and self._last_table is not None:
+            # Nobody moved: the table is a pure function of the positions (and of the LOS
+            # cache, whose entries for these cells are all valid already).
+            return self._last_table
         q = self.los_tolerance_m
-        cells = [(math.floor(x / q), math.floor(y / q)) for x, y in p]
+        floor = math.floor
+        cells = [(floor(x / q), floor(y / q)) for x, y in p]
         valid = self._valid_l
         if cells != self._cells_l:
             moved = [c != o for c, o in zip(cells, self._cells_l, strict=True)]
@@ -186,25 +203,33 @@ class RadioMesh:
                     valid[k] = False
             self._cells_l = cells
         thr = self.threshold_w
-        d_l: list[float] = []
-        pw_l: list[float] = []
-        strong_l: list[bool] = []
+        friis = self._friis
+        sqrt = math.sqrt
+        last = self._last_p
+        # A pair whose two ends did not move keeps its distance and power (usually only R_o
+        # moves: 4 of the 10 pairs of the experiment's mesh change).
+        same = [len(last) == len(p) and q == o for q, o in zip(p, last or p, strict=True)]
+        d_l, pw_l, strong_l = list(self._d_l), list(self._pw_l), list(self._strong_l)
         redo: list[int] = []
-        for k, (a, b) in enumerate(self._pairs_l):
-            dx = p[b][0] - p[a][0]
-            dy = p[b][1] - p[a][1]
-            d = math.sqrt(dx * dx + dy * dy)
+        for k, (a, b, base, hh2, dc) in enumerate(self._pair_consts):
+            if same[a] and same[b]:
+                if strong_l[k] and not valid[k]:
+                    redo.append(k)
+                continue
+            pa, pb = p[a], p[b]
+            dx = pb[0] - pa[0]
+            dy = pb[1] - pa[1]
+            d = sqrt(dx * dx + dy * dy)
             ds = d if d > 1e-2 else 1e-2
             d2 = ds * ds
-            pw = self._base_l[k] * (
-                self._hh2_l[k] / (d2 * d2) if ds >= self._dc_l[k] else self._friis / d2
-            )
+            pw = base * (hh2 / (d2 * d2) if ds >= dc else friis / d2)
             st = pw >= thr
-            d_l.append(d)
-            pw_l.append(pw)
-            strong_l.append(st)
+            d_l[k] = d
+            pw_l[k] = pw
+            strong_l[k] = st
             if st and not valid[k]:
                 redo.append(k)
+        self._d_l, self._pw_l, self._strong_l = d_l, pw_l, strong_l
         if redo:
             ka = np.array([self._pairs_l[k][0] for k in redo])
             kb = np.array([self._pairs_l[k][1] for k in redo])
@@ -221,8 +246,7 @@ class RadioMesh:
                 valid[k] = True
         los_l = [v and st for v, st in zip(self._val_l, strong_l, strict=True)]
         los = np.array(los_l, dtype=bool)
-        r = self.radio
-        return LinkTable(
+        table = LinkTable(
             self.n,
             self._iu,
             self._ju,
@@ -230,9 +254,11 @@ class RadioMesh:
             np.array(pw_l),
             los,
             los,
-            r.theoretical_to_real * r.bandwidth_hz,
-            r.noise_w,
+            self._rate_scale,
+            self._noise_w,
         )
+        self._last_p, self._last_table = p, table
+        return table
 
     def _los(
         self,
@@ -302,8 +328,26 @@ class RadioMesh:
                 q = self.los_tolerance_m
                 qa = (np.floor(qa / q) + 0.5) * q
                 qb = (np.floor(qb / q) + 0.5) * q
+                if len(k) == 1:
+                    ok[k] = self._los_one(qa[0], qb[0], ia, ib)
+                    return ok
             ok[k] = line_of_sight(self.terrain, qa, qb, self.height[ia], self.height[ib])
         return ok
+
+    def _los_one(self, qa: NDArray[np.float64], qb: NDArray[np.float64], ia: int, ib: int) -> bool:
+        """LOS of one pair of snapped points, remembered on the terrain.
+
+        `line_of_sight` samples a batch at the spacing its longest ray needs, so a result is a
+        pure function of its inputs only for a batch of one: those are shared by every run and
+        approach on the same terrain (the science rover's look-ahead re-asks the same cells).
+        """
+        ha, hb = float(self.height[ia]), float(self.height[ib])
+        key = (float(qa[0]), float(qa[1]), float(qb[0]), float(qb[1]), ha, hb)
+        memo = self.terrain.los_memo
+        hit = memo.get(key)
+        if hit is None:
+            hit = memo[key] = bool(line_of_sight(self.terrain, qa, qb, ha, hb)[0])
+        return hit
 
 
 def reachable_from(table: LinkTable, src: int = 0) -> NDArray[np.bool_]:

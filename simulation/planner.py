@@ -9,6 +9,7 @@ segment that replaces it is itself clear.
 from __future__ import annotations
 
 import logging
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -18,6 +19,8 @@ from mob.simulation.errors import OutOfTerrainError, PlanningError, SimulationPa
 from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
+
+SHORT_SEGMENT_SAMPLES = 48  # up to this many samples `segment_clear` runs in plain Python
 
 
 class Planner:
@@ -38,11 +41,45 @@ class Planner:
         pa = np.asarray(a, dtype=np.float64)
         pb = np.asarray(b, dtype=np.float64)
         n = max(int(np.ceil(np.hypot(*(pb - pa)) / (self.terrain.resolution_m / 2.0))), 1)
+        if n <= SHORT_SEGMENT_SAMPLES:
+            return self._short_segment_clear(pa, pb, n)
         t = np.linspace(0.0, 1.0, n + 1)[:, None]
         pts = pa + (pb - pa) * t
         if not bool(np.all(self.terrain.contains(pts))):
             return False
         return bool(np.all(self.terrain.slope_at(pts) <= self.max_slope_deg))
+
+    def _short_segment_clear(
+        self, pa: NDArray[np.float64], pb: NDArray[np.float64], n: int
+    ) -> bool:
+        """`segment_clear` for a few samples in plain Python (the relays' short re-plans every
+        control period): the same arithmetic as the numpy path, operation for operation, so
+        the same answer (np.linspace(0, 1, n + 1) is i * (1 / n), its last point exactly 1)."""
+        ter = self.terrain
+        x_min, y_min, x_max, y_max = ter.bounds
+        ax, ay = float(pa[0]), float(pa[1])
+        dx, dy = float(pb[0]) - ax, float(pb[1]) - ay
+        res, x0, y0 = ter.resolution_m, ter.x0, ter.y0
+        ny, nx = ter.shape
+        slope = self._slope_rows
+        lim = self.max_slope_deg
+        step = 1.0 / n
+        for i in range(n + 1):
+            t = 1.0 if i == n else i * step + 0.0
+            x = ax + dx * t
+            y = ay + dy * t
+            if not (x_min <= x <= x_max and y_min <= y <= y_max):
+                return False
+            # round() is round-half-even like np.rint in Terrain.slope_at.
+            r = min(max(round((y - y0) / res), 0), ny - 1)
+            c = min(max(round((x - x0) / res), 0), nx - 1)
+            if not slope[r][c] <= lim:
+                return False
+        return True
+
+    @cached_property
+    def _slope_rows(self) -> list[list[float]]:
+        return self.terrain.slope_deg.tolist()  # type: ignore[no-any-return]
 
     def reachable(self, start: ArrayLike, goals: ArrayLike) -> NDArray[np.bool_]:
         return self.terrain.reachable(start, goals, self.max_slope_deg)

@@ -87,6 +87,9 @@ class Terrain:
         self.x0 = float(x0)
         self.y0 = float(y0)
         self._components: dict[float, NDArray[np.int32]] = {}
+        # Single-pair LOS answers (mob.simulation.mesh.RadioMesh._los_one), shared by every run on
+        # this terrain; bounded by the cells a run visits.
+        self.los_memo: dict[tuple[float, ...], bool] = {}
 
     @classmethod
     def flat(cls, size_m: float = 1000.0, resolution_m: float = 5.0, z: float = 0.0) -> Terrain:
@@ -150,19 +153,28 @@ class Terrain:
 
     def height_at_points(self, xs: list[float], ys: list[float]) -> list[float]:
         """`height_at` for a few points in plain Python (no numpy call overhead)."""
-        h = self.heights
+        h = self._rows
         ny, nx = self.shape
+        rmax, cmax = ny - 1.000001, nx - 1.000001
         inv = 1.0 / self.resolution_m
+        x0, y0 = self.x0, self.y0
         out = []
         for x, y in zip(xs, ys, strict=True):
-            r = min(max((y - self.y0) * inv, 0.0), ny - 1.000001)
-            c = min(max((x - self.x0) * inv, 0.0), nx - 1.000001)
+            r = min(max((y - y0) * inv, 0.0), rmax)
+            c = min(max((x - x0) * inv, 0.0), cmax)
             r0, c0 = int(r), int(c)
             fr, fc = r - r0, c - c0
-            top = h.item(r0, c0) * (1.0 - fc) + h.item(r0, c0 + 1) * fc
-            bot = h.item(r0 + 1, c0) * (1.0 - fc) + h.item(r0 + 1, c0 + 1) * fc
+            row0, row1 = h[r0], h[r0 + 1]
+            top = row0[c0] * (1.0 - fc) + row0[c0 + 1] * fc
+            bot = row1[c0] * (1.0 - fc) + row1[c0 + 1] * fc
             out.append(top * (1.0 - fr) + bot * fr)
         return out
+
+    @cached_property
+    def _rows(self) -> list[list[float]]:
+        """The raster as nested Python floats: indexing them is several times cheaper than
+        `ndarray.item` in the per-step loops (same values, so the same results)."""
+        return self.heights.tolist()  # type: ignore[no-any-return]
 
     @cached_property
     def slope_deg(self) -> NDArray[np.float64]:

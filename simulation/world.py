@@ -101,7 +101,8 @@ class World:
         self._prev_pos = self._pos.copy()
         self.table: LinkTable
         self.reach: NDArray[np.bool_]
-        self.comp: NDArray[np.int64]
+        self._comp_memo: dict[bytes, NDArray[np.int64]] = {}
+        self.comp = np.full(self.n, -1, dtype=np.int64)  # no labels yet
         self._cap_cache: float | None = None
         self._hops_cache: NDArray[np.float64] | None = None
         self.seen_pos[:] = self.positions()[None, :, :] if self.n <= DENSE_LIMIT else 0.0
@@ -130,15 +131,21 @@ class World:
     def update_radio(self) -> None:
         pos = self.positions()
         self.table = self.mesh.links(pos)
-        self.comp = self._components()
-        self.reach = self.comp == self.comp[LANDER]
-        if self.n <= DENSE_LIMIT and not np.array_equal(self.comp, self._prev_comp):
+        comp = self._components()
+        if comp is not self.comp:
+            self.reach = comp == comp[LANDER]
+        self.comp = comp
+        if (
+            self.n <= DENSE_LIMIT
+            and self.comp is not self._prev_comp
+            and not np.array_equal(self.comp, self._prev_comp)
+        ):
             # Topology changed: freeze what each node last heard of the nodes it just lost.
             prev_same = self._prev_comp[:, None] == self._prev_comp[None, :]
             now_same = self.comp[:, None] == self.comp[None, :]
             lost = prev_same & ~now_same
             np.copyto(self.seen_pos, self._prev_pos[None, :, :], where=lost[:, :, None])
-            self._prev_comp = self.comp.copy()
+            self._prev_comp = self.comp if self.n <= 16 else self.comp.copy()
         self._prev_pos = pos.copy()
         self._cap_cache = None
         self._hops_cache = None
@@ -148,21 +155,15 @@ class World:
             _, labels = csgraph.connected_components(self.table.adjacency(), directed=False)
             return np.asarray(labels, dtype=np.int64)
         if self.n <= 16:
-            # Union-find over the up links in plain Python: cheapest for a handful of nodes.
-            parent = list(range(self.n))
+            # The labels are a pure function of which links are up, and that set changes only
+            # a few times a run: remember the labels of every set seen (the same array object,
+            # so `update_radio` can tell "unchanged" by identity).
+            key = self.table.up.tobytes()
+            hit = self._comp_memo.get(key)
+            if hit is None:
+                hit = self._comp_memo[key] = self._union_find()
+            return hit
 
-            def find(x: int) -> int:
-                while parent[x] != x:
-                    parent[x] = parent[parent[x]]
-                    x = parent[x]
-                return x
-
-            up = self.table.up
-            for a, b in zip(self.table.i[up].tolist(), self.table.j[up].tolist(), strict=True):
-                ra, rb = find(a), find(b)
-                if ra != rb:
-                    parent[max(ra, rb)] = min(ra, rb)
-            return np.array([find(x) for x in range(self.n)], dtype=np.int64)
         # Transitive closure of (I + A) by repeated boolean squaring; a node's label is the
         # smallest node it can reach.
         a = np.eye(self.n, dtype=np.int64)
@@ -174,6 +175,23 @@ class World:
             a = np.minimum(a @ a, 1)
             span *= 2
         return np.asarray(np.argmax(a > 0, axis=1), dtype=np.int64)
+
+    def _union_find(self) -> NDArray[np.int64]:
+        """Component label (smallest member) of every node, union-find in plain Python."""
+        parent = list(range(self.n))
+
+        def find(x: int) -> int:
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        up = self.table.up
+        for a, b in zip(self.table.i[up].tolist(), self.table.j[up].tolist(), strict=True):
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+        return np.array([find(x) for x in range(self.n)], dtype=np.int64)
 
     def hops(self) -> NDArray[np.float64]:
         """Hop count of every node from L over the current mesh (inf if unreachable)."""

@@ -13,13 +13,11 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from algosdk import abi, transaction
 from algosdk.atomic_transaction_composer import (
-    AccountTransactionSigner,
     AtomicTransactionComposer,
-    TransactionSigner,
     TransactionWithSigner,
 )
 from algosdk.error import AlgodHTTPError
@@ -28,6 +26,7 @@ from algosdk.v2client.algod import AlgodClient
 
 from mob.contracts.errors import ConfigError, ContractsError, TransactionRejected, rule_error
 from mob.contracts.events import decode_event
+from mob.core.keys import Signer
 
 log = logging.getLogger(__name__)
 
@@ -105,6 +104,47 @@ class AppClient:
         self.address = str(get_application_address(app_id))
         self.prog: Program = program(program_name)
 
+    def add_method(
+        self,
+        atc: AtomicTransactionComposer,
+        who: Signer,
+        method: str,
+        args: list[Any],
+        inner: int,
+        fee: int | None,
+        boxes: list[tuple[int, bytes]],
+        accounts: list[str] | None,
+        apps: list[int] | None,
+        assets: list[int] | None,
+        on_complete: transaction.OnComplete,
+    ) -> int:
+        """One ABI call of this app into `atc`, its fee paying `inner` inner transactions
+        (pooling) unless `fee` is given; returns the fee. The typed clients' `add_call`."""
+        sp = suggested(self.algod, inner)
+        if fee is not None:
+            sp.fee = fee  # type: ignore[assignment]
+        atc.add_method_call(
+            app_id=self.app_id,
+            method=self.prog.method(method),
+            sender=who.address,
+            sp=sp,
+            signer=who.signer,
+            method_args=args,
+            boxes=boxes,
+            accounts=accounts,
+            foreign_apps=apps,
+            foreign_assets=assets,
+            on_complete=on_complete,
+        )
+        return int(sp.fee)
+
+    def send(self, add: Callable[..., object], *args: Any, **kw: Any) -> CallResult:
+        """Compose one group with the builder `add(atc, *args, **kw)` and execute it: how the
+        typed methods send what their `add_<method>` builders compose."""
+        atc = AtomicTransactionComposer()
+        add(atc, *args, **kw)
+        return execute(self.algod, atc)
+
 
 def program_of_app(algod: AlgodClient, app_id: int) -> Program | None:
     """Which of our programs app `app_id` runs (compared by bytecode), if any - only to name
@@ -170,18 +210,6 @@ def map_error(
                     rule, app=prog.name, app_id=app_id, pc=pc, line=line, message=message, txid=txid
                 )
     return TransactionRejected(message, txid=txid)
-
-
-@dataclass
-class Signer:
-    """An account that signs: address + private key."""
-
-    address: str
-    private_key: str
-
-    @property
-    def signer(self) -> TransactionSigner:
-        return AccountTransactionSigner(self.private_key)
 
 
 @dataclass
@@ -308,6 +336,22 @@ def suggested(algod: AlgodClient, inner: int = 0) -> transaction.SuggestedParams
     sp.flat_fee = True
     sp.fee = max(sp.min_fee, 1000) * (1 + inner)  # type: ignore[operator]
     return sp
+
+
+SignedGroup = list[transaction.SignedTransaction]
+
+
+def signed(atc: AtomicTransactionComposer) -> SignedGroup:
+    """The group composed in `atc`, signed and not sent: what a journal records before it
+    submits (`mob.robot_client.chain.journal`)."""
+    return cast(SignedGroup, list(atc.gather_signatures()))
+
+
+def signed_group(add: Callable[..., object], *args: Any, **kw: Any) -> SignedGroup:
+    """The group the builder `add(atc, *args, **kw)` composes, signed and not sent."""
+    atc = AtomicTransactionComposer()
+    add(atc, *args, **kw)
+    return signed(atc)
 
 
 def twsig(txn: transaction.Transaction, who: Signer) -> TransactionWithSigner:

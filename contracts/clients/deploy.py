@@ -36,14 +36,14 @@ class Deployment(BaseModel):
 def deployment_path() -> Path:
     if os.environ.get(DEPLOYMENT_ENV):
         return Path(os.environ[DEPLOYMENT_ENV]).expanduser()
-    from mob.localnet.settings import mob_home
+    from mob.core.settings import mob_home
 
     return mob_home() / "contracts" / "deployment.json"
 
 
 def signer_from_key(key: Path | None) -> Signer:
     """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
-    from mob.localnet.keys import KEY_FILE_ENV, load_key
+    from mob.core.keys import KEY_FILE_ENV, load_key
     from mob.localnet.settings import AlgodSettings
 
     if key is not None or os.environ.get(KEY_FILE_ENV):

@@ -131,24 +131,11 @@ class JobClient(AppClient):
         fee: int | None = None,
         on_complete: transaction.OnComplete = transaction.OnComplete.NoOpOC,
     ) -> int:
-        sp = suggested(self.algod, inner)
-        if fee is not None:
-            sp.fee = fee  # type: ignore[assignment]
         template = st.template if st else int(global_state(self.algod, self.app_id)["template"])
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method(method),
-            sender=who.address,
-            sp=sp,
-            signer=who.signer,
-            method_args=args,
-            accounts=accounts,
-            foreign_apps=[template],
-            foreign_assets=assets,
-            boxes=[(template, b) for b in template_boxes or []],
-            on_complete=on_complete,
+        boxes = [(template, b) for b in template_boxes or []]
+        return self.add_method(
+            atc, who, method, args, inner, fee, boxes, accounts, [template], assets, on_complete
         )
-        return int(sp.fee)
 
     def call(self, who: Signer, method: str, args: list[Any], **kw: Any) -> CallResult:
         """Low-level ABI call (the typed methods and the attack tests build on it)."""
@@ -183,12 +170,15 @@ class JobClient(AppClient):
         }
 
     # -- job methods ----------------------------------------------------------------------
+    # Every ABI method a client sends has an `add_<method>(atc, ...)` builder composing the
+    # group the contract documents (`add_fund`, `add_delivery` - prepare_delivery + deliver -,
+    # `add_confirm`, `add_claim`, `add_collect`, `add_return_nft`, `add_reject`,
+    # `add_liquidate`); the typed methods send them. `create` / `delete` are the Template's
+    # inner calls (award, close_job).
     def fund(self, client: Signer, escrow: Signer, amount: int | None = None) -> CallResult:
         """Fund a fresh escrow with price + its min balance (+ the rekey fee) and rekey it to
         the Job app in the same group."""
-        atc = AtomicTransactionComposer()
-        self.add_fund(atc, client, escrow, self.state(), amount)
-        return execute(self.algod, atc)
+        return self.send(self.add_fund, client, escrow, self.state(), amount)
 
     def add_fund(
         self,
@@ -212,9 +202,7 @@ class JobClient(AppClient):
 
     def deliver(self, provider: Signer, asset_id: int) -> CallResult:
         """Opt the Job in to the NFT (provider pays the MBR) and transfer it, one group."""
-        atc = AtomicTransactionComposer()
-        self.add_delivery(atc, provider, asset_id, self.state())
-        return execute(self.algod, atc)
+        return self.send(self.add_delivery, provider, asset_id, self.state())
 
     def add_delivery(
         self, atc: AtomicTransactionComposer, provider: Signer, asset_id: int, st: JobState
@@ -239,18 +227,30 @@ class JobClient(AppClient):
         xfer = transaction.AssetTransferTxn(provider.address, sp, self.address, 1, asset_id)
         self.add_call(atc, provider, "deliver", [twsig(xfer, provider)], st=st, assets=[asset_id])
 
+    def _add_settlement(
+        self,
+        atc: AtomicTransactionComposer,
+        who: Signer,
+        method: str,
+        st: JobState,
+        args: list[Any],
+        *,
+        pioneer: bool,
+    ) -> None:
+        """[appl <method>(args)] with the references of a settlement (`settle_refs`)."""
+        refs = self.settle_refs(st, who.address, pioneer=pioneer)
+        self.add_call(atc, who, method, args, inner=INNER[method], **refs)
+
     def confirm(self, client: Signer, rating: int = 5) -> CallResult:
         """Accept the delivery (opting the client in to the NFT in the same group if needed)."""
-        atc = AtomicTransactionComposer()
-        self.add_confirm(atc, client, self.state(), rating)
-        return execute(self.algod, atc)
+        return self.send(self.add_confirm, client, self.state(), rating)
 
     def add_confirm(
         self, atc: AtomicTransactionComposer, client: Signer, st: JobState, rating: int = 5
     ) -> None:
+        """[axfer client opt-in to the NFT (if not yet), appl confirm(rating)] into `atc`."""
         self._add_opt_in(atc, client, st)
-        refs = self.settle_refs(st, client.address, pioneer=True)
-        self.add_call(atc, client, "confirm", [rating], inner=INNER["confirm"], **refs)
+        self._add_settlement(atc, client, "confirm", st, [rating], pioneer=True)
 
     def _add_opt_in(self, atc: AtomicTransactionComposer, client: Signer, st: JobState) -> None:
         """The client's opt-in to the NFT, unless it is opted in already."""
@@ -261,48 +261,41 @@ class JobClient(AppClient):
 
     def claim(self, who: Signer) -> CallResult:
         """Settle after the review window; anyone may (usually the provider)."""
-        st = self.state()
-        return self.call(
-            who,
-            "claim",
-            [],
-            inner=INNER["claim"],
-            **self.settle_refs(st, who.address, pioneer=True),
-        )
+        return self.send(self.add_claim, who, self.state())
+
+    def add_claim(self, atc: AtomicTransactionComposer, who: Signer, st: JobState) -> None:
+        """[appl claim()] by anyone after the review window: pays the provider."""
+        self._add_settlement(atc, who, "claim", st, [], pioneer=True)
 
     def return_nft(self, who: Signer) -> CallResult:
         """Anyone, after the collection window of a settled job whose client never collected
         the NFT: NFT (and opt-in MBR) back to the provider, or to the asset's creator."""
-        st = self.state()
+        return self.send(self.add_return_nft, who, self.state())
+
+    def add_return_nft(self, atc: AtomicTransactionComposer, who: Signer, st: JobState) -> None:
+        """[appl return_nft()] by anyone: the parties and the NFT, no Template box."""
         refs = self.settle_refs(st, who.address, pioneer=False)
         refs.pop("template_boxes")
-        return self.call(who, "return_nft", [], inner=INNER["return"], **refs)
+        self.add_call(atc, who, "return_nft", [], inner=INNER["return"], **refs)
 
     def reject(self, client: Signer, reason: str) -> CallResult:
-        atc = AtomicTransactionComposer()
-        self.add_reject(atc, client, self.state(), reason)
-        return execute(self.algod, atc)
+        return self.send(self.add_reject, client, self.state(), reason)
 
     def add_reject(
         self, atc: AtomicTransactionComposer, client: Signer, st: JobState, reason: str
     ) -> None:
-        refs = self.settle_refs(st, client.address, pioneer=False)
-        self.add_call(atc, client, "reject", [reason], inner=INNER["reject"], **refs)
+        """[appl reject(reason)] by the client within the review window."""
+        self._add_settlement(atc, client, "reject", st, [reason], pioneer=False)
 
     def liquidate(self, who: Signer) -> CallResult:
-        st = self.state()
-        return self.call(
-            who,
-            "liquidate",
-            [],
-            inner=INNER["liquidate"],
-            **self.settle_refs(st, who.address, pioneer=False),
-        )
+        return self.send(self.add_liquidate, who, self.state())
+
+    def add_liquidate(self, atc: AtomicTransactionComposer, who: Signer, st: JobState) -> None:
+        """[appl liquidate()] by anyone after the execution deadline without a delivery."""
+        self._add_settlement(atc, who, "liquidate", st, [], pioneer=False)
 
     def collect_nft(self, client: Signer) -> CallResult:
-        atc = AtomicTransactionComposer()
-        self.add_collect(atc, client, self.state())
-        return execute(self.algod, atc)
+        return self.send(self.add_collect, client, self.state())
 
     def add_collect(self, atc: AtomicTransactionComposer, client: Signer, st: JobState) -> None:
         """[opt in (if needed), appl collect_nft] into `atc`."""

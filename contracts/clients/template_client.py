@@ -218,22 +218,29 @@ def min_step(best: int, step_bps: int, step_floor: int) -> int:
 
 
 class TemplateClient(AppClient):
-    """Client of one deployed Template app."""
+    """Client of one deployed Template app.
+
+    Every ABI method has an `add_<method>(atc, ...)` builder that composes the group the
+    contract documents into an `AtomicTransactionComposer` (`add_create`, `add_install_job`,
+    `add_set_params`, `add_set_admin`, `add_request_job`, `add_bid`, `add_withdraw`,
+    `add_cancel`, `add_expire`, `add_award`, `add_close_job`, `add_list_nft` - the
+    prepare_listing + list_nft group -, `add_buy`, `add_delist`, `add_check_map`); the typed
+    methods send those groups, and the journalled callers (robot daemons, orders) sign them
+    unsent (`client_base.signed_group`). `report` has none: only a Job calls it (inner).
+    """
 
     def __init__(self, algod: AlgodClient, app_id: int) -> None:
         super().__init__(algod, app_id, "MobTemplate")
         self.job_prog: Program = program("MobJob")
 
     # -- deployment -----------------------------------------------------------------------
-    @classmethod
-    def deploy(
-        cls, algod: AlgodClient, creator: Signer, params: TemplateParams | None = None
-    ) -> TemplateClient:
-        """Create the Template app and fund its account minimum balance."""
-        params = params or TemplateParams()
+    @staticmethod
+    def add_create(
+        atc: AtomicTransactionComposer, algod: AlgodClient, creator: Signer, params: TemplateParams
+    ) -> None:
+        """[appl create(params)] with the Template's programs and schema."""
         prog = program("MobTemplate")
         uints, byts = prog.global_schema
-        atc = AtomicTransactionComposer()
         atc.add_method_call(
             app_id=0,
             method=prog.method("create"),
@@ -247,15 +254,21 @@ class TemplateClient(AppClient):
             local_schema=transaction.StateSchema(0, 0),  # type: ignore[no-untyped-call]
             extra_pages=prog.extra_pages,
         )
+
+    @classmethod
+    def deploy(
+        cls, algod: AlgodClient, creator: Signer, params: TemplateParams | None = None
+    ) -> TemplateClient:
+        """Create the Template app and fund its account minimum balance."""
+        atc = AtomicTransactionComposer()
+        cls.add_create(atc, algod, creator, params or TemplateParams())
         res = execute(algod, atc)
         app_id = int(res.tx_info["application-index"])
         client = cls(algod, app_id)
         # fund the app account's own minimum balance (no hard-coding: read it from params)
-        sp = suggested(algod)
-        pay = transaction.PaymentTxn(creator.address, sp, client.address, ACCOUNT_MBR)
-        atc2 = AtomicTransactionComposer()
-        atc2.add_transaction(twsig(pay, creator))
-        execute(algod, atc2)
+        funding = AtomicTransactionComposer()
+        funding.add_transaction(client.payment(creator, ACCOUNT_MBR))
+        execute(algod, funding)
         client.install_job(creator)
         log.info("Template deployed: app %d at %s", app_id, client.address)
         return client
@@ -271,21 +284,22 @@ class TemplateClient(AppClient):
         """Write the compiled Job program into the code box (admin, once after create); the
         Template freezes it when its sha256 matches the one compiled in."""
         code = self.job_prog.approval
-        out: list[CallResult] = []
-        for k, off in enumerate(range(0, len(code), CODE_CHUNK)):
-            mbr = box_mbr(JOB_CODE_BOX, len(code)) if k == 0 else 0
-            atc = AtomicTransactionComposer()
-            atc.add_method_call(
-                app_id=self.app_id,
-                method=self.prog.method("install_job"),
-                sender=admin.address,
-                sp=suggested(self.algod),
-                signer=admin.signer,
-                method_args=[self.payment(admin, mbr), off, code[off : off + CODE_CHUNK]],
-                boxes=self.code_refs(),
-            )
-            out.append(execute(self.algod, atc))
-        return out
+        return [
+            self.send(self.add_install_job, admin, off) for off in range(0, len(code), CODE_CHUNK)
+        ]
+
+    def add_install_job(self, atc: AtomicTransactionComposer, admin: Signer, offset: int) -> None:
+        """[pay admin->Template (code box MBR, with the first chunk), appl install_job(mbr,
+        offset, chunk)]: the `CODE_CHUNK` bytes of the Job program from `offset`."""
+        code = self.job_prog.approval
+        mbr = box_mbr(JOB_CODE_BOX, len(code)) if offset == 0 else 0
+        self.add_call(
+            atc,
+            admin,
+            "install_job",
+            [self.payment(admin, mbr), offset, code[offset : offset + CODE_CHUNK]],
+            extra_boxes=self.code_refs(),
+        )
 
     # -- reads ----------------------------------------------------------------------------
     def params(self) -> TemplateParams:
@@ -392,6 +406,32 @@ class TemplateClient(AppClient):
         name = rep_box_name(address)
         return 0 if self._has_box(name) else box_mbr(name, REP_BOX.fixed_size)
 
+    def add_call(
+        self,
+        atc: AtomicTransactionComposer,
+        who: Signer,
+        method: str,
+        args: list[Any],
+        *,
+        inner: int = 0,
+        boxes: list[bytes] | None = None,
+        accounts: list[str] | None = None,
+        apps: list[int] | None = None,
+        assets: list[int] | None = None,
+        fee: int | None = None,
+        on_complete: transaction.OnComplete = transaction.OnComplete.NoOpOC,
+        extra_boxes: list[tuple[int, bytes]] | None = None,
+    ) -> int:
+        """One ABI call of this app into `atc` (what every builder adds); returns its fee.
+        The fee pays `inner` inner transactions (pooling); `award` always carries the Job code
+        box references (`code_refs`)."""
+        if method == "award" and extra_boxes is None:
+            extra_boxes = self.code_refs(AWARD_BOX_BYTES)
+        refs = [self._box(b) for b in boxes or []] + list(extra_boxes or [])
+        return self.add_method(
+            atc, who, method, args, inner, fee, refs, accounts, apps, assets, on_complete
+        )
+
     def call(
         self,
         who: Signer,
@@ -408,28 +448,23 @@ class TemplateClient(AppClient):
         on_complete: transaction.OnComplete = transaction.OnComplete.NoOpOC,
         extra_boxes: list[tuple[int, bytes]] | None = None,
     ) -> CallResult:
-        """Low-level ABI call (the typed methods and the attack tests build on it). `award`
-        always carries the Job code box references (`code_refs`)."""
-        if method == "award" and extra_boxes is None:
-            extra_boxes = self.code_refs(AWARD_BOX_BYTES)
+        """Low-level ABI call (the attack tests build on it): `before`, then `add_call`."""
         atc = AtomicTransactionComposer()
         for t in before or []:
             atc.add_transaction(t)
-        sp = suggested(self.algod, inner)
-        if fee is not None:
-            sp.fee = fee  # type: ignore[assignment]
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method(method),
-            sender=who.address,
-            sp=sp,
-            signer=who.signer,
-            method_args=args,
-            boxes=[self._box(b) for b in boxes or []] + list(extra_boxes or []),
+        self.add_call(
+            atc,
+            who,
+            method,
+            args,
+            inner=inner,
+            boxes=boxes,
             accounts=accounts,
-            foreign_apps=apps,
-            foreign_assets=assets,
+            apps=apps,
+            assets=assets,
+            fee=fee,
             on_complete=on_complete,
+            extra_boxes=extra_boxes,
         )
         return execute(self.algod, atc)
 
@@ -438,6 +473,23 @@ class TemplateClient(AppClient):
     ) -> TransactionWithSigner:
         sp = suggested(self.algod)
         return twsig(transaction.PaymentTxn(who.address, sp, receiver or self.address, amount), who)
+
+    # -- admin methods --------------------------------------------------------------------
+    def set_params(self, admin: Signer, params: TemplateParams) -> CallResult:
+        return self.send(self.add_set_params, admin, params)
+
+    def add_set_params(
+        self, atc: AtomicTransactionComposer, admin: Signer, params: TemplateParams
+    ) -> None:
+        """[appl set_params(params)] by the admin."""
+        self.add_call(atc, admin, "set_params", params.args())  # type: ignore[arg-type]
+
+    def set_admin(self, admin: Signer, new_admin: str) -> CallResult:
+        return self.send(self.add_set_admin, admin, new_admin)
+
+    def add_set_admin(self, atc: AtomicTransactionComposer, admin: Signer, new_admin: str) -> None:
+        """[appl set_admin(new_admin)] by the admin."""
+        self.add_call(atc, admin, "set_admin", [new_admin])
 
     # -- market methods -------------------------------------------------------------------
     def request_mbr(self, client: str, req: JobRequest, job_id: int) -> int:
@@ -449,7 +501,19 @@ class TemplateClient(AppClient):
     def request_job_group(
         self, client: Signer, req: JobRequest, first_id: int | None = None
     ) -> AtomicTransactionComposer:
-        """The request group, unsent: [pay client->Template (box MBR), appl request_job].
+        """The request group, unsent (`add_request_job`)."""
+        atc = AtomicTransactionComposer()
+        self.add_request_job(atc, client, req, first_id)
+        return atc
+
+    def add_request_job(
+        self,
+        atc: AtomicTransactionComposer,
+        client: Signer,
+        req: JobRequest,
+        first_id: int | None = None,
+    ) -> None:
+        """[pay client->Template (box MBR), appl request_job] into `atc`.
 
         The contract takes the job id `job_counter + 1` when the call is evaluated, and the
         AVM only lets it write a box the call references. Another client may post first, so
@@ -462,14 +526,11 @@ class TemplateClient(AppClient):
         if first_id is None:
             first_id = self.job_counter() + 1
         mbr = self.request_mbr(client.address, req, first_id)
-        atc = AtomicTransactionComposer()
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method("request_job"),
-            sender=client.address,
-            sp=suggested(self.algod),
-            signer=client.signer,
-            method_args=[
+        self.add_call(
+            atc,
+            client,
+            "request_job",
+            [
                 self.payment(client, mbr),
                 int(req.kind),
                 req.cell,
@@ -483,15 +544,11 @@ class TemplateClient(AppClient):
                 req.review_window,
             ],
             boxes=[
-                self._box(b)
-                for b in (
-                    *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),
-                    rep_box_name(client.address),
-                    pioneer_box_name(req.cell, int(req.kind)),
-                )
+                *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),
+                rep_box_name(client.address),
+                pioneer_box_name(req.cell, int(req.kind)),
             ],
         )
-        return atc
 
     def request_job(
         self, client: Signer, req: JobRequest, *, attempts: int = REQUEST_ATTEMPTS
@@ -515,25 +572,45 @@ class TemplateClient(AppClient):
 
     def bid(self, bidder: Signer, job_id: int, price: int) -> CallResult:
         """Bid `price`; the group carries ceil(price x ratio) collateral (+ rep box MBR)."""
-        job = self.job(job_id)
+        return self.send(self.add_bid, bidder, self.job(job_id), price)
+
+    def add_bid(
+        self, atc: AtomicTransactionComposer, bidder: Signer, job: JobInfo, price: int
+    ) -> None:
+        """[pay bidder->Template (collateral + rep box MBR if new), appl bid(pay, job,
+        price)] into `atc`; `job` is the job box as read (the outbid leader's rep box)."""
         amount = collateral_for(price, job.collateral_bps) + self.rep_mbr_if_missing(bidder.address)
-        boxes = [job_box_name(job_id), rep_box_name(bidder.address)]
+        boxes = [job_box_name(job.job_id), rep_box_name(bidder.address)]
         if job.best_bidder is not None and job.best_bidder != bidder.address:
-            boxes.append(rep_box_name(job.best_bidder))
-        return self.call(bidder, "bid", [self.payment(bidder, amount), job_id, price], boxes=boxes)
+            boxes.append(rep_box_name(job.best_bidder))  # its collateral is credited back
+        self.add_call(
+            atc, bidder, "bid", [self.payment(bidder, amount), job.job_id, price], boxes=boxes
+        )
 
     def withdraw(self, who: Signer) -> CallResult:
-        return self.call(who, "withdraw", [], inner=1, boxes=[rep_box_name(who.address)])
+        return self.send(self.add_withdraw, who)
+
+    def add_withdraw(self, atc: AtomicTransactionComposer, who: Signer) -> None:
+        """[appl withdraw()] (the fee pays the inner payment of what `who` is owed)."""
+        self.add_call(atc, who, "withdraw", [], inner=1, boxes=[rep_box_name(who.address)])
 
     def cancel(self, client: Signer, job_id: int) -> CallResult:
-        return self.call(client, "cancel", [job_id], inner=1, boxes=[job_box_name(job_id)])
+        return self.send(self.add_cancel, client, job_id)
+
+    def add_cancel(self, atc: AtomicTransactionComposer, client: Signer, job_id: int) -> None:
+        """[appl cancel(job_id)] by the client (the fee pays the inner refund)."""
+        self.add_call(atc, client, "cancel", [job_id], inner=1, boxes=[job_box_name(job_id)])
 
     def expire(self, who: Signer, job_id: int) -> CallResult:
-        job = self.job(job_id)
-        boxes = [job_box_name(job_id), rep_box_name(job.client)]
+        return self.send(self.add_expire, who, self.job(job_id))
+
+    def add_expire(self, atc: AtomicTransactionComposer, who: Signer, job: JobInfo) -> None:
+        """[appl expire(job_id)] after the bid deadline of a job nobody awarded; `job` is the
+        job box as read (the client's and the best bidder's rep boxes are credited)."""
+        boxes = [job_box_name(job.job_id), rep_box_name(job.client)]
         if job.best_bidder is not None and job.best_bidder != job.client:
-            boxes.append(rep_box_name(job.best_bidder))
-        return self.call(who, "expire", [job_id], boxes=boxes)
+            boxes.append(rep_box_name(job.best_bidder))  # its collateral is credited back
+        self.add_call(atc, who, "expire", [job.job_id], boxes=boxes)
 
     def award_mbr(self) -> int:
         uints, byts = self.job_prog.global_schema
@@ -546,68 +623,87 @@ class TemplateClient(AppClient):
 
     def award(self, who: Signer, job_id: int) -> tuple[int, CallResult]:
         """Create the Job instance; returns (job app id, result)."""
-        res = self.call(
+        res = self.send(self.add_award, who, job_id)
+        return int(res.return_value), res
+
+    def add_award(self, atc: AtomicTransactionComposer, who: Signer, job_id: int) -> None:
+        """[pay client|winner->Template (Job app MBR + Job account min balance), appl
+        award(mbr, job_id)] with the Job code box references; `who` sponsors the Job."""
+        self.add_call(
+            atc,
             who,
             "award",
             [self.payment(who, self.award_mbr()), job_id],
             inner=2,
             boxes=[job_box_name(job_id), rep_box_name(who.address)],
         )
-        return int(res.return_value), res
 
     def close_job(self, who: Signer, job_id: int) -> CallResult:
-        job = self.job(job_id)
+        return self.send(self.add_close_job, who, self.job(job_id))
+
+    def add_close_job(self, atc: AtomicTransactionComposer, who: Signer, job: JobInfo) -> None:
+        """[appl close_job(job_id, job_app, sponsor)] once the job is final (anyone): the
+        Job app is deleted, its MBRs credited to the sponsor (read from the Job app)."""
         g = global_state(self.algod, job.job_app)
         sponsor = encode_address(g["sponsor"])
-        boxes = [job_box_name(job_id), rep_box_name(sponsor)]
+        boxes = [job_box_name(job.job_id), rep_box_name(sponsor)]
         if job.client != sponsor:
             boxes.append(rep_box_name(job.client))
-        return self.call(who, "close_job", [job_id, job.job_app, sponsor], inner=2, boxes=boxes)
+        self.add_call(
+            atc, who, "close_job", [job.job_id, job.job_app, sponsor], inner=2, boxes=boxes
+        )
 
+    def check_map(self, who: Signer, asset_id: int, cell: int, kind: int) -> CallResult:
+        return self.send(self.add_check_map, who, asset_id, cell, kind)
+
+    def add_check_map(
+        self, atc: AtomicTransactionComposer, who: Signer, asset_id: int, cell: int, kind: int
+    ) -> None:
+        """[appl check_map(asset, cell, kind)] as a plain read (a Job calls it inner)."""
+        self.add_call(
+            atc, who, "check_map", [asset_id, cell, kind], boxes=[pioneer_box_name(cell, kind)]
+        )
+
+    # -- resale methods -------------------------------------------------------------------
     def list_nft(
         self, seller: Signer, asset_id: int, cell: int, kind: int, price: int
     ) -> CallResult:
         """Escrow a registered map NFT in the Template and list it at `price`."""
+        return self.send(self.add_list_nft, seller, asset_id, cell, kind, price)
+
+    def add_list_nft(
+        self,
+        atc: AtomicTransactionComposer,
+        seller: Signer,
+        asset_id: int,
+        cell: int,
+        kind: int,
+        price: int,
+    ) -> None:
+        """[pay seller->Template (opt-in + listing box MBR), appl prepare_listing, axfer NFT,
+        appl list_nft(axfer, price)] into `atc`: the group both methods document."""
         lname = listing_box_name(asset_id)
         mbr = (
             ASSET_OPTIN_MBR
             + box_mbr(lname, LISTING_BOX.fixed_size)
             + self.rep_mbr_if_missing(seller.address)
         )
-        atc = AtomicTransactionComposer()
-        sp = suggested(self.algod, 1)
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method("prepare_listing"),
-            sender=seller.address,
-            sp=sp,
-            signer=seller.signer,
-            method_args=[self.payment(seller, mbr), asset_id, cell, kind],
-            boxes=[
-                self._box(lname),
-                self._box(pioneer_box_name(cell, kind)),
-                self._box(rep_box_name(seller.address)),
-            ],
+        self.add_call(
+            atc,
+            seller,
+            "prepare_listing",
+            [self.payment(seller, mbr), asset_id, cell, kind],
+            inner=1,
+            boxes=[lname, pioneer_box_name(cell, kind), rep_box_name(seller.address)],
         )
         xfer = transaction.AssetTransferTxn(
             seller.address, suggested(self.algod), self.address, 1, asset_id
         )
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method("list_nft"),
-            sender=seller.address,
-            sp=suggested(self.algod),
-            signer=seller.signer,
-            method_args=[twsig(xfer, seller), price],
-            boxes=[self._box(lname)],
-        )
-        return execute(self.algod, atc)
+        self.add_call(atc, seller, "list_nft", [twsig(xfer, seller), price], boxes=[lname])
 
     def buy(self, buyer: Signer, asset_id: int, *, max_price: int | None = None) -> CallResult:
         """Opt in (if needed), pay the listing price and receive the NFT atomically."""
-        atc = AtomicTransactionComposer()
-        self.add_buy(atc, buyer, asset_id, max_price=max_price)
-        return execute(self.algod, atc)
+        return self.send(self.add_buy, buyer, asset_id, max_price=max_price)
 
     def add_buy(
         self,
@@ -639,19 +735,21 @@ class TemplateClient(AppClient):
         boxes = [listing_box_name(asset_id), pioneer_box_name(listing.cell, listing.kind)]
         if pioneer is not None:
             boxes.append(rep_box_name(pioneer.provider))
-        atc.add_method_call(
-            app_id=self.app_id,
-            method=self.prog.method("buy"),
-            sender=buyer.address,
-            sp=suggested(self.algod, 2),
-            signer=buyer.signer,
-            method_args=[self.payment(buyer, listing.price), asset_id, listing.seller],
-            boxes=[self._box(b) for b in boxes],
+        self.add_call(
+            atc,
+            buyer,
+            "buy",
+            [self.payment(buyer, listing.price), asset_id, listing.seller],
+            inner=2,
+            boxes=boxes,
         )
         return listing
 
     def delist(self, seller: Signer, asset_id: int) -> CallResult:
-        return self.call(seller, "delist", [asset_id], inner=2, boxes=[listing_box_name(asset_id)])
+        return self.send(self.add_delist, seller, asset_id)
 
-    def set_params(self, admin: Signer, params: TemplateParams) -> CallResult:
-        return self.call(admin, "set_params", params.args())  # type: ignore[arg-type]
+    def add_delist(self, atc: AtomicTransactionComposer, seller: Signer, asset_id: int) -> None:
+        """[appl delist(nft)] by the seller: the NFT and the MBRs back."""
+        self.add_call(
+            atc, seller, "delist", [asset_id], inner=2, boxes=[listing_box_name(asset_id)]
+        )

@@ -13,6 +13,7 @@ from inspect import get_annotations, signature
 from typing import Any
 
 from pyteal import (
+    AccountParam,
     And,
     Assert,
     Btoi,
@@ -28,6 +29,7 @@ from pyteal import (
     Itob,
     Len,
     Log,
+    MaybeValue,
     OnComplete,
     Seq,
     Txn,
@@ -37,8 +39,31 @@ from pyteal import (
 )
 from pyteal import App as PtApp
 
-from mob.contracts.constants import MAX_FEE_MULTIPLE, BoxLayout
+from mob.contracts.constants import MAX_FEE_MULTIPLE, BoxLayout, Status
 from mob.contracts.events import selector
+
+NOW = Global.latest_timestamp()
+SELF = Global.current_application_address()
+
+
+def S(status: Status) -> Expr:
+    """A job status as a TEAL integer."""
+    return Int(status.value)
+
+
+def val(mv: MaybeValue) -> Expr:
+    """The value of a `MaybeValue` (an absent one reads as its zero value)."""
+    return Seq(mv, mv.value())
+
+
+def exists(mv: MaybeValue) -> Expr:
+    """Whether a `MaybeValue` is present (a box, an asset holding, ...)."""
+    return Seq(mv, mv.hasValue())
+
+
+def min_balance() -> Expr:
+    """The app account's current minimum balance (measured, never hard-coded)."""
+    return val(AccountParam.minBalance(SELF))
 
 
 def rule(cond: Expr, name: str) -> Expr:
@@ -90,7 +115,7 @@ def check_incoming_payment(pay: Any, sender: Expr, prefix: str = "pay") -> Expr:
     return Seq(
         rule(p.type_enum() == TxnType.Payment, f"{prefix}_type"),
         rule(
-            p.receiver() == Global.current_application_address(),
+            p.receiver() == SELF,
             f"{prefix}_receiver",
         ),
         rule(p.sender() == sender, f"{prefix}_sender"),
@@ -98,48 +123,48 @@ def check_incoming_payment(pay: Any, sender: Expr, prefix: str = "pay") -> Expr:
     )
 
 
+def inner(*fields: tuple[TxnField, Expr | None]) -> Expr:
+    """One inner transaction with `fields` in the given order (their TEAL order); a field
+    whose value is None is left out."""
+    return InnerTxnBuilder.Execute({f: v for f, v in fields if v is not None})
+
+
 def pay(receiver: Expr, amount: Expr, sender: Expr | None = None) -> Expr:
     """Inner payment with fee 0: the caller's outer fee pays (fee pooling), never the app."""
-    fields: dict[TxnField, Expr | list[Expr]] = {
-        TxnField.type_enum: TxnType.Payment,
-        TxnField.receiver: receiver,
-        TxnField.amount: amount,
-        TxnField.fee: Int(0),
-    }
-    if sender is not None:
-        fields[TxnField.sender] = sender
-    return InnerTxnBuilder.Execute(fields)
+    return inner(
+        (TxnField.type_enum, TxnType.Payment),
+        (TxnField.receiver, receiver),
+        (TxnField.amount, amount),
+        (TxnField.fee, Int(0)),
+        (TxnField.sender, sender),
+    )
 
 
 def close_account(sender: Expr, receiver: Expr) -> Expr:
     """Final close of `sender` (the app or the rekeyed escrow) to a fixed receiver."""
-    return InnerTxnBuilder.Execute(
-        {
-            TxnField.type_enum: TxnType.Payment,
-            TxnField.sender: sender,
-            TxnField.receiver: receiver,
-            TxnField.amount: Int(0),
-            TxnField.close_remainder_to: receiver,
-            TxnField.fee: Int(0),
-        }
+    return inner(
+        (TxnField.type_enum, TxnType.Payment),
+        (TxnField.sender, sender),
+        (TxnField.receiver, receiver),
+        (TxnField.amount, Int(0)),
+        (TxnField.close_remainder_to, receiver),
+        (TxnField.fee, Int(0)),
     )
 
 
 def asset_send(asset: Expr, receiver: Expr, amount: Expr, close_to: Expr | None = None) -> Expr:
-    fields: dict[TxnField, Expr | list[Expr]] = {
-        TxnField.type_enum: TxnType.AssetTransfer,
-        TxnField.xfer_asset: asset,
-        TxnField.asset_receiver: receiver,
-        TxnField.asset_amount: amount,
-        TxnField.fee: Int(0),
-    }
-    if close_to is not None:
-        fields[TxnField.asset_close_to] = close_to
-    return InnerTxnBuilder.Execute(fields)
+    return inner(
+        (TxnField.type_enum, TxnType.AssetTransfer),
+        (TxnField.xfer_asset, asset),
+        (TxnField.asset_receiver, receiver),
+        (TxnField.asset_amount, amount),
+        (TxnField.fee, Int(0)),
+        (TxnField.asset_close_to, close_to),
+    )
 
 
 def opt_in_asset(asset: Expr) -> Expr:
-    return asset_send(asset, Global.current_application_address(), Int(0))
+    return asset_send(asset, SELF, Int(0))
 
 
 def guard() -> Expr:

@@ -17,7 +17,7 @@ from pathlib import Path
 from mob.contracts.errors import BuildError
 from mob.contracts.tools.build import APPS, BUILD_DIR
 
-# (app, detector, method): see the `# tealer:` comment in contracts/job.py `delete`
+# (app, detector, method): see the `# tealer:` comment in contracts/programs/job/lifecycle.py `delete`
 EXPLAINED: frozenset[tuple[str, str, str]] = frozenset(
     {
         ("MobJob", "unprotected-deletable", "delete"),

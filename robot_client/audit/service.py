@@ -14,7 +14,7 @@ from mob.robot_client.errors import AuditError
 
 def default_index_path(algod: AlgodClient) -> Path:
     """One index per network: `$MOB_HOME/audit/<genesis-hash>.sqlite`."""
-    from mob.localnet.settings import mob_home
+    from mob.core.settings import mob_home
 
     gh = cast(dict[str, Any], algod.suggested_params().__dict__)["gh"]
     safe = base64.urlsafe_b64encode(base64.b64decode(gh)).decode().rstrip("=")[:16]

@@ -15,7 +15,7 @@ from typing import Any, cast
 from algosdk.v2client.algod import AlgodClient
 
 from mob.contracts.events import decode_event
-from mob.robot_client.audit.indexer import fetch_block
+from mob.localnet.blockindex import fetch_block
 
 log = logging.getLogger(__name__)
 

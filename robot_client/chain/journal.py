@@ -266,7 +266,7 @@ def _find_in_blocks(algod: AlgodClient, intent: Intent) -> int | None:
     """Round of the block holding the intent's first txn, scanning its validity window."""
     import msgpack
 
-    from mob.robot_client.audit.indexer import block_txid, fetch_block
+    from mob.localnet.blockindex import block_txid, fetch_block
 
     first = msgpack.Unpacker(raw=False, strict_map_key=False, unicode_errors="surrogateescape")
     first.feed(intent.stxns)

@@ -26,6 +26,7 @@ from mob.robot_client.ipfs.errors import (
     IpfsRpcError,
     IpfsUnavailableError,
 )
+from mob.robot_client.ipfs.paths import default_data_dir, read_api_file
 from mob.robot_client.ipfs.unixfs import AddParams
 
 log = logging.getLogger(__name__)
@@ -82,8 +83,6 @@ def resolve_api(api: str | None = None) -> str:
     env = os.environ.get("IPFS_API")
     if env:
         return normalise_api(env)
-    from mob.robot_client.ipfs.node import default_data_dir, read_api_file
-
     found = read_api_file(default_data_dir())
     return found or DEFAULT_API
 

@@ -22,8 +22,10 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict
 
-from mob.localnet.process import pid_alive
+from mob.core.net import free_port
+from mob.core.process import pid_alive
 from mob.robot_client.ipfs.errors import IpfsError, IpfsNodeError
+from mob.robot_client.ipfs.paths import API_FILE, default_data_dir
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +35,6 @@ DEFAULT_API_PORT = 5001
 DEFAULT_SWARM_PORT = 4101  # 4001 is the localnet's algod port
 STATE_FILE = "node.json"
 PID_FILE = "node.pid"
-API_FILE = "api"
 LOG_FILE = "node.log"
 
 
@@ -53,33 +54,6 @@ class NodeStatus(BaseModel):
     engine: str = ENGINE
     agent_version: str | None = None
     started_at: float | None = None
-
-
-def mob_home() -> Path:
-    """Base directory of mob's local state (`MOB_HOME`, default ~/.local/share/mob)."""
-    env = os.environ.get("MOB_HOME")
-    return Path(env).expanduser() if env else Path.home() / ".local" / "share" / "mob"
-
-
-def default_data_dir() -> Path:
-    return mob_home() / "ipfs"
-
-
-def read_api_file(data_dir: Path) -> str | None:
-    """The RPC URL of a node started under `data_dir`, if its api file exists."""
-    path = Path(data_dir) / API_FILE
-    try:
-        text = path.read_text().strip()
-    except OSError:
-        return None
-    return text or None
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port free on `host` right now (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 def node_binary() -> str:

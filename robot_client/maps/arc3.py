@@ -31,7 +31,6 @@ MAX_METADATA_BYTES = 64 * 1024
 MAX_FILE_BYTES = 64 * 1024 * 1024
 #: ASA `url` field limit.
 MAX_URL_BYTES = 96
-TASK_KINDS = ("map", "image", "process", "relay")
 _INTEGRITY_RE = re.compile(r"^sha256-[A-Za-z0-9+/]{43}=$")
 _ALGO_ADDR_RE = re.compile(r"^[A-Z2-7]{58}$")
 

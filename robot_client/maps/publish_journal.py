@@ -56,7 +56,7 @@ def intent_key(genesis_hash: str, provider: str, cell: str, kind: str, map_cid: 
 
 
 def default_journal_path() -> Path:
-    from mob.robot_client.ipfs.node import mob_home
+    from mob.core.settings import mob_home
 
     return mob_home() / JOURNAL_FILE
 

@@ -1,6 +1,42 @@
-"""Robot bidder daemons: follow the market on chain and over Zenoh, bid, execute, deliver."""
+"""Robot bidder daemons: follow the market on chain and over Zenoh, bid, execute, deliver.
 
-from mob.robot_client.robot.config import DaemonConfig, parse_latlon
-from mob.robot_client.robot.state import JobRecord, RobotStatusFile, read_status
+The public surface: the configuration (`DaemonConfig`, `Fault`, `parse_latlon`), the daemon
+(`RobotDaemon`, `run_daemon`, imported lazily: it pulls in the chain and engine), what a daemon
+shows (`RobotStatusFile`, `read_status`) and its typed per-job record (`JobRecord` with its
+`Decision`, `Mode`, `Outcome`), and the fault switch's names (`Failpoint`).
+"""
 
-__all__ = ["DaemonConfig", "JobRecord", "RobotStatusFile", "parse_latlon", "read_status"]
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from mob.robot_client.robot.config import DaemonConfig, Fault, parse_latlon
+from mob.robot_client.robot.failpoints import Failpoint
+from mob.robot_client.robot.record import Decision, JobRecord, Mode, Outcome
+from mob.robot_client.robot.state import RobotStatusFile, read_status
+
+if TYPE_CHECKING:
+    from mob.robot_client.robot.daemon import RobotDaemon, run_daemon
+
+__all__ = [
+    "DaemonConfig",
+    "Decision",
+    "Failpoint",
+    "Fault",
+    "JobRecord",
+    "Mode",
+    "Outcome",
+    "RobotDaemon",
+    "RobotStatusFile",
+    "parse_latlon",
+    "read_status",
+    "run_daemon",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("RobotDaemon", "run_daemon"):
+        from mob.robot_client.robot import daemon
+
+        return getattr(daemon, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,7 +14,7 @@ DEFAULT_LANDER = (-43.3, -11.2)
 #: may be negative, i.e. below cost) and then never executes; `crash-after-funded` exits hard
 #: (as a kill -9 would) when its job is funded; `crash-after-buy` exits hard once per job right
 #: after its purchase of a listed map confirmed, before it noted the asset anywhere but in the
-#: journal.
+#: journal. The daemon reads it only through `mob.robot_client.robot.failpoints`.
 Fault = Literal["none", "never-deliver", "crash-after-funded", "crash-after-buy"]
 
 

@@ -13,16 +13,19 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel
 
-from mob.goldberg import LocalTangentPlane, MoonGrid
+from mob.engine.cost_model import stationary_profile
+from mob.engine.datasheet import Datasheet
+from mob.engine.task import Task, TaskKind
+from mob.goldberg import MOON_RADIUS_M, LocalTangentPlane, MoonGrid
 from mob.goldberg.coverage import cell_coverage
-from mob.robot_client.engine.cost_model import stationary_profile
-from mob.robot_client.engine.datasheet import Datasheet
-from mob.robot_client.engine.task import Task, TaskKind
-from mob.robot_client.maps.artifact import MOON_RADIUS_M, MapArtifact, MapRequest, build_map
+
+if TYPE_CHECKING:  # building the map (PIL, IPFS hashing) is only imported when a map is built
+    from mob.robot_client.maps.artifact import MapArtifact
 
 log = logging.getLogger(__name__)
 
@@ -149,6 +152,8 @@ def build_artifact(
     metres_per_pixel: float | None = None,
 ) -> MapArtifact:
     """The deliverable of the task (deterministic: a restart rebuilds the same bytes)."""
+    from mob.robot_client.maps.artifact import MapRequest, build_map
+
     art_kind = kind.value if kind.value in ("map", "image", "process", "relay") else "map"
     return build_map(
         MapRequest(

@@ -20,9 +20,9 @@ from typing import Any
 import h3
 
 from mob.contracts.clients.template_client import TemplateClient
-from mob.robot_client.engine.make_or_buy import Quote
-from mob.robot_client.engine.task import Task
-from mob.robot_client.robot.chain import CHAIN_KIND
+from mob.engine.make_or_buy import Quote
+from mob.engine.task import Task
+from mob.robot_client.chain.market import CHAIN_KIND
 
 log = logging.getLogger(__name__)
 

@@ -16,35 +16,22 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from mob.robot_client.errors import DaemonError
+from mob.robot_client.robot.record import JobRecord
 
 STATUS_FILE = "status.json"
+
+__all__ = [
+    "STATUS_FILE",
+    "JobRecord",
+    "RobotState",
+    "RobotStatusFile",
+    "read_status",
+    "write_status",
+]
 
 RobotState = Literal[
     "starting", "idle", "bidding", "driving", "mapping", "buying", "delivering", "offline"
 ]
-
-
-class JobRecord(BaseModel):
-    """One job as this robot saw it."""
-
-    job_id: int
-    kind: str = ""
-    cell: str = ""
-    decision: str = ""  # bid | declined:<reason> | lost | won
-    mode: str = ""  # make | buy: how the bid was priced (buy: a listed registered map)
-    buy_asset: int = 0  # the listed map a buy bid will purchase
-    buy_price: int = 0  # its listing price when the bid was priced: never pay more
-    cost_usd: float | None = None
-    floor_microalgo: int | None = None
-    my_best_microalgo: int | None = None  # first (highest) price it would bid
-    last_bid_microalgo: int | None = None
-    bids: int = 0
-    outcome: str = ""  # settled | rejected | liquidated | lapsed | lost | ""
-    job_app: int = 0
-    client: str = ""
-    asset_id: int = 0
-    distance_m: float = 0.0
-    price_microalgo: int = 0
 
 
 class RobotStatusFile(BaseModel):

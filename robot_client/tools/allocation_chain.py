@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from mob.robot_client.engine.cost_model import CostModel
-from mob.robot_client.engine.local_market import LocalBus, SimClock
-from mob.robot_client.engine.make_or_buy import Bid, BidDecision, DeclineReason, NoBid, RebidPolicy
-from mob.robot_client.engine.procurement import ProcurementResult
-from mob.robot_client.engine.task import Task
+from mob.engine.cost_model import CostModel
+from mob.engine.local_market import LocalBus, SimClock
+from mob.engine.make_or_buy import Bid, BidDecision, DeclineReason, NoBid, RebidPolicy
+from mob.engine.procurement import ProcurementResult
+from mob.engine.task import Task
 from mob.simulation.allocation.approaches import Allocator, MarketAllocator, PathLengths
 from mob.simulation.allocation.errors import ChainUnavailableError
 from mob.simulation.allocation.scenarios import Order, Site

@@ -69,7 +69,7 @@ def bench_mesh(messages: int, seed: int) -> list[BenchRow]:
     """Signed vs raw Zenoh messages between two sessions through a router."""
     from algosdk import account
 
-    from mob.robot_client.ipfs.node import free_port
+    from mob.core.net import free_port
     from mob.robot_client.mesh.transport import (
         BidNotice,
         MeshConfig,

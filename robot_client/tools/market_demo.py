@@ -38,10 +38,10 @@ from pydantic import BaseModel, Field
 
 from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
 from mob.contracts.clients.template_client import TemplateClient, TemplateParams
-from mob.robot_client.customer.order import Buyer, OrderRequest, OrderResult, Policy
-from mob.robot_client.engine.task import TaskKind
+from mob.core.net import free_port
+from mob.engine.task import TaskKind
+from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
 from mob.robot_client.errors import DemoError
-from mob.robot_client.ipfs.node import free_port
 from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
 from mob.robot_client.robot.state import RobotStatusFile, read_status
 
@@ -173,8 +173,8 @@ class MarketDemo:
     def start_robots(
         self, algod: AlgodClient, app_id: int, owners: list[Signer], ipfs_api: str, router: str
     ) -> list[Path]:
-        from mob.localnet.keys import write_key
-        from mob.robot_client.engine.datasheet import table_4_7
+        from mob.core.keys import write_key
+        from mob.engine.datasheet import table_4_7
 
         sheets = table_4_7()[: len(owners)]
         starts = robot_starts(self.opts, len(owners))
@@ -319,8 +319,14 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
     say("all robots are following the market")
     parties = [o.address for o in owners] + [client.address, client2.address]
     before = _balances(algod, parties)
+    # every order is journalled in its own state directory under the demo's scratch space
     buyer = Buyer(
-        algod, tc.app_id, client, ipfs=demo.ipfs, mesh=demo.open_mesh(router, client.private_key)
+        algod,
+        tc.app_id,
+        client,
+        ipfs=demo.ipfs,
+        mesh=demo.open_mesh(router, client.private_key),
+        orders_dir=demo.root / "orders" / "client",
     )
     plan = task_plan(opts)
     name = demo.names.get
@@ -362,7 +368,9 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
         kind, cell = plan[i]
         time.sleep(1.5 * i)  # clients do not post all at once (thesis: 20-60 s gaps, scaled)
         say(f"client orders {kind.value} of cell {cell}")
-        return buyer.run(request(kind, cell), policy=Policy.VERIFY, progress=progress)
+        return buyer.run(
+            request(kind, cell), policy=Policy.VERIFY, progress=progress, name=f"order-{i + 1}"
+        )
 
     with ThreadPoolExecutor(max_workers=len(plan)) as pool:
         futures = [pool.submit(order, i) for i in range(len(plan))]
@@ -418,8 +426,17 @@ def _resale(
 
     # its own Zenoh session: announcements are signed by the client that posts the job
     with MeshTransport(MeshConfig(connect=[router]), client2.private_key) as mesh:
-        second = Buyer(algod, tc.app_id, client2, ipfs=demo.ipfs, mesh=mesh)
-        res = second.run(request(TaskKind.MAP, done.cell), policy=Policy.VERIFY, progress=progress)
+        second = Buyer(
+            algod,
+            tc.app_id,
+            client2,
+            ipfs=demo.ipfs,
+            mesh=mesh,
+            orders_dir=demo.root / "orders" / "client2",
+        )
+        res = second.run(
+            request(TaskKind.MAP, done.cell), policy=Policy.VERIFY, progress=progress, name="resale"
+        )
     sold = [e for e in _template_events(demo, algod, tc, "Sold") if e["asset"] == done.asset_id]
     return {
         "result": res,

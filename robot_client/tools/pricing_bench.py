@@ -18,10 +18,10 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import BaseModel
 
-from mob.robot_client.engine.cost_model import CostModel, CostParams
-from mob.robot_client.engine.datasheet import load_datasheets
-from mob.robot_client.engine.pricing_matrix import KINDS, TaskArrays, distance_matrix, price_matrix
-from mob.robot_client.engine.task import Task, TaskKind
+from mob.engine.cost_model import CostModel, CostParams
+from mob.engine.datasheet import load_datasheets
+from mob.engine.pricing_matrix import KINDS, TaskArrays, distance_matrix, price_matrix
+from mob.engine.task import Task, TaskKind
 
 log = logging.getLogger(__name__)
 

@@ -5,3 +5,40 @@ make-or-buy engine, Random, OR-Tools with Euclidean or market cost), `experiment
 (4.5.2), `experiment_heterogeneous` (4.5.3, Table 4.8), `metrics` (bootstrap CIs, deviation
 from MB), `optimality` and `scaling` (beyond the thesis), `plots`.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# public name -> the module that defines it; imported on first use so that
+# importing one module of the package does not load all of them
+_EXPORTS = {
+    "AllocationError": "mob.simulation.allocation.errors",
+    "Allocator": "mob.simulation.allocation.approaches",
+    "HeterogeneousConfig": "mob.simulation.allocation.experiment_heterogeneous",
+    "MappingConfig": "mob.simulation.allocation.experiment_mapping",
+    "MarketAllocator": "mob.simulation.allocation.approaches",
+    "OptimalityConfig": "mob.simulation.allocation.optimality",
+    "RandomAllocator": "mob.simulation.allocation.approaches",
+    "RoutingAllocator": "mob.simulation.allocation.approaches",
+    "ScalingConfig": "mob.simulation.allocation.scaling",
+    "make_allocator": "mob.simulation.allocation.approaches",
+    "run_heterogeneous": "mob.simulation.allocation.experiment_heterogeneous",
+    "run_mapping": "mob.simulation.allocation.experiment_mapping",
+    "run_optimality": "mob.simulation.allocation.optimality",
+    "run_scaling": "mob.simulation.allocation.scaling",
+    "solve_routes": "mob.simulation.allocation.routing",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

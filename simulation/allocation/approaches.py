@@ -30,13 +30,13 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from mob.robot_client.engine.cost_model import CostModel
-from mob.robot_client.engine.datasheet import Datasheet
-from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, PeerQuotes, SimClock
-from mob.robot_client.engine.make_or_buy import MakeOrBuyBidder, RebidPolicy, check_capability
-from mob.robot_client.engine.pricing_matrix import TaskArrays, price_matrix
-from mob.robot_client.engine.procurement import Outcome, Procurement, ProcurementResult
-from mob.robot_client.engine.task import Task, TaskKind
+from mob.engine.cost_model import CostModel
+from mob.engine.datasheet import Datasheet
+from mob.engine.local_market import LocalBus, LocalSettlement, PeerQuotes, SimClock
+from mob.engine.make_or_buy import MakeOrBuyBidder, RebidPolicy, check_capability
+from mob.engine.pricing_matrix import TaskArrays, price_matrix
+from mob.engine.procurement import Outcome, Procurement, ProcurementResult
+from mob.engine.task import Task, TaskKind
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.allocation.routing import solve_routes
 from mob.simulation.allocation.scenarios import Hexagon, Order, Point
@@ -64,7 +64,9 @@ class PathLengths:
         self._cache: dict[tuple[float, float, float, float], float] = {}
 
     def __call__(self, a: Point, b: Point) -> float:
-        key = (round(a[0], 3), round(a[1], 3), round(b[0], 3), round(b[1], 3))
+        # Exact coordinates: a rounded key would return whichever nearby point was asked
+        # first, making results depend on the order runs execute in (see simulation.executor).
+        key = (float(a[0]), float(a[1]), float(b[0]), float(b[1]))
         d = self._cache.get(key)
         if d is None:
             if self.planner is None:

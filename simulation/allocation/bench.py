@@ -19,9 +19,9 @@ import time
 import numpy as np
 from pydantic import BaseModel
 
-from mob.robot_client.engine.cost_model import CostModel
-from mob.robot_client.engine.make_or_buy import check_capability
-from mob.robot_client.engine.task import TaskKind
+from mob.engine.cost_model import CostModel
+from mob.engine.make_or_buy import check_capability
+from mob.engine.task import TaskKind
 from mob.simulation.allocation.approaches import Allocator, Decision, Job, PathLengths, RobotView
 from mob.simulation.allocation.experiment_heterogeneous import (
     HeterogeneousConfig,

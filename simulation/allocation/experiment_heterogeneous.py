@@ -20,13 +20,14 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from mob.robot_client.engine.cost_model import CostModel, CostParams, stationary_profile
-from mob.robot_client.engine.task import Task, TaskKind, TaskSpec
+from mob.engine.cost_model import CostModel, CostParams, stationary_profile
+from mob.engine.task import Task, TaskKind, TaskSpec
 from mob.simulation.allocation.approaches import (
     APPROACHES,
     Allocator,
@@ -42,6 +43,7 @@ from mob.simulation.allocation.approaches import (
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.allocation.scenarios import (
     FleetMember,
+    Hexagon,
     KindWeights,
     Site,
     TaskFile,
@@ -49,6 +51,7 @@ from mob.simulation.allocation.scenarios import (
     site_terrain,
     table_4_7_fleet,
 )
+from mob.simulation.executor import ExecutorSpec, run_tasks
 from mob.simulation.kinematics import Fleet, RobotSpec
 from mob.simulation.terrain import Terrain
 
@@ -543,58 +546,106 @@ def _seed(*parts: int) -> int:
 AllocatorFactory = Callable[[str, CostModel, PathLengths, np.random.Generator], Allocator]
 
 
+@dataclass(frozen=True)
+class HeterogeneousTask:
+    """One independent unit: every approach on one (scenario, run), seeded by them alone."""
+
+    cfg: HeterogeneousConfig
+    scenario: int
+    run: int
+
+
+@dataclass
+class HeterogeneousTaskResult:
+    runs: list[RunRecord]
+    robots: list[RobotRecord]
+    jobs: list[JobRecord]
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """What every run of a config shares (built once per worker process)."""
+
+    hexagons: list[Hexagon]
+    fleet: list[FleetMember]
+    terrain: Terrain
+    paths: PathLengths
+    cost: CostModel
+
+
+@lru_cache(maxsize=4)
+def _shared(cfg: HeterogeneousConfig) -> _Shared:
+    site = Site()
+    terrain = site_terrain(cfg.seed) if cfg.terrain else Terrain.flat(160.0, 1.0)
+    return _Shared(site.hexagons(cfg.task_rings), fleet_for(cfg), terrain, PathLengths(terrain),
+                   CostModel(cfg.cost_params()))  # fmt: skip
+
+
+def run_heterogeneous_task(
+    task: HeterogeneousTask, factory: AllocatorFactory | None = None
+) -> HeterogeneousTaskResult:
+    """Every approach of `task.cfg` on one task file and run (the executor's unit of work)."""
+    cfg, s, k = task.cfg, task.scenario, task.run
+    sh = _shared(cfg)
+    fleet, paths, cost = sh.fleet, sh.paths, sh.cost
+    out = HeterogeneousTaskResult([], [], [])
+    tf = make_task_file(
+        s, np.random.default_rng(_seed(cfg.seed, 1, s)), sh.hexagons, cfg.n_tasks, cfg.gap_s,
+        cfg.clients, cfg.kind_weights,
+    )  # fmt: skip
+    run_seed = _seed(cfg.seed, 2, s, k)
+    frng = np.random.default_rng(run_seed)
+    factors = [
+        (float(frng.uniform(*cfg.speed_factor)), float(frng.uniform(*cfg.stationary_factor)))
+        for _ in fleet
+    ]
+    for ai, name in enumerate(cfg.approaches):
+        arng = np.random.default_rng(_seed(run_seed, 3, ai))
+        if factory is not None:
+            alloc = factory(name, cost, paths, arng)
+        else:
+            alloc = make_allocator(name, cost, paths, arng, t_max_s=cfg.t_max_s,
+                                   ort_time_limit_ms=cfg.ort_time_limit_ms,
+                                   mb_queue_bids=cfg.mb_queue_bids,
+                                   ort_mode=cfg.ort_mode)  # fmt: skip
+        sim = _Run(cfg, alloc, tf, fleet, sh.terrain, np.random.default_rng(_seed(run_seed, 4)),
+                   factors, (s, k))  # fmt: skip
+        recs = sim.simulate()
+        rr, rob = summarise(cfg, name, (s, k), run_seed, fleet, recs, sim.decision_ms,
+                            sim.unassigned_orders)  # fmt: skip
+        out.runs.append(rr)
+        out.robots.extend(rob)
+        out.jobs.extend(recs)
+    return out
+
+
 def run_heterogeneous(
     cfg: HeterogeneousConfig,
     progress: Callable[[int, int], None] | None = None,
     factory: AllocatorFactory | None = None,
+    executor: ExecutorSpec | None = None,
 ) -> HeterogeneousResult:
-    """Every scenario x run x approach of the protocol (seeded, reproducible)."""
-    site = Site()
-    hexagons = site.hexagons(cfg.task_rings)
-    fleet = fleet_for(cfg)
-    terrain = site_terrain(cfg.seed) if cfg.terrain else Terrain.flat(160.0, 1.0)
-    paths = PathLengths(terrain)
-    cost = CostModel(cfg.cost_params())
-    total = cfg.scenarios * cfg.runs * len(cfg.approaches)
-    done = 0
-    runs: list[RunRecord] = []
-    robots: list[RobotRecord] = []
-    jobs: list[JobRecord] = []
-    for s in range(cfg.scenarios):
-        tf = make_task_file(
-            s, np.random.default_rng(_seed(cfg.seed, 1, s)), hexagons, cfg.n_tasks, cfg.gap_s,
-            cfg.clients, cfg.kind_weights,
-        )  # fmt: skip
-        for k in range(cfg.runs):
-            run_seed = _seed(cfg.seed, 2, s, k)
-            frng = np.random.default_rng(run_seed)
-            factors = [
-                (
-                    float(frng.uniform(*cfg.speed_factor)),
-                    float(frng.uniform(*cfg.stationary_factor)),
-                )
-                for _ in fleet
-            ]
-            for ai, name in enumerate(cfg.approaches):
-                arng = np.random.default_rng(_seed(run_seed, 3, ai))
-                if factory is not None:
-                    alloc = factory(name, cost, paths, arng)
-                else:
-                    alloc = make_allocator(name, cost, paths, arng, t_max_s=cfg.t_max_s,
-                                           ort_time_limit_ms=cfg.ort_time_limit_ms,
-                                           mb_queue_bids=cfg.mb_queue_bids,
-                                           ort_mode=cfg.ort_mode)  # fmt: skip
-                sim = _Run(cfg, alloc, tf, fleet, terrain, np.random.default_rng(_seed(run_seed, 4)),
-                           factors, (s, k))  # fmt: skip
-                recs = sim.simulate()
-                rr, rob = summarise(cfg, name, (s, k), run_seed, fleet, recs, sim.decision_ms,
-                                    sim.unassigned_orders)  # fmt: skip
-                runs.append(rr)
-                robots.extend(rob)
-                jobs.extend(recs)
-                done += 1
-                if progress is not None:
-                    progress(done, total)
+    """Every scenario x run x approach of the protocol (seeded, reproducible, the same on
+    every executor). A custom `factory` (a closure) runs in this process only."""
     if cfg.scenarios < 1:
         raise AllocationConfigError("scenarios must be >= 1")
+    tasks = [HeterogeneousTask(cfg, s, k) for s in range(cfg.scenarios) for k in range(cfg.runs)]
+    total = len(tasks) * len(cfg.approaches)
+    done = 0
+
+    def advance(_i: int) -> None:
+        nonlocal done
+        done += len(cfg.approaches)
+        if progress is not None:
+            progress(done, total)
+
+    if factory is not None:
+        results = [run_heterogeneous_task(t, factory) for t in tasks]
+        for i in range(len(tasks)):
+            advance(i)
+    else:
+        results = run_tasks(run_heterogeneous_task, tasks, executor, advance)
+    runs = [r for res in results for r in res.runs]
+    robots = [r for res in results for r in res.robots]
+    jobs = [j for res in results for j in res.jobs]
     return HeterogeneousResult(config=cfg, runs=runs, robots=robots, jobs=jobs)

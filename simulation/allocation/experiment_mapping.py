@@ -16,15 +16,17 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from mob.robot_client.engine.cost_model import CostModel, CostParams
-from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, SimClock
-from mob.robot_client.engine.make_or_buy import Bid, MakeOrBuyBidder, RebidPolicy
-from mob.robot_client.engine.procurement import Outcome, Procurement
-from mob.robot_client.engine.task import Task, TaskKind
+from mob.engine.cost_model import CostModel, CostParams
+from mob.engine.local_market import LocalBus, LocalSettlement, SimClock
+from mob.engine.make_or_buy import Bid, MakeOrBuyBidder, RebidPolicy
+from mob.engine.procurement import Outcome, Procurement
+from mob.engine.task import Task, TaskKind
 from mob.simulation.allocation.approaches import PathLengths
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.allocation.scenarios import (
@@ -37,6 +39,7 @@ from mob.simulation.allocation.scenarios import (
     mapping_subsets,
     site_terrain,
 )
+from mob.simulation.executor import ExecutorSpec, run_tasks
 from mob.simulation.kinematics import RobotSpec, drive_waypoints
 from mob.simulation.terrain import Terrain
 
@@ -192,57 +195,86 @@ def execute_queues(
     return total, makespan, cost
 
 
-def run_mapping(
-    cfg: MappingConfig, progress: Callable[[int, int], None] | None = None
-) -> MappingResult:
-    site = Site()
-    t_set = site.hexagons(1, centre=MAPPING_T_CENTRE)
+@dataclass(frozen=True)
+class MappingTask:
+    """One independent unit: MB and Random on one hexagon subset and run."""
+
+    cfg: MappingConfig
+    scenario: int
+    subset: tuple[int, ...]
+    run: int
+
+
+@lru_cache(maxsize=4)
+def _mapping_shared(cfg: MappingConfig) -> tuple[list[Hexagon], Terrain, PathLengths]:
+    """Per worker process: the hexagon set, the DEM and its path-length cache."""
+    t_set = Site().hexagons(1, centre=MAPPING_T_CENTRE)
     terrain = site_terrain(cfg.seed) if cfg.terrain else Terrain.flat(160.0, 1.0)
-    paths = PathLengths(terrain)
+    return t_set, terrain, PathLengths(terrain)
+
+
+def run_mapping_task(task: MappingTask) -> list[MappingRun]:
+    cfg, s, k = task.cfg, task.scenario, task.run
+    t_set, terrain, paths = _mapping_shared(cfg)
     cost = CostModel(CostParams(model="v1"))
     actual = CostModel(CostParams(model="v1", p_u=1.0))
     sheets = mapping_robots(cfg.datasheet)
     names = [d.name for d in sheets]
     starts = list(MAPPING_STARTS)
+    run_seed = _seed(cfg.seed, 2, s, k)
+    rng = np.random.default_rng(run_seed)
+    order = [int(i) for i in rng.permutation(list(task.subset))]  # the user's click order
+    hexes = [t_set[i] for i in order]
+    specs = [
+        RobotSpec(name=d.name, speed_m_s=d.speed_m_s * float(rng.uniform(*cfg.speed_factor)),
+                  energy_per_m=d.energy_per_m)
+        for d in sheets
+    ]  # fmt: skip
+    runs: list[MappingRun] = []
+    for approach in ("MB", "Random"):
+        if approach == "MB":
+            queues, contracted, planned = allocate_mb(hexes, starts, cost, paths, names,
+                                                      sheets, cfg.t_max_s)  # fmt: skip
+        else:
+            queues, contracted, planned = allocate_random(
+                hexes, starts, cost, paths, names, sheets,
+                np.random.default_rng(_seed(run_seed, 3)),
+            )  # fmt: skip
+        dist, span, act = execute_queues(
+            terrain, specs, starts, queues, actual, sheets,
+            np.random.default_rng(_seed(run_seed, 4)), cfg.waypoint_jitter_m, cfg.dt_s,
+        )  # fmt: skip
+        winners = tuple(names[i] for h in hexes for i, q in enumerate(queues) if h in q)
+        runs.append(MappingRun(
+            approach=approach, scenario=s, run=k, seed=run_seed, n_tasks=len(hexes),
+            subset=tuple(order), winners=winners, total_distance_m=dist,
+            makespan_s=span, contracted_cost_usd=contracted, actual_cost_usd=act,
+            planned_distance_m=planned,
+        ))  # fmt: skip
+    return runs
+
+
+def run_mapping(
+    cfg: MappingConfig,
+    progress: Callable[[int, int], None] | None = None,
+    executor: ExecutorSpec | None = None,
+) -> MappingResult:
+    """Every subset x run of 4.5.2 (seeded per subset and run: the same on every executor)."""
     subsets = mapping_subsets(cfg.scenarios, np.random.default_rng(_seed(cfg.seed, 1)),
                               cfg.exhaustive)  # fmt: skip
-    total = len(subsets) * cfg.runs * 2
+    tasks = [MappingTask(cfg, s, tuple(sub), k) for s, sub in enumerate(subsets)
+             for k in range(cfg.runs)]  # fmt: skip
+    total = len(tasks) * 2
     done = 0
-    runs: list[MappingRun] = []
-    for s, subset in enumerate(subsets):
-        for k in range(cfg.runs):
-            run_seed = _seed(cfg.seed, 2, s, k)
-            rng = np.random.default_rng(run_seed)
-            order = [int(i) for i in rng.permutation(list(subset))]  # the user's click order
-            hexes = [t_set[i] for i in order]
-            specs = [
-                RobotSpec(name=d.name, speed_m_s=d.speed_m_s * float(rng.uniform(*cfg.speed_factor)),
-                          energy_per_m=d.energy_per_m)
-                for d in sheets
-            ]  # fmt: skip
-            for approach in ("MB", "Random"):
-                if approach == "MB":
-                    queues, contracted, planned = allocate_mb(hexes, starts, cost, paths, names,
-                                                              sheets, cfg.t_max_s)  # fmt: skip
-                else:
-                    queues, contracted, planned = allocate_random(
-                        hexes, starts, cost, paths, names, sheets,
-                        np.random.default_rng(_seed(run_seed, 3)),
-                    )  # fmt: skip
-                dist, span, act = execute_queues(
-                    terrain, specs, starts, queues, actual, sheets,
-                    np.random.default_rng(_seed(run_seed, 4)), cfg.waypoint_jitter_m, cfg.dt_s,
-                )  # fmt: skip
-                winners = tuple(names[i] for h in hexes for i, q in enumerate(queues) if h in q)
-                runs.append(MappingRun(
-                    approach=approach, scenario=s, run=k, seed=run_seed, n_tasks=len(hexes),
-                    subset=tuple(order), winners=winners, total_distance_m=dist,
-                    makespan_s=span, contracted_cost_usd=contracted, actual_cost_usd=act,
-                    planned_distance_m=planned,
-                ))  # fmt: skip
-                done += 1
-                if progress is not None:
-                    progress(done, total)
+
+    def advance(_i: int) -> None:
+        nonlocal done
+        done += 2
+        if progress is not None:
+            progress(done, total)
+
+    results = run_tasks(run_mapping_task, tasks, executor, advance)
+    runs = [r for res in results for r in res]
     return MappingResult(config=cfg, runs=runs, summary=summarise_mapping(runs))
 
 

@@ -22,13 +22,13 @@ from collections.abc import Callable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from mob.robot_client.engine.cost_model import CostModel, CostParams
-from mob.robot_client.engine.datasheet import Datasheet, table_4_7
-from mob.robot_client.engine.local_market import LocalBus, LocalSettlement, SimClock
-from mob.robot_client.engine.make_or_buy import MakeOrBuyBidder
-from mob.robot_client.engine.pricing_matrix import TaskArrays, price_matrix
-from mob.robot_client.engine.procurement import Outcome, Procurement
-from mob.robot_client.engine.task import Task, TaskKind
+from mob.engine.cost_model import CostModel, CostParams
+from mob.engine.datasheet import Datasheet, table_4_7
+from mob.engine.local_market import LocalBus, LocalSettlement, SimClock
+from mob.engine.make_or_buy import MakeOrBuyBidder
+from mob.engine.pricing_matrix import TaskArrays, price_matrix
+from mob.engine.procurement import Outcome, Procurement
+from mob.engine.task import Task, TaskKind
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.allocation.routing import Search, solve_routes
 from mob.simulation.allocation.scenarios import Hexagon, Point, Site

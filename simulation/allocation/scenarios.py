@@ -24,11 +24,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from mob.engine.datasheet import Datasheet, get_datasheet, table_4_7
+from mob.engine.task import Task, TaskKind
 from mob.goldberg.coverage import hexagon_coverage
 from mob.goldberg.local_frame import LocalTangentPlane
 from mob.goldberg.moon_grid import MoonGrid
-from mob.robot_client.engine.datasheet import Datasheet, get_datasheet, table_4_7
-from mob.robot_client.engine.task import Task, TaskKind
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.terrain import Terrain, TerrainParams, generate_terrain
 

@@ -209,6 +209,7 @@ def deltas(market: Market) -> Callable[..., Callable[[], dict[str, int]]]:
     return snap
 
 
+LIST_PRICE = 2_000_000  # price of the shared listing (listed_b)
 LONG = 10 * 86_400  # windows no neighbour's time step can close during a session
 
 
@@ -223,6 +224,75 @@ def shared_open_job(market: Market) -> Job:
 def shared_funded_job(market: Market) -> Job:
     """A FUNDED job with a 10-day execution window, for refused deliveries."""
     return market.funded_job(exec_window=LONG)
+
+
+# -- shared jobs of the per-method attack tests (module scope: a refused group changes nothing) -
+
+
+@pytest.fixture(scope="module")
+def mallory(market: Market) -> Signer:
+    """The attacker: wrong receiver, foreign payer, rekey target (its key signs), close-to."""
+    return market.accounts(1, 1_000_000_000)[0]
+
+
+@pytest.fixture(scope="module")
+def award_ready(market: Market) -> Job:
+    """OPEN with one bid, past its bid deadline, 10-day execution window: refused awards."""
+    job = market.open_job([5_000_000], exec_window=LONG)
+    market.past_bid_deadline()
+    return job
+
+
+@pytest.fixture(scope="module")
+def clean_funded(market: Market) -> Job:
+    """FUNDED; its provider holds no asset, so it can close its account (protocol)."""
+    return market.funded_job(exec_window=LONG)
+
+
+@pytest.fixture(scope="module")
+def delivered(market: Market) -> Job:
+    """DELIVERED with a 10-day review window: refused settlements and collects."""
+    return market.delivered_job(exec_window=LONG, review_window=LONG)
+
+
+def _settled(market: Market) -> Job:
+    job = market.delivered_job()
+    assert job.app is not None
+    job.app.confirm(job.client, 5)
+    return job
+
+
+@pytest.fixture(scope="module")
+def settled_a(market: Market) -> Job:
+    """Confirmed: its client holds the cell's registered map NFT (not its creator)."""
+    return _settled(market)
+
+
+@pytest.fixture(scope="module")
+def settled_b(market: Market) -> Job:
+    return _settled(market)
+
+
+@pytest.fixture(scope="module")
+def prepared_a(market: Market, settled_a: Job) -> Job:
+    """settled_a's client holds the cell's registered map and may list it: refused listing
+    groups [pay, prepare_listing, axfer, list_nft] share it (prepare_listing never runs alone,
+    `list_in_group`, so a refused group leaves no listing box)."""
+    assert market.tc.listing(settled_a.nft) is None
+    return settled_a
+
+
+@pytest.fixture(scope="module")
+def listed_b(market: Market, settled_b: Job) -> Job:
+    """settled_b's NFT actively listed at LIST_PRICE: refused buys."""
+    market.tc.list_nft(settled_b.client, settled_b.nft, settled_b.cell, 0, LIST_PRICE)
+    return settled_b
+
+
+@pytest.fixture
+def settled(market: Market) -> Job:
+    """A confirmed job: the client holds the NFT, the provider is the cell's pioneer."""
+    return _settled(market)
 
 
 # -- solvency invariant (tests/contracts/solvency.py) -------------------------------------------

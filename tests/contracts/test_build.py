@@ -13,6 +13,8 @@ from mob.contracts.errors import BidStepError, RuleViolation, TransactionRejecte
 from mob.contracts.events import EVENTS, decode_event, selector
 from mob.contracts.tools import build
 
+pytestmark = pytest.mark.integration  # compiles both programs with PyTeal
+
 
 @pytest.mark.parametrize("name", ["MobTemplate", "MobJob"])
 def test_build_is_fresh_and_v8(name: str) -> None:

@@ -1,6 +1,6 @@
 """The project standard, enforced: every named rule of the committed TEAL (a `// <rule>`
 comment directly above an `assert`) has a test that proves the contract refuses the attack -
-a `test_fail_<rule>` function or a `fails("<rule>")` block somewhere in tests/contracts/ -
+a `test_fail_<rule>` function or a `fails("<rule>")` block in any file below tests/contracts/ -
 unless it is listed in EXEMPT with the reason no outside group can reach it."""
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ def named_rules() -> dict[str, set[str]]:
 
 
 def rules_with_tests() -> set[str]:
-    """Rules named by a `test_fail_<rule>` function or a `fails("<rule>")` in tests/contracts."""
+    """Rules named by a `test_fail_<rule>` function or a `fails("<rule>")` in every file below tests/contracts."""
     found: set[str] = set()
-    for path in TESTS.glob("*.py"):
+    for path in TESTS.rglob("*.py"):
         src = path.read_text()
         found.update(re.findall(r"^\s*def (?:test_fail_)(\w+)\s*\(", src, re.MULTILINE))
         found.update(re.findall(r"\bfails\(\s*[\"'](\w+)[\"']\s*\)", src))
@@ -92,7 +92,7 @@ def test_docs_name_existing_tests() -> None:
     doc = (TESTS.parent.parent / "docs" / "contracts.md").read_text()
     named = set(re.findall(r"\b(test_(?:pass|fail|liveness)_\w*[a-z0-9])\b", doc))
     defined: set[str] = set()
-    for path in TESTS.glob("*.py"):
+    for path in TESTS.rglob("*.py"):
         defined.update(re.findall(r"^\s*def (test_\w+)\s*\(", path.read_text(), re.MULTILINE))
     missing = sorted(n for n in named if n not in defined and not n.endswith("_"))
     assert not missing, f"docs/contracts.md names tests that do not exist: {missing}"

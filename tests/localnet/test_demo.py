@@ -10,7 +10,10 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only"),
+]  # the demo as a subprocess
 
 
 def test_demo_prints_rounds_balances_and_app_state(tmp_path: Path) -> None:

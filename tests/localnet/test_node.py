@@ -23,7 +23,10 @@ from mob.localnet import process
 from mob.localnet.accounts import genesis_accounts
 from mob.localnet.testing import embedded
 
-pytestmark = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only"),
+]  # localnet processes and the CLI
 
 
 def _pay(client: AlgodClient, sk: str, sender: str, to: str, amount: int, note: bytes = b"") -> str:

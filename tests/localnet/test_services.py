@@ -19,6 +19,8 @@ from mob.localnet.evaluator import BINARY_GENESIS_ID, GENESIS_ID
 from mob.localnet.settings import AlgodSettings
 from mob.localnet.testing import LocalnetHandle, embedded, service_from_env
 
+pytestmark = pytest.mark.integration  # localnet processes
+
 
 def test_algokit_environment_variables(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ALGOD_SERVER", "http://localhost")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mob.robot_client.engine.cost_model import CostModel
-from mob.robot_client.engine.datasheet import get_datasheet
-from mob.robot_client.engine.task import TaskKind
+from mob.engine.cost_model import CostModel
+from mob.engine.datasheet import get_datasheet
+from mob.engine.task import TaskKind
 from mob.simulation.allocation.approaches import (
     MarketAllocator,
     PathLengths,

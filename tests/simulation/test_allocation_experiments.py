@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from mob.robot_client.engine.datasheet import get_datasheet
+from mob.engine.datasheet import get_datasheet
 from mob.scripts.cli import app
 from mob.simulation.allocation.experiment_heterogeneous import (
     HeterogeneousConfig,

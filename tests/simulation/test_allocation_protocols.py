@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from mob.robot_client.engine.cost_model import CostModel
-from mob.robot_client.engine.datasheet import get_datasheet
+from mob.engine.cost_model import CostModel
+from mob.engine.datasheet import get_datasheet
 from mob.scripts.cli import app
 from mob.simulation.allocation.approaches import PathLengths, RobotView, RoutingAllocator, jobs_of
 from mob.simulation.allocation.errors import AllocationConfigError

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from mob.robot_client.engine.task import TaskKind
+from mob.engine.task import TaskKind
 from mob.simulation.allocation.errors import AllocationConfigError
 from mob.simulation.allocation.scenarios import (
     HEX_EDGE_M,

@@ -93,7 +93,7 @@ def test_fleet_steps_robots_at_their_speed_with_caps(flat: Terrain) -> None:
 
 
 def test_specs_from_datasheets_and_bad_input() -> None:
-    from mob.robot_client.engine.datasheet import get_datasheet
+    from mob.engine.datasheet import get_datasheet
 
     spec = RobotSpec.from_datasheet(get_datasheet("jackal_r1"))
     assert spec.speed_m_s == 2.0 and spec.antenna.height_m == 0.3

@@ -29,13 +29,13 @@ from mob.contracts.clients.job_client import JobClient
 from mob.contracts.clients.template_client import JobRequest, TemplateClient, job_id_taken
 from mob.contracts.constants import Status, TaskKind
 from mob.contracts.errors import TransactionRejected
-from mob.localnet.keys import write_key
+from mob.core.keys import write_key
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.chain.follower import EventFollower
 from mob.robot_client.chain.journal import TxnJournal
-from mob.robot_client.customer.order import CRASH_ENV, OrderRequest, read_order
+from mob.robot_client.chain.market import chain_now
+from mob.robot_client.customer import CRASH_ENV, OrderRequest, read_order
 from mob.robot_client.ipfs.node import NodeStatus
-from mob.robot_client.robot.chain import chain_now
 from tests.robot_client.robot.daemon_helpers import (
     cell_near,
     cell_xy,

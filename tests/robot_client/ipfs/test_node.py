@@ -17,7 +17,10 @@ from mob.robot_client.ipfs.errors import (
     IpfsUnavailableError,
 )
 from mob.robot_client.ipfs.node import NodeStatus
+from mob.robot_client.ipfs.paths import read_api_file
 from mob.robot_client.ipfs.unixfs import AddParams, build_dag, compute_cid
+
+pytestmark = pytest.mark.integration  # IPFS node processes
 
 
 def test_lifecycle_start_status_stop(tmp_path: Path) -> None:
@@ -27,7 +30,7 @@ def test_lifecycle_start_status_stop(tmp_path: Path) -> None:
     try:
         assert st.running and st.api and st.peer_id and st.pid
         assert (d / "node.pid").read_text().strip() == str(st.pid)
-        assert node.read_api_file(d) == st.api
+        assert read_api_file(d) == st.api
         again = node.start(d, api_port=None, swarm_port=None)  # idempotent
         assert again.pid == st.pid
         with IpfsClient(st.api) as c:

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from mob.localnet.keys import write_key
+from mob.core.keys import write_key
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.ipfs.node import NodeStatus
 from mob.scripts.cli import app

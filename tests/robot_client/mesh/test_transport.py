@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 
 import pytest
 from algosdk import account
 
+from mob.core.net import free_port
 from mob.robot_client.errors import MessageRejected
 from mob.robot_client.mesh.transport import (
     MAX_MESSAGE_BYTES,
@@ -23,6 +23,8 @@ from mob.robot_client.mesh.transport import (
     sign_message,
 )
 
+pytestmark = pytest.mark.integration  # real Zenoh sessions
+
 JOB = JobAnnouncement(
     market=1001,
     job_id=7,
@@ -31,12 +33,6 @@ JOB = JobAnnouncement(
     reserve_microalgo=5_000_000,
     bid_deadline=1_800_000_000,
 )
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_sign_and_verify_roundtrip() -> None:
@@ -99,7 +95,7 @@ def test_replay_oversize_and_bad_body_rejected() -> None:
 
 
 def test_two_real_sessions_deliver_only_verified_messages() -> None:
-    port = _free_port()
+    port = free_port()
     sk_client, client_addr = account.generate_account()
     sk_robot, _ = account.generate_account()
     got: list[tuple[str, object]] = []

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,8 +17,9 @@ from typing import Any
 
 from mob.contracts.clients.client_base import Signer
 from mob.contracts.clients.template_client import TemplateClient, TemplateParams
+from mob.core.keys import write_key
+from mob.core.net import free_port
 from mob.goldberg import LocalTangentPlane, MoonGrid
-from mob.localnet.keys import write_key
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.maps.artifact import MOON_RADIUS_M
 from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
@@ -44,12 +44,6 @@ def cell_xy(cell: str) -> tuple[float, float]:
     lat, lon = GRID.centre(cell)
     e = PLANE.to_enu([lat], [lon])[0]
     return float(e[0]), float(e[1])
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextmanager

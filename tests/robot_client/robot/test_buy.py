@@ -21,7 +21,7 @@ import pytest
 from mob.contracts.clients.job_client import JobClient
 from mob.contracts.constants import Status
 from mob.localnet.testing import LocalnetHandle
-from mob.robot_client.customer.order import Buyer, OrderRequest, Policy
+from mob.robot_client.customer import Buyer, OrderRequest, Policy
 from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from tests.robot_client.robot.daemon_helpers import (
@@ -84,6 +84,7 @@ def market(
             "client2": client2,
             "robots": robots,
             "ipfs": ipfs,
+            "orders": root / "orders",  # the clients' order journals
         }
     finally:
         for r in robots.values():
@@ -99,8 +100,8 @@ def test_robot_buys_the_listed_map_instead_of_making_it(
     robots: dict[str, Robot] = market["robots"]
     ipfs = market["ipfs"]
     # 1. make: the first order is mapped by a robot that drives there
-    first = Buyer(algod, tc.app_id, market["client1"], ipfs=ipfs).run(
-        _order(), policy=Policy.VERIFY, tidy=False
+    first = Buyer(algod, tc.app_id, market["client1"], ipfs=ipfs, orders_dir=market["orders"]).run(
+        _order(), policy=Policy.VERIFY, tidy=False, name="first"
     )
     assert first.outcome == "settled", first
     maker = next(r for r in robots.values() if r.address == first.winner)
@@ -118,8 +119,8 @@ def test_robot_buys_the_listed_map_instead_of_making_it(
     driven_before = {r.name: r.status().distance_m for r in robots.values()}
 
     # 3. buy: a second client orders the same cell; the winner buys and delivers that NFT
-    second = Buyer(algod, tc.app_id, market["client2"], ipfs=ipfs).run(
-        _order(), policy=Policy.VERIFY, tidy=False
+    second = Buyer(algod, tc.app_id, market["client2"], ipfs=ipfs, orders_dir=market["orders"]).run(
+        _order(), policy=Policy.VERIFY, tidy=False, name="second"
     )
     assert second.outcome == "settled", (second.reason, second.failed_checks)
     assert second.verify_ok and second.failed_checks == []
@@ -196,7 +197,10 @@ def test_crash_right_after_buying_neither_loses_nor_rebuys_the_map(
         r.wait_ready()
     out: dict[str, Any] = {}
     buyer = Buyer(algod, tc.app_id, market["client1"], ipfs=market["ipfs"])
-    t = threading.Thread(target=lambda: out.update(res=buyer.run(_order(), tidy=False)))
+    sdir = market["orders"] / "after-crash"
+    t = threading.Thread(
+        target=lambda: out.update(res=buyer.run(_order(), tidy=False, state_dir=sdir))
+    )
     t.start()
     crashed: list[str] = []
     while t.is_alive():

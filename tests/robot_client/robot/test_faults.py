@@ -15,7 +15,7 @@ import pytest
 from mob.contracts.clients.job_client import JobClient
 from mob.contracts.constants import Status
 from mob.localnet.testing import LocalnetHandle
-from mob.robot_client.customer.order import Buyer, OrderRequest, OrderResult, Policy
+from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
 from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from tests.robot_client.robot.daemon_helpers import (
@@ -68,6 +68,7 @@ def test_crashed_robot_is_liquidated_and_underbidder_loses_collateral(
     try:
         with IpfsClient(ipfs_node.api) as ipfs:
             buyer = Buyer(localnet.algod(), tc.app_id, client, ipfs=ipfs)
+            orders = tmp_path / "orders"  # one state directory per order
 
             def run(i: int, cell: str) -> None:
                 req = OrderRequest(
@@ -77,7 +78,9 @@ def test_crashed_robot_is_liquidated_and_underbidder_loses_collateral(
                     exec_window_s=12,
                     review_window_s=5,
                 )
-                results[i] = buyer.run(req, policy=Policy.VERIFY, tidy=False)
+                results[i] = buyer.run(
+                    req, policy=Policy.VERIFY, tidy=False, state_dir=orders / f"order-{i}"
+                )
 
             t1 = threading.Thread(target=run, args=(1, cell1))
             t1.start()

@@ -16,7 +16,7 @@ import pytest
 
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.chain.journal import TxnJournal
-from mob.robot_client.customer.order import Buyer, OrderRequest, OrderResult, Policy
+from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
 from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from tests.robot_client.robot.daemon_helpers import (
@@ -57,7 +57,9 @@ def test_kill9_at_random_points_loses_and_duplicates_nothing(
         robot.wait_ready()
         out: dict[str, Any] = {}
         with IpfsClient(ipfs_node.api) as ipfs:
-            buyer = Buyer(localnet.algod(), tc.app_id, client, ipfs=ipfs, mesh=None)
+            buyer = Buyer(
+                localnet.algod(), tc.app_id, client, ipfs=ipfs, orders_dir=tmp_path / "orders"
+            )
             order = OrderRequest(
                 cell=cell,
                 reserve_microalgo=300_000_000,

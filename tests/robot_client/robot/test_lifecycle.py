@@ -9,15 +9,16 @@ import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 from typer.testing import CliRunner
 
 from mob.contracts.clients.job_client import JobClient
+from mob.contracts.clients.template_client import JobInfo
 from mob.contracts.constants import Status
 from mob.localnet.testing import LocalnetHandle
-from mob.robot_client.customer.order import Buyer, OrderRequest, Policy
+from mob.robot_client.customer import Buyer, OrderRequest, Policy
 from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from mob.robot_client.mesh.transport import MeshConfig, MeshTransport
@@ -61,7 +62,9 @@ def fleet(
             r.wait_ready()
         mesh = MeshTransport(MeshConfig(connect=[router]), client.private_key)
         ipfs = IpfsClient(ipfs_node.api)
-        buyer = Buyer(localnet.algod(), tc.app_id, client, ipfs=ipfs, mesh=mesh)
+        buyer = Buyer(
+            localnet.algod(), tc.app_id, client, ipfs=ipfs, mesh=mesh, orders_dir=root / "orders"
+        )
         try:
             yield {"tc": tc, "client": client, "robots": robots, "buyer": buyer, "router": router}
         finally:
@@ -127,7 +130,8 @@ def test_three_robots_compete_lowest_floor_wins_and_job_settles(
     # outbid robots withdraw the collateral the Template credited them
     wait_until(lambda: tc.reputation(rival.address).refundable == 0, 15, "refund withdrawn")  # type: ignore[union-attr]
     # closing the job deletes the Job app and credits the client the minimum balances
-    buyer.tidy(res.job_id)
+    with buyer.reopen(str(res.state_dir)) as run:
+        run.tidy(res.job_id)
     assert not tc.job_exists(res.job_id)
     assert tc.reputation(fleet["client"].address).refundable == 0  # type: ignore[union-attr]
     # `mob robot status` shows the same state
@@ -145,7 +149,7 @@ def test_client_rejecting_valid_work_shows_in_its_reputation(
     fleet: dict[str, Any], localnet: LocalnetHandle, ipfs_node: NodeStatus, tmp_path: Path
 ) -> None:
     """Through the CLI: `mob order run --auto --policy reject` against the same market."""
-    from mob.localnet.keys import write_key
+    from mob.core.keys import write_key
     from mob.scripts.cli import app
 
     tc = fleet["tc"]
@@ -239,19 +243,18 @@ def test_silent_client_robot_claims_after_review_window(
     fleet: dict[str, Any], localnet: LocalnetHandle
 ) -> None:
     """The client funds and then says nothing: the winner claims once the window is over."""
-    from mob.robot_client.customer.order import OrderResult
-
     buyer: Buyer = fleet["buyer"]
     tc = fleet["tc"]
     order = _order(cell_near(CELL_A[0] - 6, CELL_A[1] + 5), review_window_s=4)
-    job_id = buyer.post(order)
-    res = OrderResult(job_id=job_id, kind="map", cell=order.cell, reserve_microalgo=1)
-    job = buyer.watch(job_id, res)
-    assert job.best_bidder is not None
-    before = tc.reputation(job.best_bidder)
-    jc = buyer.award(job)
-    buyer.fund(jc)
-    st = buyer.wait_delivery(jc)
+    # the journalled steps of Algorithm 2 up to the delivery, and no review
+    with buyer.place(order, name="silent") as run:
+        job_id = run.post()
+        job = cast(JobInfo, run.watch(job_id))  # the box outlives the auction
+        assert job.best_bidder is not None
+        before = tc.reputation(job.best_bidder)
+        jc = run.award(job)
+        run.fund(jc)
+        st = run.wait_delivery(jc)
     assert st.status == Status.DELIVERED
     wait_until(lambda: jc.state().status == Status.SETTLED, 40, "the robot to claim")
     after = tc.reputation(job.best_bidder)

@@ -9,13 +9,13 @@ from pathlib import Path
 import pytest
 
 from mob.contracts.clients.client_base import Signer
+from mob.engine.datasheet import get_datasheet
+from mob.engine.task import TaskKind
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.chain.follower import EventFollower
 from mob.robot_client.chain.journal import TxnJournal
-from mob.robot_client.customer.order import Buyer, OrderRequest
-from mob.robot_client.engine.datasheet import get_datasheet
-from mob.robot_client.engine.task import TaskKind
-from mob.robot_client.robot.chain import Market, chain_now
+from mob.robot_client.chain.market import Market, chain_now
+from mob.robot_client.customer import Buyer, OrderRequest
 from mob.robot_client.robot.config import DEFAULT_LANDER
 from mob.robot_client.robot.executor import Frame, build_artifact, execute_task
 from tests.robot_client.robot.daemon_helpers import cell_near, new_market
@@ -28,10 +28,11 @@ def test_bid_group_is_journalled_sent_once_and_resumed(
 ) -> None:
     tc, client = new_market(localnet)
     follower = EventFollower(localnet.algod(), tc.app_id)  # from the next round on
-    buyer = Buyer(localnet.algod(), tc.app_id, client)  # no IPFS: spec CID computed locally
-    job_id = buyer.post(
-        OrderRequest(cell=cell_near(5, 5), reserve_microalgo=50_000_000, bid_window_s=60)
-    )
+    # no IPFS: spec CID computed locally; the request is the journalled step of an order
+    buyer = Buyer(localnet.algod(), tc.app_id, client, orders_dir=tmp_path / "orders")
+    order = OrderRequest(cell=cell_near(5, 5), reserve_microalgo=50_000_000, bid_window_s=60)
+    with buyer.place(order) as run:
+        job_id = run.post()
     sk, addr = localnet.new_account(200_000_000)
     journal = TxnJournal(tmp_path / "j.sqlite")
     m = Market(localnet.algod(), tc.app_id, Signer(addr, sk), journal)

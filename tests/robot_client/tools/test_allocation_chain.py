@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import pytest
+
+from mob.engine.datasheet import get_datasheet
+from mob.engine.local_market import SimClock
+from mob.engine.make_or_buy import Bid, Mode, NoBid
 from mob.localnet.testing import LocalnetHandle
-from mob.robot_client.engine.datasheet import get_datasheet
-from mob.robot_client.engine.local_market import SimClock
-from mob.robot_client.engine.make_or_buy import Bid, Mode, NoBid
 from mob.robot_client.tools.allocation_chain import (
     ContractStepRebid,
     contract_step,
     run_chain_check,
 )
 from mob.simulation.allocation.experiment_heterogeneous import HeterogeneousConfig
+
+pytestmark = pytest.mark.integration  # the localnet
 
 
 def _bid(price: int, floor: int) -> Bid:

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from mob.robot_client.tools.market_bench import bench_journal, bench_mesh
+
+pytestmark = pytest.mark.integration  # Zenoh sessions, IPFS and the localnet
 
 
 def test_mesh_rows_measure_every_message() -> None:

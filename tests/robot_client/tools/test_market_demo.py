@@ -18,6 +18,8 @@ from mob.robot_client.robot.config import parse_latlon
 from mob.robot_client.tools.market_demo import DemoOptions, robot_starts, task_plan
 from mob.scripts.cli import app
 
+pytestmark = pytest.mark.integration  # the demo as a subprocess
+
 embedded_only = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded only")
 
 

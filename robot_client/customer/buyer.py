@@ -1,0 +1,114 @@
+"""A client of one Template placing orders: the façade callers (`mob order`, `mob demo`, the
+tests) hold.
+
+It only carries the client's sessions - algod, the Template client, the key, the IPFS node,
+the Zenoh session and the bid notices heard on it - and opens each order's journal around an
+`OrderRun`, which is Algorithm 2 itself. Every order has its own state directory: given, or
+`<orders_dir>/<name>`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from algosdk.v2client.algod import AlgodClient
+
+from mob.contracts.clients.client_base import Signer
+from mob.contracts.clients.template_client import TemplateClient
+from mob.robot_client.customer.auction import BidNotices
+from mob.robot_client.customer.order import OrderRequest
+from mob.robot_client.customer.record import (
+    OrderResult,
+    Progress,
+    check_order_name,
+    default_order_name,
+    open_order_journal,
+)
+from mob.robot_client.customer.review import Policy
+from mob.robot_client.customer.run import Decide, OrderRun
+from mob.robot_client.errors import OrderError
+
+
+class Buyer:
+    """A client of one Template: runs its orders as journalled `OrderRun`s (thread-safe per
+    order: each has its own journal)."""
+
+    def __init__(
+        self,
+        algod: AlgodClient,
+        app_id: int,
+        client: Signer,
+        *,
+        ipfs: Any = None,
+        mesh: Any = None,
+        orders_dir: Path | str | None = None,
+    ) -> None:
+        self.algod = algod
+        self.tc = TemplateClient(algod, app_id)
+        self.client = client
+        self.ipfs = ipfs
+        self.mesh = mesh
+        self.orders_dir = None if orders_dir is None else Path(orders_dir).expanduser()
+        self.notices = None if mesh is None else BidNotices(mesh, app_id)
+
+    @contextmanager
+    def place(
+        self,
+        order: OrderRequest,
+        *,
+        policy: Policy | None = Policy.VERIFY,
+        decide: Decide | None = None,
+        progress: Progress | None = None,
+        tidy: bool = True,
+        state_dir: Path | str | None = None,
+        name: str | None = None,
+    ) -> Iterator[OrderRun]:
+        """A new order journalled in `state_dir` (default `<orders_dir>/<name>`), held open
+        while the caller drives it (`OrderRun.drive`, or its steps one by one)."""
+        name = check_order_name(name or default_order_name(order))
+        if state_dir is None:
+            if self.orders_dir is None:
+                raise OrderError("state_dir: an order needs a state directory (or orders_dir)")
+            state_dir = self.orders_dir / name
+        with open_order_journal(state_dir) as journal:
+            yield OrderRun.place(
+                self,
+                journal,
+                state_dir,
+                order,
+                name=name,
+                policy=policy,
+                decide=decide,
+                progress=progress,
+                tidy=tidy,
+            )
+
+    @contextmanager
+    def reopen(
+        self,
+        state_dir: Path | str,
+        *,
+        policy: Policy | None = None,
+        decide: Decide | None = None,
+        progress: Progress | None = None,
+    ) -> Iterator[OrderRun]:
+        """The order journalled in `state_dir` (`OrderRun.reopen`), held open meanwhile."""
+        with open_order_journal(state_dir, must_exist=True) as journal:
+            yield OrderRun.reopen(
+                self, journal, state_dir, policy=policy, decide=decide, progress=progress
+            )
+
+    def run(self, order: OrderRequest, **kw: Any) -> OrderResult:
+        """Place `order` and drive it to the end (keywords of `place`); a killed run is
+        continued with `resume(state_dir)`."""
+        with self.place(order, **kw) as run:
+            return run.drive()
+
+    def resume(self, state_dir: Path | str, **kw: Any) -> OrderResult:
+        """Continue the order journalled in `state_dir` (after a crash or kill -9): settle its
+        pending groups, then carry on from the chain's state (keywords of `reopen`)."""
+        with self.reopen(state_dir, **kw) as run:
+            return run.drive()

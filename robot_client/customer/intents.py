@@ -1,0 +1,125 @@
+"""Acting through an order's journal: every chain step of an order as intents `<step>:<n>`.
+
+A step's group is recorded (exact signed bytes) before it is sent and then resent as recorded
+until the chain decides: confirmed, failed (refused, so it can never commit) or expired (past
+its last valid round). Only then may a new group be signed - when the chain does not already
+show the step's effect, and after a refusal that only says the chain's clock is behind a
+deadline. Apart from the run because this is the protocol every step shares (the robots' side
+of it is `mob.robot_client.chain.market.Market.send`), while the run decides what each step is.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import msgpack
+from algosdk.v2client.algod import AlgodClient
+
+from mob.contracts.clients.client_base import SignedGroup, map_error
+from mob.contracts.errors import RuleViolation
+from mob.robot_client.chain.journal import Intent, TxnJournal
+from mob.robot_client.chain.market import Market
+from mob.robot_client.customer.record import checkpoint
+from mob.robot_client.errors import JournalError, OrderError
+
+log = logging.getLogger(__name__)
+
+POLL_S = 0.25
+RETRY_S = 0.5  # between tries of a group the chain's clock refused (deadline not reached yet)
+TIME_RULE_WAIT_S = 30.0  # how long the chain's clock may lag our wall clock
+
+
+def _never() -> SignedGroup:
+    raise JournalError("a recorded group must not be signed again")
+
+
+class Intents:
+    """The journalled steps of one order: record, send, and decide when to sign again."""
+
+    def __init__(self, algod: AlgodClient, journal: TxnJournal, market: Market) -> None:
+        self.algod = algod
+        self.journal = journal
+        self.market = market
+
+    def act(
+        self,
+        key: str,
+        purpose: str,
+        build: Callable[[], SignedGroup],
+        meta: dict[str, object] | None = None,
+    ) -> Intent:
+        """Record `build()` under `key` unless it is recorded already, then send the recorded
+        bytes (`Market.send`) until the chain has decided: confirmed, failed (refused, so it
+        can never commit) or expired (past its last valid round; then forgotten)."""
+        if self.journal.get(key) is None:
+            self.journal.record(key, purpose, build(), meta)
+            checkpoint(f"{purpose}:recorded")
+        while True:
+            intent = self.market.send(key, purpose, _never)
+            if intent.state != "pending":
+                break
+            time.sleep(POLL_S)  # not confirmed within the wait: resend the same bytes
+        if intent.state == "confirmed":
+            checkpoint(f"{purpose}:confirmed")
+        return intent
+
+    def attempt(
+        self,
+        prefix: str,
+        purpose: str,
+        build: Callable[[], SignedGroup],
+        *,
+        job_id: int,
+        done: Callable[[], bool] | None = None,
+        retry_rule: str | None = None,
+        give_up: frozenset[str] = frozenset(),
+    ) -> Intent | None:
+        """One step of job `job_id` as intents `<prefix>:<n>`: the confirmed one if any; else
+        the pending one is resent as recorded; else a new group is signed. A new group is
+        signed only while `done()` (the chain already shows the step's effect) is false and
+        after a refusal by `retry_rule` (the chain's clock is behind a deadline). Returns the
+        confirmed intent, None when `done()`, the failed intent for a rule in `give_up`; any
+        other refusal raises `OrderError` naming the rule."""
+        stop_at = time.monotonic() + TIME_RULE_WAIT_S
+        while True:
+            mine = [
+                i for i in self.journal.intents(purpose=purpose) if i.key.startswith(prefix + ":")
+            ]
+            ok = next((i for i in mine if i.state == "confirmed"), None)
+            if ok is not None:
+                return ok
+            pending = next((i for i in mine if i.state == "pending"), None)
+            if pending is None and done is not None and done():
+                return None
+            key = pending.key if pending is not None else f"{prefix}:{len(mine)}"
+            intent = self.act(key, purpose, build, {"job_id": job_id})
+            if intent.state == "confirmed":
+                return intent
+            if intent.state == "expired":
+                continue  # forgotten: it can never commit, sign again
+            rule = self.rule(intent)
+            if done is not None and done():
+                return None
+            if rule in give_up:
+                return intent
+            if rule is None or rule != retry_rule or time.monotonic() > stop_at:
+                raise OrderError(
+                    f"{purpose}: the chain refused job {job_id}'s group "
+                    f"({rule or intent.error}); fix it and run `mob order resume`"
+                )
+            log.info("%s of job %d: %s, trying again", purpose, job_id, rule)
+            time.sleep(RETRY_S)
+
+    def rule(self, intent: Intent) -> str | None:
+        """The contract rule that refused a failed intent (None: not a named rule)."""
+        called: dict[str, int] = {}
+        unpacker = msgpack.Unpacker(raw=False, strict_map_key=False)
+        unpacker.feed(intent.stxns)
+        for txid, stx in zip(intent.txids, unpacker, strict=False):
+            txn = stx.get("txn", {})
+            if txn.get("type") == "appl":
+                called[txid] = int(txn.get("apid", 0))
+        err = map_error(self.algod, Exception(intent.error or ""), called)
+        return err.rule if isinstance(err, RuleViolation) else None

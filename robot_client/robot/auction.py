@@ -1,0 +1,250 @@
+"""The robot's side of one job's descending auction, while the job is OPEN on the Template.
+
+Price the job once with the make-or-buy bidder (Algorithm 1, on the client's spec read from
+IPFS); bid when the robot has spare capacity; re-bid one contract step below the best rival,
+down to its floor (or the job's minimum price); tell the mesh of each bid; and, past the
+deadline, award itself when the client leaves the winner waiting. Everything it decides is in
+the job's `JobRecord` (`decision`, `mode`, prices); every bid is a journalled group, keyed by the
+auction state it answers, so a restarted robot never bids twice on the same state.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+
+import h3
+
+from mob.contracts.clients.template_client import JobInfo, min_step
+from mob.contracts.constants import TaskKind as ChainKind
+from mob.engine.cost_model import CostModel, CostParams, PricingPolicy
+from mob.engine.make_or_buy import Bid, MakeOrBuyBidder, NoBid, RebidPolicy
+from mob.engine.task import Task, TaskKind, TaskSpec
+from mob.robot_client.chain.market import KINDS, chain_now
+from mob.robot_client.robot.bookkeeping import Books
+from mob.robot_client.robot.context import RobotContext
+from mob.robot_client.robot.executor import Frame
+from mob.robot_client.robot.facts import IntentKeys, Purpose
+from mob.robot_client.robot.failpoints import Failpoint
+from mob.robot_client.robot.map_registry import BUY_FEES_MICROALGO, ChainMapRegistry
+from mob.robot_client.robot.record import Decision, JobRecord, Mode
+
+log = logging.getLogger(__name__)
+
+BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
+
+
+class _ZeroClock:
+    def now(self) -> float:
+        return 0.0
+
+
+class _FramePlanner:
+    """D_task: straight line from the robot to the cell centre; D_exec: the coverage path."""
+
+    def __init__(self, frame: Frame, pos: list[float]) -> None:
+        self.frame = frame
+        self.pos = pos
+
+    def task_distance_m(self, task: Task) -> float:
+        if task.cell is None:
+            return 0.0
+        cx, cy = self.frame.task_waypoints(task.cell, TaskKind.IMAGE)[0]
+        return float(((cx - self.pos[0]) ** 2 + (cy - self.pos[1]) ** 2) ** 0.5)
+
+    def exec_distance_m(self, task: Task) -> float:
+        if task.kind is not TaskKind.MAP or task.cell is None:
+            return 0.0
+        from mob.goldberg.coverage import exec_distance_m
+
+        return exec_distance_m(task.cell, grid=self.frame.grid)
+
+
+class Auction:
+    def __init__(self, ctx: RobotContext, books: Books) -> None:
+        self.ctx = ctx
+        self.books = books
+        cfg = ctx.cfg
+        pricing = PricingPolicy(margin=cfg.margin, usd_per_algo=cfg.usd_per_algo)
+        self.bidder = MakeOrBuyBidder(
+            ctx.me.address,
+            ctx.ds,
+            _FramePlanner(ctx.frame, books.pos),
+            _ZeroClock(),
+            cost_fn=CostModel(CostParams(pricing=pricing)),
+            rebid_policy=RebidPolicy(floor_margin=max(0.0, cfg.floor_margin)),
+            respect_reserve=True,
+            registry=ChainMapRegistry(ctx.tc, ctx.me.address, ctx.ipfs, books.reserved_maps),
+        )
+
+    def step(self, job: JobInfo, rec: JobRecord, now: float) -> None:
+        """One look at an OPEN job: award, price, bid or re-bid, or nothing."""
+        me, market = self.ctx.me.address, self.ctx.market
+        if now >= job.bid_deadline:
+            # Algorithm 2 has the client award; a winner left waiting awards itself.
+            if job.best_bidder == me and now >= job.bid_deadline + self.ctx.cfg.award_grace_s:
+                market.send(
+                    IntentKeys.retried(Purpose.AWARD, job.job_id, now),
+                    Purpose.AWARD,
+                    lambda: market.build_award(job.job_id),
+                )
+            return
+        if rec.done_bidding or job.best_bidder == me:
+            return
+        if rec.decision is Decision.UNPRICED and self._price(job, rec) is not Decision.BID:
+            return
+        if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:
+            return
+        price = next_price(job, rec)
+        if price is not None:
+            self._bid(job, rec, price)
+
+    def _price(self, job: JobInfo, rec: JobRecord) -> Decision:
+        """Price the job once (Algorithm 1): the record's decision, mode, first bid and floor."""
+        remaining = max(0.0, job.exec_deadline - chain_now(self.ctx.algod))
+        task = Task(
+            task_id=str(job.job_id),
+            kind=KINDS[ChainKind(job.kind)],
+            cell=h3.int_to_str(job.cell),
+            spec=self._spec(job),
+            deadline_s=remaining * self.ctx.cfg.time_scale,
+            reserve_microalgo=job.reserve,
+            client=job.client,
+        )
+        decision = self.bidder.make_or_buy_bid(task)
+        if isinstance(decision, NoBid):
+            rec.decline(decision.reason)
+            log.info("job %d: no bid (%s %s)", job.job_id, decision.reason.value, decision.detail)
+            return rec.decision
+        assert isinstance(decision, Bid)
+        rec.decision, rec.cost_usd = Decision.BID, decision.cost_usd
+        main = decision.components[0]
+        rec.mode = Mode(main.mode)
+        if main.mode == "buy" and main.quote is not None and main.quote.asset_id:
+            rec.buy_asset = main.quote.asset_id
+            rec.buy_price = main.quote.price_microalgo - BUY_FEES_MICROALGO
+        rec.my_best_microalgo, rec.floor_microalgo = (
+            decision.price_microalgo,
+            decision.floor_microalgo,
+        )
+        if self.ctx.faults.hit(Failpoint.NEVER_DELIVER):
+            # adversary: underbids its own cost and will never execute
+            cfg = self.ctx.cfg
+            cost = self.bidder.pricing.price_microalgo(decision.cost_usd) / (1 + cfg.margin)
+            low = max(1, int(cost * (1 + cfg.floor_margin)))
+            rec.my_best_microalgo, rec.floor_microalgo = min(low, job.reserve), low
+        log.info(
+            "job %d (%s %s): %s, cost $%.3f, first bid %d µAlgo, floor %d",
+            job.job_id,
+            rec.kind,
+            rec.cell,
+            f"buy listed asset {rec.buy_asset}" if rec.mode is Mode.BUY else "make",
+            decision.cost_usd,
+            rec.my_best_microalgo,
+            rec.floor_microalgo,
+        )
+        return rec.decision
+
+    def _spec(self, job: JobInfo) -> TaskSpec:
+        """The client's job spec from IPFS, checked against the on-chain hash (or defaults)."""
+        facts = self.ctx.facts
+        cached = facts.spec(job.job_id)
+        if cached is not None:
+            return cached
+        spec = TaskSpec()
+        ipfs = self.ctx.ipfs()
+        if ipfs is not None:
+            try:
+                raw = ipfs.cat(job.spec_cid, timeout=2.0, max_bytes=16_384)
+                if hashlib.sha256(raw).digest() == job.spec_hash:
+                    d = json.loads(raw)
+                    spec = TaskSpec(
+                        resolution_m=d.get("metres_per_pixel"), sensors=tuple(d.get("sensors", ()))
+                    )
+                else:
+                    log.warning("job %d: spec %s does not match its hash", job.job_id, job.spec_cid)
+            except Exception as exc:  # spec unreachable: price the defaults
+                log.info("job %d: spec not readable (%s), using defaults", job.job_id, exc)
+        facts.set_spec(job.job_id, spec)
+        return spec
+
+    def _bid(self, job: JobInfo, rec: JobRecord, price: int) -> None:
+        self.books.state("bidding", job.job_id)
+        market = self.ctx.market
+        key = IntentKeys.bid(job.job_id, price, job.bid_count)
+        tried = self.ctx.journal.get(key)
+        if tried is not None and tried.state != "pending":
+            return
+        intent = market.send(
+            key,
+            Purpose.BID,
+            lambda: market.build_bid(job, price),
+            {"job_id": job.job_id, "price": price},
+        )
+        if intent.state != "confirmed":
+            log.info("job %d: bid %d not taken (%s)", job.job_id, price, intent.error)
+            return
+        self.books.count_bid(rec, price)
+        placed = [e for e in market.events(intent) if e["event"] == "BidPlaced"]
+        if placed:  # what the contract recorded: collateral taken, round of the bid
+            ev = placed[-1]
+            log.info(
+                "job %d: bid %d µAlgo, collateral %d, round %d (txn %s)",
+                job.job_id,
+                ev["price"],
+                ev["collateral"],
+                ev["round"],
+                intent.txids[-1],
+            )
+        else:
+            log.info("job %d: bid %d µAlgo (txn %s)", job.job_id, price, intent.txids[-1])
+        self._notice(job.job_id, price, intent.txids[-1])
+
+    def _notice(self, job_id: int, price: int, txid: str) -> None:
+        """Tell the mesh of a bid (informational: the chain is the auction)."""
+        mesh = self.ctx.mesh
+        if mesh is None:
+            return
+        from mob.robot_client.mesh.transport import BidNotice, key_expr
+
+        app_id = self.ctx.tc.app_id
+        try:
+            mesh.publish(
+                key_expr(app_id, "bid", job_id, self.ctx.me.address),
+                "bid",
+                BidNotice(market=app_id, job_id=job_id, price_microalgo=price, txid=txid),
+            )
+        except Exception as exc:  # informational only
+            log.debug("bid notice not sent: %s", exc)
+
+
+def next_price(job: JobInfo, rec: JobRecord) -> int | None:
+    """The price of our next bid in `job`'s auction: the first bid at our best price (capped
+    by the reserve), then one contract step below the best rival, never under the job's
+    minimum price - or None, the decision becoming AT_FLOOR, when the rival cannot be undercut
+    at or above our floor and the job's minimum price."""
+    assert rec.floor_microalgo is not None and rec.my_best_microalgo is not None
+    undercut = None
+    if job.bid_count == 0:
+        price = min(rec.my_best_microalgo, job.reserve)
+    else:
+        undercut = job.best_price - min_step(job.best_price, job.step_bps, job.step_floor)
+        price = min(rec.my_best_microalgo, undercut)
+    if price < job.min_price:
+        # the job's floor: the Template refuses any lower bid (`bid_min_price`)
+        price = job.min_price
+        if undercut is not None and undercut < price:
+            rec.decision = Decision.AT_FLOOR
+            log.info("job %d: best %d is at the job's floor", job.job_id, job.best_price)
+            return None
+    if price < rec.floor_microalgo or price <= 0:
+        rec.decision = Decision.AT_FLOOR
+        log.info(
+            "job %d: rival at %d, my floor %d: stop",
+            job.job_id,
+            job.best_price,
+            rec.floor_microalgo,
+        )
+        return None
+    return price

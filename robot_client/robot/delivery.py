@@ -1,0 +1,255 @@
+"""After the award: follow the job's Job app and do the work, through to the job's end.
+
+    AWARDED   wait for FUNDED (escrow rekeyed to the Job app); past the deadline unfunded ->
+              liquidate (LAPSED: the collateral comes back)
+    FUNDED    get the map - buy the listed one the bid was priced on, or drive + cover the cell
+              in the simulation, build the map, pin + mint it (publish journal) - and deliver
+              the NFT
+    DELIVERED the client confirms, or after the silent review window the robot claims
+    final     the record's outcome; the bookkeeping withdraws the refunds
+
+Each expensive or paying step is done once across restarts: the drive result and the minted or
+bought asset are journal facts, the purchase and the delivery journalled groups.
+"""
+
+from __future__ import annotations
+
+import logging
+from enum import StrEnum
+from typing import TYPE_CHECKING
+
+import h3
+from pydantic import BaseModel, ConfigDict
+
+from mob.contracts.clients.client_base import asset_holding
+from mob.contracts.clients.job_client import JobClient, JobState
+from mob.contracts.constants import FINAL_STATUSES, Status
+from mob.contracts.constants import TaskKind as ChainKind
+from mob.engine.make_or_buy import check_capability
+from mob.engine.task import Task, TaskKind
+from mob.robot_client.chain.market import KINDS
+from mob.robot_client.errors import DaemonError
+from mob.robot_client.robot.bookkeeping import Books
+from mob.robot_client.robot.context import RobotContext
+from mob.robot_client.robot.executor import build_artifact, execute_task
+from mob.robot_client.robot.facts import IntentKeys, Purpose
+from mob.robot_client.robot.failpoints import Failpoint
+from mob.robot_client.robot.record import JobRecord, Mode, Outcome
+
+if TYPE_CHECKING:
+    from mob.robot_client.maps.publish_journal import PublishJournal
+
+log = logging.getLogger(__name__)
+
+
+class Purchase(StrEnum):
+    BOUGHT = "bought"  # the NFT is ours: deliver it
+    PENDING = "pending"  # the journalled purchase is in flight: the next tick settles it
+    GONE = "gone"  # cannot be bought any more (sold, delisted, relisted dearer, refused)
+
+
+class BuyResult(BaseModel):
+    """What buying the listed map of a buy job came to."""
+
+    model_config = ConfigDict(frozen=True)
+
+    purchase: Purchase
+    asset_id: int = 0  # when BOUGHT
+
+
+PENDING = BuyResult(purchase=Purchase.PENDING)
+GONE = BuyResult(purchase=Purchase.GONE)
+
+
+class Delivery:
+    def __init__(self, ctx: RobotContext, books: Books) -> None:
+        self.ctx = ctx
+        self.books = books
+        self._pub_journal: PublishJournal | None = None
+
+    def follow(self, job_id: int, rec: JobRecord, now: float) -> None:
+        """One look at the Job app of a job we won: act on its status, or note its outcome."""
+        market = self.ctx.market
+        jc = JobClient(self.ctx.algod, rec.job_app)
+        try:
+            st = jc.state()
+        except Exception:  # the Job app was deleted by close_job: it is over
+            if rec.outcome is Outcome.OPEN:
+                rec.outcome = self._closed_outcome(rec)
+            return
+        if st.status == Status.AWARDED:
+            self.books.state("bidding", job_id)
+            if now > st.exec_deadline:
+                market.send(
+                    IntentKeys.retried(Purpose.LIQUIDATE, job_id, now),
+                    Purpose.LIQUIDATE,
+                    lambda: market.build_liquidate(jc, st),
+                )
+        elif st.status == Status.FUNDED:
+            if self.ctx.faults.hit(Failpoint.NEVER_DELIVER):
+                return
+            if now > st.exec_deadline:
+                return  # too late: the client liquidates and takes the collateral
+            self._execute(job_id, rec, jc, st)
+        elif st.status == Status.DELIVERED:
+            self.books.state("delivering", job_id)
+            if now > st.review_deadline + 1:
+                market.send(
+                    IntentKeys.retried(Purpose.CLAIM, job_id, now),
+                    Purpose.CLAIM,
+                    lambda: market.build_claim(jc, st),
+                )
+        elif st.status in FINAL_STATUSES:
+            rec.outcome = Outcome.of_status(st.status)
+            log.info("job %d: %s", job_id, rec.outcome.value)
+
+    def _closed_outcome(self, rec: JobRecord) -> Outcome:
+        """Outcome of a job closed before we looked: where did our NFT end up?"""
+        if not rec.asset_id:
+            return Outcome.CLOSED
+        for who, outcome in (
+            (rec.client, Outcome.SETTLED),
+            (self.ctx.me.address, Outcome.REJECTED),
+        ):
+            if asset_holding(self.ctx.algod, who, rec.asset_id) == 1:
+                return outcome
+        return Outcome.CLOSED
+
+    def _execute(self, job_id: int, rec: JobRecord, jc: JobClient, st: JobState) -> None:
+        cell = h3.int_to_str(st.cell)
+        kind = KINDS[ChainKind(st.kind)]
+        asset_id = self.ctx.facts.asset(job_id)
+        if not asset_id and rec.mode is Mode.BUY:
+            bought = self._buy(job_id, rec)
+            if bought.purchase is Purchase.PENDING:
+                return
+            if bought.purchase is Purchase.GONE:
+                task = Task(task_id=str(job_id), kind=kind, cell=cell)
+                if check_capability(self.ctx.ds, task):
+                    log.error(
+                        "job %d: the map is gone and %s cannot make it", job_id, self.ctx.ds.name
+                    )
+                    return  # the client liquidates and takes the collateral
+                log.warning("job %d: the listed map is gone, making it instead", job_id)
+                rec.mode = Mode.MAKE
+                self.books.save_record(rec)
+            else:
+                asset_id = bought.asset_id
+        if not asset_id:
+            if not self._drive(job_id, cell, kind, rec):
+                return
+            self.books.state("mapping", job_id)
+            asset_id = self._publish(job_id, cell, kind, st)
+        rec.asset_id = asset_id
+        self.books.state("delivering", job_id)
+        market = self.ctx.market
+        intent = market.send(
+            IntentKeys.once(Purpose.DELIVER, job_id),
+            Purpose.DELIVER,
+            lambda: market.build_deliver(jc, st, asset_id),
+        )
+        delivered = [e for e in market.events(intent) if e["event"] == "Delivered"]
+        log.info(
+            "job %d: delivered asset %d (%s%s)",
+            job_id,
+            asset_id,
+            intent.state,
+            f", cid {delivered[-1]['cid']}" if delivered else "",
+        )
+
+    def _drive(self, job_id: int, cell: str, kind: TaskKind, rec: JobRecord) -> bool:
+        """Drive to the cell and cover it in the simulation, once (a journal fact); False when
+        interrupted by a stop (the drive is then redone from the start position)."""
+        ctx = self.ctx
+        done = ctx.facts.drive(job_id)
+        if done is None:
+            ctx.faults.crash(Failpoint.CRASH_AFTER_FUNDED, f"with job {job_id} funded")
+            log.info("job %d funded: driving to %s (%s)", job_id, cell, kind.value)
+            done = execute_task(
+                ctx.ds,
+                ctx.frame,
+                (self.books.pos[0], self.books.pos[1]),
+                cell,
+                kind,
+                time_scale=ctx.cfg.time_scale,
+                terrain_seed=ctx.cfg.terrain_seed,
+                on_progress=lambda s, p: self.books.moving(s, p, job_id),
+                stop=ctx.stop_event.is_set,
+            )
+            if ctx.stop_event.is_set():
+                return False
+            ctx.facts.set_drive(job_id, done)
+            self.books.moved_to(done.end, done.distance_m)
+        rec.distance_m = done.distance_m
+        return True
+
+    def _buy(self, job_id: int, rec: JobRecord) -> BuyResult:
+        """Buy the listed map this bid was priced on; GONE when it cannot be bought any more
+        (sold to someone else, delisted, or relisted above what this job pays)."""
+        ctx, market = self.ctx, self.ctx.market
+        self.books.state("buying", job_id)
+        key = IntentKeys.once(Purpose.BUY, job_id)
+        if ctx.journal.get(key) is None:
+            listing = ctx.tc.listing(rec.buy_asset)
+            if listing is None or not listing.active or listing.seller == ctx.me.address:
+                return GONE
+            if listing.price > rec.buy_price:
+                # relisted dearer after the bid was priced on it: making may now be cheaper
+                log.warning(
+                    "job %d: map relisted at %d > %d priced", job_id, listing.price, rec.buy_price
+                )
+                return GONE
+        intent = market.send(
+            key,
+            Purpose.BUY,
+            lambda: market.build_buy(rec.buy_asset, rec.buy_price),
+            {"asset": rec.buy_asset, "max_price": rec.buy_price},
+        )
+        if intent.state == "pending":
+            return PENDING
+        if intent.state != "confirmed":
+            log.warning("job %d: purchase %s (%s)", job_id, intent.state, intent.error)
+            return GONE
+        # once: the restart must finish the job
+        ctx.faults.crash(
+            Failpoint.CRASH_AFTER_BUY, f"right after buying for job {job_id}", once=key
+        )
+        sold = [e for e in market.events(intent) if e["event"] == "Sold"]
+        log.info(
+            "job %d: bought map asset %d for %s µAlgo (pioneer commission %s)",
+            job_id,
+            rec.buy_asset,
+            sold[-1]["price"] if sold else "?",
+            sold[-1]["commission"] if sold else "?",
+        )
+        ctx.facts.set_asset(job_id, rec.buy_asset)
+        return BuyResult(purchase=Purchase.BOUGHT, asset_id=rec.buy_asset)
+
+    def _publish(self, job_id: int, cell: str, kind: TaskKind, st: JobState) -> int:
+        """Build, pin and mint the job's map, once (the asset is a journal fact)."""
+        ctx = self.ctx
+        known = ctx.facts.asset(job_id)
+        if known:
+            return known
+        from mob.robot_client.maps.publish import publish_map
+        from mob.robot_client.maps.publish_journal import PublishJournal
+
+        ipfs = ctx.ipfs()
+        if ipfs is None:
+            raise DaemonError("ipfs_api: no IPFS node reachable to publish the map")
+        if self._pub_journal is None:
+            self._pub_journal = PublishJournal(ctx.cfg.state_dir / "publish.jsonl")
+        art = build_artifact(cell, kind, ctx.cfg.lander, ctx.cfg.terrain_seed)
+        res = publish_map(
+            art,
+            ipfs=ipfs,
+            algod=ctx.algod,
+            private_key=ctx.me.private_key,
+            journal=self._pub_journal,
+            job_app_id=st.app_id,
+            price_microalgos=st.price,
+            pioneer=ctx.tc.pioneer(st.cell, st.kind) is None,
+        )
+        ctx.facts.set_asset(job_id, res.asset_id)
+        log.info("job %d: map %s minted as asset %d", job_id, res.map_cid, res.asset_id)
+        return res.asset_id
