@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import json
+from collections.abc import Callable
 from datetime import UTC, datetime
 from http.server import BaseHTTPRequestHandler
 from typing import TYPE_CHECKING, Any
@@ -43,6 +44,40 @@ LIMITS = {
 }
 _ON_COMPLETION = ["noop", "optin", "closeout", "clear", "update", "delete"]
 _TX_TYPES = {"pay", "keyreg", "acfg", "axfer", "afrz", "appl", "stpf"}
+
+
+def _text(value: str, _name: str) -> str:
+    return value
+
+
+Parse = Callable[[str, str], Any]
+
+#: query parameter -> (SQL condition, parser): the plain filters of the transaction search
+TXN_FILTERS: dict[str, tuple[str, Parse]] = {
+    "txid": ("t.txid = ?", _text),
+    "round": ("t.round = ?", uint),
+    "min-round": ("t.round >= ?", uint),
+    "max-round": ("t.round <= ?", uint),
+    "before-time": ("t.ts < ?", lambda v, n: _time(v, n)),
+    "after-time": ("t.ts > ?", lambda v, n: _time(v, n)),
+}
+#: ... and of an application's logs
+LOG_FILTERS: dict[str, tuple[str, Parse]] = {
+    "txid": ("txid = ?", _text),
+    "min-round": ("round >= ?", uint),
+    "max-round": ("round <= ?", uint),
+    "sender-address": ("sender = ?", _text),
+}
+
+
+def _filter(
+    q: dict[str, str], where: list[str], args: list[Any], filters: dict[str, tuple[str, Parse]]
+) -> None:
+    """Add the condition of every filter `q` sets (each value parsed and named on error)."""
+    for param, (condition, parse) in filters.items():
+        if q.get(param):
+            where.append(condition)
+            args.append(parse(q[param], param))
 
 
 class IndexerService:
@@ -146,24 +181,7 @@ class IndexerService:
                 + ")"
             )
             args += inner_args
-        if q.get("txid"):
-            where.append("t.txid = ?")
-            args.append(q["txid"])
-        if q.get("round"):
-            where.append("t.round = ?")
-            args.append(uint(q["round"], "round"))
-        if q.get("min-round"):
-            where.append("t.round >= ?")
-            args.append(uint(q["min-round"], "min-round"))
-        if q.get("max-round"):
-            where.append("t.round <= ?")
-            args.append(uint(q["max-round"], "max-round"))
-        if q.get("before-time"):
-            where.append("t.ts < ?")
-            args.append(_time(q["before-time"], "before-time"))
-        if q.get("after-time"):
-            where.append("t.ts > ?")
-            args.append(_time(q["after-time"], "after-time"))
+        _filter(q, where, args, TXN_FILTERS)
         # An account's history reads newest first on the Indexer; a global search oldest first.
         desc = bool(address)
         if q.get("next"):
@@ -388,18 +406,7 @@ class IndexerService:
         rnd = self.sync()
         where = ["(app_id = ? OR created_app = ?)", "logs IS NOT NULL", "logs != '[]'"]
         args: list[Any] = [app, app]
-        if q.get("txid"):
-            where.append("txid = ?")
-            args.append(q["txid"])
-        if q.get("min-round"):
-            where.append("round >= ?")
-            args.append(uint(q["min-round"], "min-round"))
-        if q.get("max-round"):
-            where.append("round <= ?")
-            args.append(uint(q["max-round"], "max-round"))
-        if q.get("sender-address"):
-            where.append("sender = ?")
-            args.append(q["sender-address"])
+        _filter(q, where, args, LOG_FILTERS)
         if q.get("next"):
             r0, i0 = _round_token(q["next"])
             where.append("(round, intra) > (?, ?)")

@@ -3,14 +3,14 @@ daemon, the customer and the whole-market tools (docs/architecture.md)."""
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from mob.core.lazy import lazy_exports
 
 #: the sub-packages, one concept each; imported on first use
-__all__ = ["audit", "chain", "customer", "errors", "ipfs", "maps", "mesh", "robot", "tools"]
+_EXPORTS = {
+    name: f"mob.robot_client.{name}"
+    for name in ("audit", "chain", "customer", "errors", "ipfs", "maps", "mesh", "robot", "tools")
+}
 
+__all__ = sorted(_EXPORTS)
 
-def __getattr__(name: str) -> Any:
-    if name in __all__:
-        return importlib.import_module(f"{__name__}.{name}")
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -8,8 +8,9 @@ shows (`RobotStatusFile`, `read_status`) and its typed per-job record (`JobRecor
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from mob.core.lazy import lazy_exports
 from mob.robot_client.robot.config import DaemonConfig, Fault, parse_latlon
 from mob.robot_client.robot.failpoints import Failpoint
 from mob.robot_client.robot.record import Decision, JobRecord, Mode, Outcome
@@ -33,10 +34,6 @@ __all__ = [
     "run_daemon",
 ]
 
-
-def __getattr__(name: str) -> Any:
-    if name in ("RobotDaemon", "run_daemon"):
-        from mob.robot_client.robot import daemon
-
-        return getattr(daemon, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(
+    __name__, {n: "mob.robot_client.robot.daemon" for n in ("RobotDaemon", "run_daemon")}
+)

@@ -100,3 +100,19 @@ def test_free_port_is_bindable() -> None:
     port = free_port()
     with socket.socket() as s:
         s.bind(("127.0.0.1", port))
+
+
+def test_lazy_surface_loads_a_module_only_when_a_name_is_used() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, mob.localnet as ln; "
+        "assert 'mob.localnet.kmd' not in sys.modules; "
+        "ln.Kmd; assert 'mob.localnet.kmd' in sys.modules; "
+        "assert 'Kmd' in dir(ln); "
+        "import mob.robot_client as rc; assert rc.maps.__name__ == 'mob.robot_client.maps'\n"
+        "try:\n    ln.nope\nexcept AttributeError as e:\n    assert 'nope' in str(e)\n"
+        "else:\n    raise SystemExit('no AttributeError')"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
