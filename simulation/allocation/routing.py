@@ -94,7 +94,12 @@ def solve_routes(
         if search == "greedy"
         else routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
     )
-    params.time_limit.FromMilliseconds(int(time_limit_ms))
+    if search != "greedy":
+        # Greedy descent stops at its local optimum by itself; a time limit there would make the
+        # answer depend on the machine's load (a busy machine cut the search, or even found no
+        # first solution, so the same seed gave different tables). Only the guided search, which
+        # never stops on its own, gets one.
+        params.time_limit.FromMilliseconds(int(time_limit_ms))
     sol = routing.SolveWithParameters(params)
     if sol is None:
         raise SolverError(f"OR-Tools found no assignment for {n_t} tasks on {n_v} vehicles")
