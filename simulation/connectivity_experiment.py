@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mob.simulation.backpropagation import BackPropagation, BPConfig
 from mob.simulation.errors import SimulationParameterError
-from mob.simulation.executor import ExecutorSpec, run_tasks
+from mob.simulation.executor import ExecutorSpec, counted, run_tasks
 from mob.simulation.force_based import FBA_SETS, ForceBased
 from mob.simulation.kinematics import RobotSpec
 from mob.simulation.metrics import (
@@ -376,16 +376,7 @@ def run_experiments(
     """Several experiments (e.g. the terrain levels) as one batch of tasks on one executor,
     so a pool stays busy across them; `progress(done, total)` counts runs."""
     tasks = [t for cfg in cfgs for t in experiment_tasks(cfg, fleet)]
-    total = len(tasks)
-    done = 0
-
-    def advance(_i: int) -> None:
-        nonlocal done
-        done += 1
-        if progress is not None:
-            progress(done, total)
-
-    results = run_tasks(run_task, tasks, executor, advance)
+    results = run_tasks(run_task, tasks, executor, counted(progress, len(tasks)))
     out, start = [], 0
     for cfg in cfgs:
         # Results come back in task order (pickled copies: match by position, not identity).

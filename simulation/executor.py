@@ -76,6 +76,23 @@ Progress = Callable[[int], None]
 """Called with the index of each task as it completes (any order)."""
 
 
+def counted(
+    progress: Callable[[int, int], None] | None, n_tasks: int, per_task: int = 1
+) -> Progress:
+    """A `run_tasks` progress hook that reports `progress(done, total)` in units of work,
+    `per_task` units a finished task (e.g. the approaches one task runs)."""
+    done = 0
+    total = n_tasks * per_task
+
+    def advance(_i: int) -> None:
+        nonlocal done
+        done += per_task
+        if progress is not None:
+            progress(done, total)
+
+    return advance
+
+
 def run_tasks(
     fn: Callable[[T], R],
     tasks: Sequence[T],

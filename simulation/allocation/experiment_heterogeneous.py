@@ -51,7 +51,7 @@ from mob.simulation.allocation.scenarios import (
     site_terrain,
     table_4_7_fleet,
 )
-from mob.simulation.executor import ExecutorSpec, run_tasks
+from mob.simulation.executor import ExecutorSpec, counted, run_tasks
 from mob.simulation.kinematics import Fleet, RobotSpec
 from mob.simulation.terrain import Terrain
 
@@ -630,14 +630,7 @@ def run_heterogeneous(
     if cfg.scenarios < 1:
         raise AllocationConfigError("scenarios must be >= 1")
     tasks = [HeterogeneousTask(cfg, s, k) for s in range(cfg.scenarios) for k in range(cfg.runs)]
-    total = len(tasks) * len(cfg.approaches)
-    done = 0
-
-    def advance(_i: int) -> None:
-        nonlocal done
-        done += len(cfg.approaches)
-        if progress is not None:
-            progress(done, total)
+    advance = counted(progress, len(tasks), len(cfg.approaches))
 
     if factory is not None:
         results = [run_heterogeneous_task(t, factory) for t in tasks]

@@ -39,7 +39,7 @@ from mob.simulation.allocation.scenarios import (
     mapping_subsets,
     site_terrain,
 )
-from mob.simulation.executor import ExecutorSpec, run_tasks
+from mob.simulation.executor import ExecutorSpec, counted, run_tasks
 from mob.simulation.kinematics import RobotSpec, drive_waypoints
 from mob.simulation.terrain import Terrain
 
@@ -264,16 +264,8 @@ def run_mapping(
                               cfg.exhaustive)  # fmt: skip
     tasks = [MappingTask(cfg, s, tuple(sub), k) for s, sub in enumerate(subsets)
              for k in range(cfg.runs)]  # fmt: skip
-    total = len(tasks) * 2
-    done = 0
-
-    def advance(_i: int) -> None:
-        nonlocal done
-        done += 2
-        if progress is not None:
-            progress(done, total)
-
-    results = run_tasks(run_mapping_task, tasks, executor, advance)
+    # two approaches (MB, Random) per task
+    results = run_tasks(run_mapping_task, tasks, executor, counted(progress, len(tasks), 2))
     runs = [r for res in results for r in res]
     return MappingResult(config=cfg, runs=runs, summary=summarise_mapping(runs))
 
