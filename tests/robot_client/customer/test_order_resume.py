@@ -186,7 +186,16 @@ def test_order_killed_at_every_stage_resumes_to_one_job_one_funding_one_payment(
         proc = cli.resume("o1")
         wait_until(lambda: jc.state().status != Status.AWARDED, 30, "the funding")
         assert jc.state().escrow == escrow
-        time.sleep(0.5)
+
+        def fund_confirmed() -> bool:
+            jr = TxnJournal(sdir / "journal.sqlite")
+            try:
+                return [i.state for i in jr.intents(purpose="fund")] == ["confirmed"]
+            finally:
+                jr.close()
+
+        # it journals the funding as confirmed, then waits for the delivery: kill it there
+        wait_until(fund_confirmed, 30, "the funding to be journalled")
         cli.kill9(proc)
         assert jc.state().status in (Status.FUNDED, Status.DELIVERED)
         # 6. resumed: verifies, journals the decision and the confirm group, dies unsent

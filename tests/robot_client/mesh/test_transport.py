@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 
 import pytest
 from algosdk import account
@@ -22,6 +21,7 @@ from mob.robot_client.mesh.transport import (
     key_expr,
     sign_message,
 )
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.integration  # real Zenoh sessions
 
@@ -106,25 +106,36 @@ def test_two_real_sessions_deliver_only_verified_messages() -> None:
         MeshTransport(listener_cfg, sk_robot) as robot,
         MeshTransport(speaker_cfg, sk_client) as client,
     ):
+        ready = threading.Event()
+        probe = JOB.model_copy(update={"job_id": 0})
 
         def on_job(env: Envelope, body: object) -> None:
+            if body == probe:  # the readiness probe below, not part of the exchange
+                ready.set()
+                return
             got.append((env.sender, body))
             event.set()
 
         robot.subscribe(key_expr(1001, "job", "**"), "job", on_job)
-        time.sleep(0.5)  # let the sessions connect and the subscription propagate
+        # the sessions connect and the subscription propagates: probe until one arrives
+        wait_until(
+            lambda: client.publish(key_expr(1001, "job", 0), "job", probe) or ready.wait(0.1),
+            10,
+            "the subscription to reach the speaker",
+        )
         # A forged message straight onto the wire is dropped and logged, not delivered.
         client.session.put(key_expr(1001, "job", 7), b'{"v":1,"kind":"job"}')
         client.publish(key_expr(1001, "job", 7), "job", JOB)
         assert event.wait(5)
-        time.sleep(0.2)
+        # the forged put went first on the same session: it is dropped by now
+        wait_until(lambda: len(robot.dropped) == 1, 5, "the forged message to be dropped")
         assert got == [(client_addr, JOB)]
         assert len(robot.dropped) == 1
         # Wrong kind on the job topic is dropped too.
         client.publish(
             key_expr(1001, "job", 8), "bid", BidNotice(market=1001, job_id=8, price_microalgo=1)
         )
-        time.sleep(0.3)
+        wait_until(lambda: len(robot.dropped) == 2, 5, "the wrong kind to be dropped")
         assert len(got) == 1 and "kind" in robot.dropped[-1]
 
 

@@ -24,6 +24,7 @@ from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.maps.artifact import MOON_RADIUS_M
 from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
 from mob.robot_client.robot.state import RobotStatusFile, read_status
+from tests.waiting import port_open, wait_until
 
 PLANE = LocalTangentPlane(DEFAULT_LANDER[0], DEFAULT_LANDER[1], radius_m=MOON_RADIUS_M)
 GRID = MoonGrid()
@@ -54,7 +55,7 @@ def zenoh_router() -> Iterator[str]:
     stop = threading.Event()
     t = threading.Thread(target=run_router, args=([ep], stop), daemon=True)
     t.start()
-    time.sleep(0.3)
+    wait_until(lambda: port_open(ep), 10, f"the Zenoh router on {ep}")
     try:
         yield ep
     finally:
@@ -166,16 +167,6 @@ def make_robot(
     }
     fields.update(over)
     return Robot(name=name, cfg=DaemonConfig(**fields), address=addr)
-
-
-def wait_until(pred: Any, timeout_s: float, what: str, every: float = 0.3) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout_s}s waiting for {what}")
 
 
 def created_assets(ln: LocalnetHandle, address: str) -> list[dict[str, Any]]:

@@ -1,0 +1,28 @@
+"""Polls with a deadline, for tests: wait for a condition instead of sleeping a fixed time."""
+
+from __future__ import annotations
+
+import socket
+import time
+from typing import Any
+
+
+def wait_until(pred: Any, timeout_s: float, what: str, every: float = 0.05) -> Any:
+    """Poll `pred()` until it is truthy (returned) or `timeout_s` passes (AssertionError)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(every)
+    raise AssertionError(f"timed out after {timeout_s}s waiting for {what}")
+
+
+def port_open(endpoint: str) -> bool:
+    """True once something accepts TCP connections on `tcp/host:port` or `host:port`."""
+    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.2):
+            return True
+    except OSError:
+        return False
