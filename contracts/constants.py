@@ -21,6 +21,11 @@ MAX_CID_LEN = 64  # CIDv0 is 46 chars, CIDv1 base32 sha256 59
 MAX_UNIT_NAME = 8  # ASA unit name limit
 MAX_RATING = 5
 MAX_REASON_LEN = 256
+# Upper bound on the Template's max_duration parameter, s (30 days). The bid, execution and
+# review windows are each at most max_duration, so the deadlines a request can set stay within
+# a few max_durations of now: an unbounded value would let a funding deadline sit near 2**64
+# and lock a bidder's collateral indefinitely (rule `param_max_duration`).
+MAX_DURATION = 30 * 86_400
 # outer fee bound per app call, in min fees: a settlement issues <= 6 inner txns
 MAX_FEE_MULTIPLE = 16
 

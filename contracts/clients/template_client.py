@@ -35,6 +35,7 @@ from mob.contracts.constants import (
     JOB_CODE_BOX,
     LISTING_BOX,
     MAX_CID_LEN,
+    MAX_DURATION,
     MAX_PRICE,
     PIONEER_BOX,
     REP_BOX,
@@ -82,7 +83,9 @@ class TemplateParams(BaseModel):
     step_floor: int = Field(default=1_000, ge=0, le=MAX_PRICE, description="min decrement, µAlgo")
     collateral_bps: int = Field(default=2_000, ge=0, le=10_000, description="collateral ratio, bps")
     min_duration: int = Field(default=10, gt=0, description="shortest window, s")
-    max_duration: int = Field(default=30 * 86_400, gt=0, description="longest window, s")
+    max_duration: int = Field(
+        default=MAX_DURATION, gt=0, le=MAX_DURATION, description="longest window, s"
+    )
     commission_bps: int = Field(
         default=500, ge=0, le=10_000, description="pioneer resale commission"
     )
@@ -322,6 +325,11 @@ class TemplateClient(AppClient):
     def job_counter(self) -> int:
         return int(self.state()["job_counter"])
 
+    def params_version(self) -> int:
+        """The Template's parameter version (0 at create, + 1 per `set_params`): request_job
+        and prepare_listing carry it and are refused once it changed (`params_current`)."""
+        return int(self.state().get("params_version", 0))
+
     def job(self, job_id: int) -> JobInfo:
         raw = box_value(self.algod, self.app_id, job_box_name(job_id))
         if raw is None:
@@ -499,11 +507,16 @@ class TemplateClient(AppClient):
         return job + pioneer + self.rep_mbr_if_missing(client)
 
     def request_job_group(
-        self, client: Signer, req: JobRequest, first_id: int | None = None
+        self,
+        client: Signer,
+        req: JobRequest,
+        first_id: int | None = None,
+        *,
+        params_version: int | None = None,
     ) -> AtomicTransactionComposer:
         """The request group, unsent (`add_request_job`)."""
         atc = AtomicTransactionComposer()
-        self.add_request_job(atc, client, req, first_id)
+        self.add_request_job(atc, client, req, first_id, params_version=params_version)
         return atc
 
     def add_request_job(
@@ -512,6 +525,8 @@ class TemplateClient(AppClient):
         client: Signer,
         req: JobRequest,
         first_id: int | None = None,
+        *,
+        params_version: int | None = None,
     ) -> None:
         """[pay client->Template (box MBR), appl request_job] into `atc`.
 
@@ -522,9 +537,15 @@ class TemplateClient(AppClient):
         beside the reputation and pioneer boxes - and stays valid while fewer than that many
         requests land before it. (Job box names have one length, so the MBR is the same for
         any of those ids; a surplus, e.g. a pioneer box another request just created, is
-        credited to the client.)"""
+        credited to the client.)
+
+        The call carries `params_version` (default: the Template's current one; pass the
+        version whose parameters the client was shown to pin them): the contract refuses it
+        if an admin `set_params` landed in between (`params_current`)."""
         if first_id is None:
             first_id = self.job_counter() + 1
+        if params_version is None:
+            params_version = self.params_version()
         mbr = self.request_mbr(client.address, req, first_id)
         self.add_call(
             atc,
@@ -542,6 +563,7 @@ class TemplateClient(AppClient):
                 req.bid_deadline,
                 req.exec_deadline,
                 req.review_window,
+                params_version,
             ],
             boxes=[
                 *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),
@@ -551,7 +573,12 @@ class TemplateClient(AppClient):
         )
 
     def request_job(
-        self, client: Signer, req: JobRequest, *, attempts: int = REQUEST_ATTEMPTS
+        self,
+        client: Signer,
+        req: JobRequest,
+        *,
+        attempts: int = REQUEST_ATTEMPTS,
+        params_version: int | None = None,
     ) -> tuple[int, CallResult]:
         """Post a job request; returns (job_id, result).
 
@@ -561,7 +588,10 @@ class TemplateClient(AppClient):
         attempt = 1
         while True:
             try:
-                res = execute(self.algod, self.request_job_group(client, req))
+                res = execute(
+                    self.algod,
+                    self.request_job_group(client, req, params_version=params_version),
+                )
             except TransactionRejected as exc:
                 if attempt >= attempts or not job_id_taken(str(exc)):
                     raise
@@ -666,10 +696,25 @@ class TemplateClient(AppClient):
 
     # -- resale methods -------------------------------------------------------------------
     def list_nft(
-        self, seller: Signer, asset_id: int, cell: int, kind: int, price: int
+        self,
+        seller: Signer,
+        asset_id: int,
+        cell: int,
+        kind: int,
+        price: int,
+        *,
+        params_version: int | None = None,
     ) -> CallResult:
         """Escrow a registered map NFT in the Template and list it at `price`."""
-        return self.send(self.add_list_nft, seller, asset_id, cell, kind, price)
+        return self.send(
+            self.add_list_nft,
+            seller,
+            asset_id,
+            cell,
+            kind,
+            price,
+            params_version=params_version,
+        )
 
     def add_list_nft(
         self,
@@ -679,9 +724,16 @@ class TemplateClient(AppClient):
         cell: int,
         kind: int,
         price: int,
+        *,
+        params_version: int | None = None,
     ) -> None:
         """[pay seller->Template (opt-in + listing box MBR), appl prepare_listing, axfer NFT,
-        appl list_nft(axfer, price)] into `atc`: the group both methods document."""
+        appl list_nft(axfer, price)] into `atc`: the group both methods document.
+        prepare_listing carries `params_version` (default: the Template's current one; pass
+        the version whose commission the seller was shown): refused once an admin
+        `set_params` landed in between (`params_current`)."""
+        if params_version is None:
+            params_version = self.params_version()
         lname = listing_box_name(asset_id)
         mbr = (
             ASSET_OPTIN_MBR
@@ -692,7 +744,7 @@ class TemplateClient(AppClient):
             atc,
             seller,
             "prepare_listing",
-            [self.payment(seller, mbr), asset_id, cell, kind],
+            [self.payment(seller, mbr), asset_id, cell, kind, params_version],
             inner=1,
             boxes=[lname, pioneer_box_name(cell, kind), rep_box_name(seller.address)],
         )

@@ -81,8 +81,11 @@ def _add_prepare_listing(
     job: Job,
     pay: TransactionWithSigner,
     fee: int | None = None,
+    params_version: int | None = None,
 ) -> None:
     tc = market.tc
+    if params_version is None:
+        params_version = tc.params_version()
     sp = suggested(market.algod, 1)
     if fee is not None:
         sp.fee = fee  # type: ignore[assignment]
@@ -92,7 +95,7 @@ def _add_prepare_listing(
         sender=seller.address,
         sp=sp,
         signer=seller.signer,
-        method_args=[pay, job.nft, job.cell, 0],
+        method_args=[pay, job.nft, job.cell, 0, params_version],
         boxes=[
             (tc.app_id, listing_box_name(job.nft)),
             (tc.app_id, pioneer_box_name(job.cell, 0)),
@@ -224,6 +227,7 @@ def _request_args(market: Market, pay: TransactionWithSigner, **over: Any) -> li
         "bid_deadline": now + 60,
         "exec_deadline": now + 660,
         "review_window": 60,
+        "params_version": market.tc.params_version(),
     }
     fields.update(over)
     return [pay, *fields.values()]

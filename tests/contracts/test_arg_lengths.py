@@ -198,6 +198,7 @@ def _request_args(market: Market, who: Signer, cell: int, spec_hash: bytes) -> l
         u64.encode(now + BID_WINDOW),
         u64.encode(now + BID_WINDOW + EXEC_WINDOW),
         u64.encode(REVIEW),
+        u64.encode(market.tc.params_version()),
     ]
 
 

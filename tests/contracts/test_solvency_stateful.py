@@ -449,6 +449,7 @@ class Solvency(RuleBasedStateMachine):
             "bid_deadline": (now + BID_WINDOW).to_bytes(8, "big"),
             "exec_deadline": (now + BID_WINDOW + EXEC_WINDOW).to_bytes(8, "big"),
             "review_window": (REVIEW).to_bytes(8, "big"),
+            "params_version": m.tc.params_version().to_bytes(8, "big"),
         }
         for arg in sel.args:
             if str(arg.type) != "pay":

@@ -20,7 +20,7 @@ from pyteal import (
     abi,
 )
 
-from mob.contracts.constants import BPS, JOB_CODE_BOX, MAX_PRICE
+from mob.contracts.constants import BPS, JOB_CODE_BOX, MAX_DURATION, MAX_PRICE
 from mob.contracts.programs.pyteal_lib import (
     check_incoming_payment,
     guard,
@@ -47,6 +47,8 @@ def check_params(
             And(min_duration > Int(0), min_duration <= max_duration),
             "param_durations",
         ),
+        # bounded windows: no deadline near 2**64 can lock a bidder's collateral for ever
+        rule(max_duration <= Int(MAX_DURATION), "param_max_duration"),
     )
 
 
@@ -58,7 +60,8 @@ def set_params_expr(
     max_duration: abi.Uint64,
     commission_bps: abi.Uint64,
 ) -> Expr:
-    """Rules param_bps, param_durations, param_step_floor; then store the parameters."""
+    """Rules param_bps, param_durations, param_max_duration, param_step_floor; then store the
+    parameters (the caller sets `params_version`)."""
     return Seq(
         check_params(
             step_bps.get(),
@@ -80,7 +83,7 @@ def set_params_expr(
 # create ------------------------------------------------------------------------------------
 #   [0] appl  create(step_bps, step_floor, collateral_bps, min_duration, max_duration,
 #             commission_bps)                                              sender: the admin
-# rules: param_bps param_durations param_step_floor
+# rules: param_bps param_durations param_max_duration param_step_floor
 @sized
 def create(
     step_bps: abi.Uint64,
@@ -91,11 +94,12 @@ def create(
     commission_bps: abi.Uint64,
 ) -> Expr:
     """Group: [appl create]. Should fail if: a ratio above 10000 bps, min duration 0 or
-    above the max, step floor above MAX_PRICE."""
+    above the max, max duration above MAX_DURATION, step floor above MAX_PRICE."""
     return Seq(
         guard(),
         state.admin.set(Txn.sender()),
         state.job_counter.set(Int(0)),
+        state.params_version.set(Int(0)),
         set_params_expr(
             step_bps, step_floor, collateral_bps, min_duration, max_duration, commission_bps
         ),
@@ -122,7 +126,7 @@ def delete() -> Expr:
 # set_params --------------------------------------------------------------------------------
 #   [0] appl  set_params(step_bps, step_floor, collateral_bps, min_duration, max_duration,
 #             commission_bps)                                              sender: the admin
-# rules: admin_only param_bps param_durations param_step_floor
+# rules: admin_only param_bps param_durations param_max_duration param_step_floor
 @sized
 def set_params(
     step_bps: abi.Uint64,
@@ -132,7 +136,9 @@ def set_params(
     max_duration: abi.Uint64,
     commission_bps: abi.Uint64,
 ) -> Expr:
-    """Group: [appl set_params] by the admin; live auctions keep their snapshotted params.
+    """Group: [appl set_params] by the admin; live auctions keep their snapshotted params,
+    and `params_version` + 1 refuses any request_job / prepare_listing built against the old
+    parameters (`params_current`: no front-running by the admin).
     Should fail if: caller is not the admin; invalid params (see create)."""
     return Seq(
         guard(),
@@ -140,6 +146,7 @@ def set_params(
         set_params_expr(
             step_bps, step_floor, collateral_bps, min_duration, max_duration, commission_bps
         ),
+        state.params_version.set(state.params_version.get() + Int(1)),
     )
 
 

@@ -65,6 +65,7 @@ from mob.contracts.programs.template.state import (
     ensure_rep,
     job_name,
     load_job,
+    params_current,
     pioneer_name,
     state,
 )
@@ -73,9 +74,10 @@ from mob.contracts.programs.template.state import (
 # request_job -------------------------------------------------------------------------------
 #   [0] pay   client -> Template        MBR of the new boxes (surplus credited back)
 #   [1] appl  request_job(mbr, kind, cell, spec_hash, spec_cid, unit_name, reserve,
-#             min_price, bid_deadline, exec_deadline, review_window) -> job id
+#             min_price, bid_deadline, exec_deadline, review_window, params_version) -> job id
 #             boxes: job (job_counter + 1), client rep, pioneer (cell, kind)
-# rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero kind_valid
+# rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero params_current
+#   kind_valid
 #   reserve_range min_price_range bid_window exec_window review_window cid_length
 #   spec_hash_set unit_name_set pay_covers_mbr
 @sized
@@ -91,13 +93,15 @@ def request_job(
     bid_deadline: abi.Uint64,
     exec_deadline: abi.Uint64,
     review_window: abi.Uint64,
+    params_version: abi.Uint64,
     *,
     output: abi.Uint64,
 ) -> Expr:
     """Group: [pay client->Template (box MBR), appl request_job(mbr, ...)];
     boxes: job (id = job_counter + 1), client reputation, pioneer (cell, kind).
     Should fail if: payment not from the caller / not to the app / rekey or close set /
-    below the measured MBR of the new boxes; unknown kind; reserve 0 or above MAX_PRICE;
+    below the measured MBR of the new boxes; `params_version` is not the Template's (the
+    admin changed the parameters since the client read them); unknown kind; reserve 0 or above MAX_PRICE;
     min price 0 or above the reserve; any argument of the wrong encoded size (`<arg>_len`);
     bid deadline outside [now + min, now + max]; execution deadline not after the bid
     deadline or too far; review window outside [min, max]; empty/too long CID; empty
@@ -129,6 +133,7 @@ def request_job(
     return Seq(
         guard(),
         check_incoming_payment(p, Txn.sender(), "pay"),
+        params_current(params_version),
         rule(kind.get() <= Int(max(TaskKind).value), "kind_valid"),
         rule(And(reserve.get() > Int(0), reserve.get() <= Int(MAX_PRICE)), "reserve_range"),
         # a floor under the bids: a 1 µAlgo bid cannot lock the auction (dust-bid DoS)

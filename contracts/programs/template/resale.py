@@ -42,6 +42,7 @@ from mob.contracts.programs.template.state import (
     credit,
     ensure_rep,
     listing_name,
+    params_current,
     pioneer_name,
     state,
 )
@@ -51,18 +52,23 @@ LIST_NFT_SIGNATURE = "list_nft(axfer,uint64)void"
 
 # prepare_listing ---------------------------------------------------------------------------
 #   [0] pay   seller -> Template        asset opt-in + listing box MBR (surplus credited)
-#   [1] appl  prepare_listing(mbr, nft, cell, kind)   (this)     fee: + 1 inner (opt-in)
+#   [1] appl  prepare_listing(mbr, nft, cell, kind, params_version)  (this)  fee: + 1 inner
 #   [2] axfer seller -> Template        nft, 1
 #   [3] appl  list_nft(axfer, price)
-# rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero list_by_owner
-#   list_registered_nft listing_free list_in_group pay_covers_mbr
+# rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero params_current
+#   list_by_owner list_registered_nft listing_free list_in_group pay_covers_mbr
 @sized
 def prepare_listing(
-    mbr: abi.PaymentTransaction, nft: abi.Asset, cell: abi.Uint64, kind: abi.Uint64
+    mbr: abi.PaymentTransaction,
+    nft: abi.Asset,
+    cell: abi.Uint64,
+    kind: abi.Uint64,
+    params_version: abi.Uint64,
 ) -> Expr:
     """Group: [pay seller->Template (opt-in + listing box MBR), appl prepare_listing,
            axfer seller->Template nft 1, appl list_nft(axfer, price)].
-    Should fail if: payment checks; caller does not hold the NFT; (cell, kind) has no
+    Should fail if: payment checks; `params_version` is not the Template's (the commission
+    changed since the seller read it); caller does not hold the NFT; (cell, kind) has no
     pioneer or its NFT is another asset; the NFT is already listed; the transaction two
     places later is not list_nft on this app; payment below the measured MBR."""
     p = mbr.get()
@@ -74,6 +80,7 @@ def prepare_listing(
     return Seq(
         guard(),
         check_incoming_payment(p, Txn.sender(), "pay"),
+        params_current(params_version),
         held,
         rule(And(held.hasValue(), held.value() == Int(1)), "list_by_owner"),
         rule(exists(App.box_length(pname)), "list_registered_nft"),
@@ -104,7 +111,7 @@ def prepare_listing(
 
 # list_nft ----------------------------------------------------------------------------------
 #   [0] pay   seller -> Template        (see prepare_listing)
-#   [1] appl  prepare_listing(mbr, nft, cell, kind)
+#   [1] appl  prepare_listing(mbr, nft, cell, kind, params_version)
 #   [2] axfer seller -> Template        nft, 1
 #   [3] appl  list_nft(axfer, price)    (this)                    boxes: listing
 # rules: listing_prepared list_by_seller listing_inactive nft_receiver nft_amount nft_sender

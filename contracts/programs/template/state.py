@@ -20,6 +20,9 @@ class TemplateState:
     max_duration = GlobalStateValue(TealType.uint64, descr="longest bid/exec/review window, s")
     commission_bps = GlobalStateValue(TealType.uint64, descr="pioneer commission on resale")
     job_counter = GlobalStateValue(TealType.uint64, descr="last job id")
+    params_version = GlobalStateValue(
+        TealType.uint64, descr="0 at create, + 1 per set_params (request/listing pin it)"
+    )
 
 
 state = TemplateState()
@@ -54,6 +57,12 @@ class JobProgram:
     def installed(self) -> Expr:
         """The code box `c` read as one program (as many bytes as the Job's)."""
         return App.box_extract(Bytes(JOB_CODE_BOX), Int(0), Int(self.size))
+
+
+def params_current(version: abi.Uint64) -> Expr:
+    """Rule `params_current`: the caller built its call against the parameters in force (an
+    admin `set_params` landing first bumps `params_version` and the call is refused)."""
+    return rule(version.get() == state.params_version.get(), "params_current")
 
 
 def rep_name(addr: Expr) -> Expr:

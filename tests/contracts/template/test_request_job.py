@@ -7,9 +7,10 @@ from typing import Any
 
 import pytest
 from algosdk import abi, transaction
+from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 from algosdk.error import AlgodHTTPError
 
-from mob.contracts.clients.client_base import Signer, map_error, suggested
+from mob.contracts.clients.client_base import Signer, execute, map_error, suggested
 from mob.contracts.clients.nft import cell_unit_name
 from mob.contracts.clients.template_client import JobRequest
 from mob.contracts.constants import (
@@ -24,7 +25,7 @@ from mob.contracts.constants import (
     rep_box_name,
 )
 from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Market, fresh_cell
-from tests.contracts.helpers import MIN_FEE, _request, fails
+from tests.contracts.helpers import MIN_FEE, _request, _request_args, fails
 
 
 def test_pass_request_job(market: Market, deltas) -> None:  # type: ignore[no-untyped-def]
@@ -94,6 +95,7 @@ def _raw_request(market: Market, c, *, pay: int = 1_000_000, reserve: int = 1_00
             now + BID_WINDOW,
             now + 2 * BID_WINDOW,
             BID_WINDOW,
+            tc.params_version(),
         ],
         boxes=[job_box_name(tc.job_counter() + 1), rep_box_name(c.address), pioneer_box_name(7, 0)],
     )
@@ -177,6 +179,7 @@ def _raw_request_min_price(market: Market, who: Signer, **over: Any) -> None:
         u64.encode(now + BID_WINDOW),
         u64.encode(now + BID_WINDOW + EXEC_WINDOW),
         u64.encode(REVIEW),
+        u64.encode(fields.get("params_version", tc.params_version())),
     ]
     sp = suggested(market.algod)
     first = tc.job_counter() + 1
@@ -212,3 +215,78 @@ def test_fail_min_price_range(market: Market) -> None:
         with fails("min_price_range"):
             _raw_request_min_price(market, c, min_price=min_price)
     assert market.tc.job_counter() == counter
+
+
+def _front_run_params() -> Any:
+    """The admin's front-running parameters of the second re-audit: no collateral and a
+    10000 bps step (the first bid wins outright, a job without competition)."""
+    from tests.contracts.conftest import PARAMS
+
+    return PARAMS.model_copy(update={"collateral_bps": 0, "step_bps": 10_000})
+
+
+def test_fail_params_current(market: Market, requester: Signer) -> None:
+    """Second re-audit (Low): an admin `set_params` landing just before a request fixed what
+    the client gets. One raw group [appl set_params by the admin, pay, appl request_job with
+    the version the client read]: the request is refused (`params_current`) and the whole
+    group with it; then the same with set_params committed first and a request pinned to
+    the old version (the client's explicit `params_version=`)."""
+    from tests.contracts.conftest import PARAMS
+
+    tc = market.tc
+    old = tc.params_version()
+    counter = tc.job_counter()
+    atc = AtomicTransactionComposer()
+    tc.add_set_params(atc, market.admin, _front_run_params())
+    args = _request_args(market, tc.payment(requester, 1_000_000), params_version=old)
+    boxes = [
+        job_box_name(counter + 1),
+        rep_box_name(requester.address),
+        pioneer_box_name(args[2], 0),
+    ]
+    tc.add_call(atc, requester, "request_job", args, boxes=boxes)
+    with fails("params_current"):
+        execute(market.algod, atc)
+    assert tc.params_version() == old and tc.params() == PARAMS  # the group never committed
+    assert tc.job_counter() == counter
+    tc.set_params(market.admin, _front_run_params())
+    try:
+        assert tc.params_version() == old + 1
+        with fails("params_current"):
+            _request(market, requester, tc.payment(requester, 1_000_000), params_version=old)
+        with fails("params_current"):  # raw algosdk group, no client in between
+            _raw_request_min_price(market, requester, params_version=old)
+        now = market.now()
+        req = JobRequest(
+            kind=0,
+            cell=fresh_cell(),
+            spec_hash=b"\x02" * 32,
+            spec_cid="QmPinned",
+            reserve=1_000_000,
+            bid_deadline=now + BID_WINDOW,
+            exec_deadline=now + BID_WINDOW + EXEC_WINDOW,
+            review_window=REVIEW,
+        )
+        with fails("params_current"):
+            tc.request_job(requester, req, params_version=old)
+        assert tc.job_counter() == counter
+    finally:
+        tc.set_params(market.admin, PARAMS)
+
+
+def test_pass_params_current_after_set_params(market: Market) -> None:
+    """A request built with the current version after a set_params is accepted and
+    snapshots the new parameters; every set_params bumps the version by one."""
+    from tests.contracts.conftest import PARAMS
+
+    (client,) = market.accounts(1)
+    tc = market.tc
+    old = tc.params_version()
+    tc.set_params(market.admin, PARAMS.model_copy(update={"collateral_bps": 3_000}))
+    try:
+        assert tc.params_version() == old + 1
+        job = market.request(client)
+        assert tc.job(job.job_id).collateral_bps == 3_000
+    finally:
+        tc.set_params(market.admin, PARAMS)
+    assert tc.params_version() == old + 2

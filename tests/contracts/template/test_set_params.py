@@ -7,7 +7,7 @@ from algosdk import transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
 
 from mob.contracts.clients.client_base import execute, program, suggested
-from mob.contracts.constants import MAX_PRICE
+from mob.contracts.constants import MAX_DURATION, MAX_PRICE
 from tests.contracts.conftest import PARAMS, Market
 from tests.contracts.helpers import fails
 
@@ -70,6 +70,31 @@ def test_fail_param_durations(market: Market, method: str) -> None:
         _bad_params(market, method, min_duration=0)
     with fails("param_durations"):
         _bad_params(market, method, min_duration=100, max_duration=99)
+
+
+@pytest.mark.parametrize("method", ["create", "set_params"])
+def test_fail_param_max_duration(market: Market, method: str) -> None:
+    """Second re-audit (Low): an unbounded max_duration let a request put its deadlines near
+    2**64 (a bidder's collateral locked indefinitely); above MAX_DURATION (30 days) is
+    refused, MAX_DURATION itself is accepted."""
+    with fails("param_max_duration"):
+        _bad_params(market, method, max_duration=MAX_DURATION + 1)
+    with fails("param_max_duration"):
+        _bad_params(market, method, max_duration=2**64 - 1)
+    if method == "create":
+        _create_template(market, PARAMS.model_copy(update={"max_duration": MAX_DURATION}).args())
+
+
+def test_pass_set_params_bumps_params_version(market: Market) -> None:
+    """Every set_params (even with unchanged values) increments `params_version`; a refused
+    one does not."""
+    tc = market.tc
+    old = tc.params_version()
+    tc.set_params(market.admin, PARAMS)
+    assert tc.params_version() == old + 1
+    with fails("param_max_duration"):
+        _bad_params(market, "set_params", max_duration=MAX_DURATION + 1)
+    assert tc.params_version() == old + 1
 
 
 @pytest.mark.parametrize("method", ["create", "set_params"])
