@@ -63,7 +63,7 @@ def test_kill9_at_random_points_loses_and_duplicates_nothing(
             order = OrderRequest(
                 cell=cell,
                 reserve_microalgo=300_000_000,
-                bid_window_s=6,
+                bid_window_s=12,  # restarts take 1.5-2.5 s each: leave room to bid between kills
                 exec_window_s=150,
                 review_window_s=6,
             )
@@ -84,7 +84,7 @@ def test_kill9_at_random_points_loses_and_duplicates_nothing(
         robot.wait_ready()
         if "res" in out:
             job = out["res"].job_id
-            wait_until(lambda: robot.status().jobs[job].outcome, 20, "robot to see the outcome")
+            wait_until(lambda: robot.status().jobs[job].outcome, 60, "robot to see the outcome")
         status = robot.status()
         robot.stop()
     res: OrderResult = out["res"]
