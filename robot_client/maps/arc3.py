@@ -1,7 +1,7 @@
 """ARC-3 metadata of a map NFT: the model, its canonical JSON bytes and the on-chain `am`.
 
 The metadata proves what was mapped (cell, H3 resolution, bounds, metres per pixel), how
-(task kind, sensors, algorithm), by whom (provider address, job app id), when (round, time),
+(task kind, sensors, algorithm), by whom (provider address, job app id), when (survey time, mint round and time),
 at what price, whether the provider was the cell's pioneer (thesis 4.2.3, 4.3.3, 4.5.1), and
 which files hold the map (CIDs with the add parameters that rebuild them, sha256 integrity).
 
@@ -99,6 +99,9 @@ class MapProperties(BaseModel):
     job_app_id: int = Field(ge=0)
     created_round: int = Field(ge=0)
     created_time: str = Field(min_length=20, max_length=32, description="ISO-8601 UTC")
+    survey_time: str = Field(
+        default="", max_length=32, description="ISO-8601 UTC end of the survey ('' if none)"
+    )
     price_microalgos: int = Field(ge=0)
     pioneer: bool
     add_params: AddParams

@@ -10,6 +10,11 @@ bounding box; pixels outside the cell's polygon are nodata. Layers:
 The sidecar holds the georeferencing (frame origin, first pixel centre, pixel size, encoding),
 and the preview is a small hillshade RGB PNG. Everything is a pure function of the request:
 the same request gives the same bytes (Pillow with fixed compression and no timestamps).
+
+A request made for a job also names the job (its Job app id), the robot that surveyed the cell
+and the survey time (journalled by the robot, never the clock at build time); the sidecar's
+`survey` object repeats them, so every job's artefact is its own (a cell can be mapped again,
+each time as a new NFT) while a restart rebuilds the same job's artefact byte for byte.
 """
 
 from __future__ import annotations
@@ -60,6 +65,11 @@ class MapRequest(BaseModel):
     max_slope_deg: float = Field(default=15.0, gt=0, lt=90)
     sensors: tuple[str, ...] = ("stereo-camera", "imu", "wheel-odometry")
     algorithm: str = "mob-sim-dem-sampler/1 (bilinear terrain sampling in the local ENU frame)"
+    job_app_id: int = Field(default=0, ge=0, description="the Job app the map is made for")
+    provider: str = Field(default="", max_length=58, description="address of the surveying robot")
+    survey_time: str = Field(
+        default="", max_length=32, description="ISO-8601 UTC end of the survey (journalled)"
+    )
 
 
 class ArtifactFile(BaseModel):
@@ -285,6 +295,11 @@ def build_map(req: MapRequest) -> MapArtifact:
         "terrain": {"source": "simulation.terrain.ProceduralTerrain", "seed": req.terrain_seed},
         "sensors": list(req.sensors),
         "algorithm": req.algorithm,
+        "survey": {
+            "job_app_id": req.job_app_id,
+            "provider": req.provider,
+            "time": req.survey_time,
+        },
     }
     sidecar_bytes = canonical_json(sidecar)
     # Preview: a stride-decimated hillshade (nearest sampling keeps it deterministic).

@@ -105,8 +105,14 @@ def build_metadata(
     price_microalgos: int = 0,
     pioneer: bool = False,
 ) -> Arc3Metadata:
-    """ARC-3 metadata of `art` whose files have `cids` (computed with `params`)."""
+    """ARC-3 metadata of `art` whose files have `cids` (computed with `params`); the job, the
+    surveying robot and the survey time come from the artefact's request when it names them."""
     req = art.request
+    if req.job_app_id and job_app_id and req.job_app_id != job_app_id:
+        raise NftError(f"job_app_id: {job_app_id} but the artefact was made for {req.job_app_id}")
+    if req.provider and req.provider != provider:
+        raise NftError(f"provider: {provider} but the artefact names {req.provider}")
+    job_app_id = job_app_id or req.job_app_id
     files: dict[Any, FileRef] = {
         key: FileRef(
             name=f.name,
@@ -134,6 +140,7 @@ def build_metadata(
         job_app_id=job_app_id,
         created_round=created_round,
         created_time=created_time or datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+        survey_time=req.survey_time,
         price_microalgos=price_microalgos,
         pioneer=pioneer,
         add_params=params,
@@ -175,7 +182,9 @@ def publish_map(
     options: MintOptions | None = None,
     confirm_timeout_s: float = CONFIRM_TIMEOUT_S,
 ) -> PublishResult:
-    """Pin `art` and mint its NFT; idempotent per (network, provider, cell, kind, map CID)."""
+    """Pin `art` and mint its NFT; idempotent per (network, provider, cell, kind, job, map CID):
+    a rerun for the same job resumes or returns its asset, another job of the same cell gets its
+    own NFT (never the one an earlier job delivered)."""
     p = params or AddParams()
     opts = options or MintOptions()
     for role in ("manager", "reserve", "freeze", "clawback"):
@@ -196,7 +205,10 @@ def publish_map(
             )
     local = {k: compute_cid(f.data, p) for k, f in files.items()}
     gh = _genesis_hash(algod)
-    key = intent_key(gh, provider, art.request.cell.lower(), art.request.kind, local["map"])
+    job_app_id = job_app_id or art.request.job_app_id
+    key = intent_key(
+        gh, provider, art.request.cell.lower(), art.request.kind, local["map"], job_app_id
+    )
     rec = journal.get(key)
     timings: dict[str, float] = {"cids": time.perf_counter() - t0}
 
@@ -205,7 +217,7 @@ def publish_map(
         return _result(rec, unit_name, asset_name, reused=True, timings=timings)
 
     if rec is None or not rec.metadata_b64:
-        found = _find_existing(algod, ipfs, provider, asset_name, local["map"])
+        found = _find_existing(algod, ipfs, provider, asset_name, local, job_app_id)
         status: Any = algod.status()
         meta = build_metadata(
             art,
@@ -228,6 +240,7 @@ def publish_map(
                 cell=art.request.cell.lower(),
                 kind=art.request.kind,
                 map_cid=local["map"],
+                job_app_id=job_app_id,
                 cids=cids,
                 metadata_b64=base64.b64encode(mbytes).decode(),
             )
@@ -364,9 +377,16 @@ def _wait(algod: AlgodClient, txid: str, timeout_s: float) -> tuple[int, int]:
 
 
 def _find_existing(
-    algod: AlgodClient, ipfs: IpfsClient, provider: str, asset_name: str, map_cid: str
+    algod: AlgodClient,
+    ipfs: IpfsClient,
+    provider: str,
+    asset_name: str,
+    local: dict[str, str],
+    job_app_id: int,
 ) -> int | None:
-    """An asset this provider already created for the same map (guards a lost journal)."""
+    """An asset this provider already created for the same map of the same job (guards a lost
+    journal): same map and sidecar CIDs (the sidecar names the job, robot and survey time) and
+    the same job app id in the metadata."""
     from mob.robot_client.maps.arc3 import cid_from_url
 
     try:
@@ -380,18 +400,21 @@ def _find_existing(
         and str(a.get("params", {}).get("url", "")).endswith("#arc3")
     ][-EXISTING_SCAN:]
 
-    def map_cid_of(a: dict[str, Any]) -> str:
+    want = (local["map"], local["sidecar"], job_app_id)
+
+    def identity_of(a: dict[str, Any]) -> tuple[str, str, int] | None:
         try:
             raw = ipfs.cat(cid_from_url(a["params"]["url"]), timeout=2.0)
-            return parse_metadata(raw).properties.files["map"].cid
+            p = parse_metadata(raw).properties
+            return p.files["map"].cid, p.files["sidecar"].cid, p.job_app_id
         except Exception:  # unreadable metadata is not "the same map"
-            return ""
+            return None
 
     if not same:
         return None
     with ThreadPoolExecutor(max_workers=min(8, len(same))) as pool:
-        for a, cid in zip(same, pool.map(map_cid_of, same), strict=True):
-            if cid == map_cid:
+        for a, ident in zip(same, pool.map(identity_of, same), strict=True):
+            if ident == want:
                 return int(a["index"])
     return None
 

@@ -3,9 +3,12 @@
 One JSON line per state change, appended and fsync'ed before the action it announces:
 `intent` (metadata fixed, nothing pinned yet) -> `pinned` (all four CIDs pinned) -> `signed`
 (the exact signed asset-create transaction, before it is sent) -> `minted` (asset id). A rerun
-for the same map (same network, provider, cell, kind and map CID) replays the journal and resumes
+for the same map of the same job (same network, provider, cell, kind, Job app id and map CID)
+replays the journal and resumes
 from the last state: re-pins the same bytes, re-sends the same signed transaction (Algorand
 refuses a duplicate txid, so it can never create a second asset), or returns the asset id.
+Another job of the same cell is another key: it gets its own NFT, never the one an earlier job
+already delivered to its client.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class PublishRecord(BaseModel):
     cell: str
     kind: str
     map_cid: str
+    job_app_id: int = 0  # the Job app the map was made for (0: published outside a job)
     cids: dict[str, str] = Field(default_factory=dict)  # map, sidecar, preview, metadata
     metadata_b64: str = ""  # the exact metadata bytes, reused by reruns
     signed_txn_b64: str = ""
@@ -49,9 +53,15 @@ class PublishRecord(BaseModel):
     updated_at: float = Field(default_factory=time.time)
 
 
-def intent_key(genesis_hash: str, provider: str, cell: str, kind: str, map_cid: str) -> str:
-    """Identity of "this map published by this provider on this network"."""
-    raw = "\n".join([genesis_hash, provider, cell, kind, map_cid]).encode()
+def intent_key(
+    genesis_hash: str, provider: str, cell: str, kind: str, map_cid: str, job_app_id: int = 0
+) -> str:
+    """Identity of "this map published by this provider on this network for this job"
+    (`job_app_id` 0, a map published outside a job, keeps the key it always had)."""
+    parts = [genesis_hash, provider, cell, kind, map_cid]
+    if job_app_id:
+        parts.append(f"job:{job_app_id}")
+    raw = "\n".join(parts).encode()
     return hashlib.sha256(raw).hexdigest()
 
 

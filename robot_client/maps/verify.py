@@ -4,7 +4,9 @@ Nothing the IPFS node says is trusted: every file is fetched by CID through the 
 wait, bounded size) and its CID is rebuilt locally from the bytes with the declared add
 parameters (mob.robot_client.ipfs.unixfs), the metadata's `am` and every sha256 integrity field are
 recomputed, the metadata is schema-checked and must be canonical, the ASA must be a proper NFT
-named after the cell, and the map must meet the job spec (cell, kind, resolution, sensors).
+named after the cell, and the map must meet the job spec (cell, kind, resolution, sensors; a
+map made for the job must name its provider and Job app, and the sidecar's survey record - job,
+robot, survey time - must agree with the metadata).
 The typed report names every check and its outcome; `ok` is True only if none failed.
 """
 
@@ -356,7 +358,25 @@ def _check_sidecar(r: _Report, meta: Arc3Metadata, blobs: dict[str, bytes]) -> N
     ]
     if (w, h) != (p.width_px, p.height_px):
         problems.append(f"PNG is {w}x{h}, metadata says {p.width_px}x{p.height_px}")
-    r.add("sidecar.consistent", not problems, "; ".join(problems) or "cell, layer, size agree")
+    survey = sc.get("survey")
+    if isinstance(survey, dict) and survey.get("job_app_id"):
+        # a map made for a job: the sidecar and the metadata name the same job, robot and time
+        problems += [
+            f"survey.{k}: sidecar {survey.get(k)!r} vs metadata {v!r}"
+            for k, v in (
+                ("job_app_id", p.job_app_id),
+                ("provider", p.provider),
+                ("time", p.survey_time),
+            )
+            if survey.get(k) != v
+        ]
+    elif survey is not None and not isinstance(survey, dict):
+        problems.append(f"survey: {survey!r} is not an object")
+    r.add(
+        "sidecar.consistent",
+        not problems,
+        "; ".join(problems) or "cell, layer, size (and job, robot, survey time) agree",
+    )
 
 
 def _check_spec(r: _Report, meta: Arc3Metadata, spec: MapJobSpec) -> None:

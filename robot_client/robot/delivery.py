@@ -9,7 +9,14 @@
     final     the record's outcome; the bookkeeping withdraws the refunds
 
 Each expensive or paying step is done once across restarts: the drive result and the minted or
-bought asset are journal facts, the purchase and the delivery journalled groups.
+bought asset are journal facts, the purchase and the delivery journalled groups. The map is
+minted for the job (the publish journal keys on it), so a cell mapped again gets a new NFT.
+
+A delivery that cannot succeed is never retried blindly: before the group is signed the robot
+checks it holds the NFT. Not holding an NFT it did not mint for this job (a stale fact) it
+re-plans and mints the job's own map; otherwise - and when algod refuses the delivery, or
+building it fails `MAX_DELIVER_ATTEMPTS` times - it gives up, logs why once, records it as a
+fact, and leaves the job to the client's liquidation at the deadline.
 """
 
 from __future__ import annotations
@@ -60,12 +67,16 @@ class BuyResult(BaseModel):
 PENDING = BuyResult(purchase=Purchase.PENDING)
 GONE = BuyResult(purchase=Purchase.GONE)
 
+#: Failed attempts at building / sending one job's delivery before the robot gives up on it.
+MAX_DELIVER_ATTEMPTS = 3
+
 
 class Delivery:
     def __init__(self, ctx: RobotContext, books: Books) -> None:
         self.ctx = ctx
         self.books = books
         self._pub_journal: PublishJournal | None = None
+        self._deliver_failures: dict[int, int] = {}
 
     def follow(self, job_id: int, rec: JobRecord, now: float) -> None:
         """One look at the Job app of a job we won: act on its status, or note its outcome."""
@@ -90,6 +101,8 @@ class Delivery:
                 return
             if now > st.exec_deadline:
                 return  # too late: the client liquidates and takes the collateral
+            if self.ctx.facts.gave_up(job_id):
+                return  # said why once; the client liquidates at the deadline
             self._execute(job_id, rec, jc, st)
         elif st.status == Status.DELIVERED:
             self.books.state("delivering", job_id)
@@ -143,11 +156,26 @@ class Delivery:
         rec.asset_id = asset_id
         self.books.state("delivering", job_id)
         market = self.ctx.market
-        intent = market.send(
-            IntentKeys.once(Purpose.DELIVER, job_id),
-            Purpose.DELIVER,
-            lambda: market.build_deliver(jc, st, asset_id),
-        )
+        key = IntentKeys.once(Purpose.DELIVER, job_id)
+        if self.ctx.journal.get(key) is None and not self._deliverable(job_id, rec, asset_id):
+            return
+        try:
+            intent = market.send(
+                key, Purpose.DELIVER, lambda: market.build_deliver(jc, st, asset_id)
+            )
+        except OSError:
+            raise  # algod unreachable: the daemon keeps following, nothing was refused
+        except Exception as exc:
+            n = self._deliver_failures.get(job_id, 0) + 1
+            self._deliver_failures[job_id] = n
+            if n >= MAX_DELIVER_ATTEMPTS:
+                self._give_up(job_id, f"the delivery of asset {asset_id} failed {n} times: {exc}")
+            else:
+                log.warning("job %d: delivering asset %d failed (%d): %s", job_id, asset_id, n, exc)
+            return
+        if intent.state == "failed":
+            self._give_up(job_id, f"algod refused the delivery of asset {asset_id}: {intent.error}")
+            return
         delivered = [e for e in market.events(intent) if e["event"] == "Delivered"]
         log.info(
             "job %d: delivered asset %d (%s%s)",
@@ -155,6 +183,38 @@ class Delivery:
             asset_id,
             intent.state,
             f", cid {delivered[-1]['cid']}" if delivered else "",
+        )
+
+    def _deliverable(self, job_id: int, rec: JobRecord, asset_id: int) -> bool:
+        """Whether we hold `asset_id` to deliver; if not, re-plan (mint this job's own map) or
+        give up - never sign a delivery the ledger must refuse."""
+        ctx = self.ctx
+        if asset_holding(ctx.algod, ctx.me.address, asset_id) == 1:
+            return True
+        if rec.mode is Mode.MAKE and ctx.facts.minted(job_id) != asset_id:
+            # not the NFT minted for this job (a fact from before maps were minted per job):
+            # forget it, the next look mints the job's own map
+            log.warning(
+                "job %d: asset %d is not held and was not minted for this job: re-planning, "
+                "minting the job's own map",
+                job_id,
+                asset_id,
+            )
+            ctx.facts.set_asset(job_id, 0)
+            rec.asset_id = 0
+            self.books.save_record(rec)
+            return False
+        what = "minted for" if rec.mode is Mode.MAKE else "bought for"
+        self._give_up(job_id, f"asset {asset_id} {what} this job is no longer held")
+        return False
+
+    def _give_up(self, job_id: int, reason: str) -> None:
+        """Stop trying to deliver `job_id` (a journal fact, so a restart does not retry)."""
+        self.ctx.facts.set_gave_up(job_id, reason)
+        log.error(
+            "job %d: giving up the delivery: %s (the client liquidates at the deadline)",
+            job_id,
+            reason,
         )
 
     def _drive(self, job_id: int, cell: str, kind: TaskKind, rec: JobRecord) -> bool:
@@ -226,7 +286,8 @@ class Delivery:
         return BuyResult(purchase=Purchase.BOUGHT, asset_id=rec.buy_asset)
 
     def _publish(self, job_id: int, cell: str, kind: TaskKind, st: JobState) -> int:
-        """Build, pin and mint the job's map, once (the asset is a journal fact)."""
+        """Build, pin and mint the job's own map, once (the asset is a journal fact; the
+        publish journal keys on the job, so a restart reuses what it pinned or minted for it)."""
         ctx = self.ctx
         known = ctx.facts.asset(job_id)
         if known:
@@ -239,7 +300,16 @@ class Delivery:
             raise DaemonError("ipfs_api: no IPFS node reachable to publish the map")
         if self._pub_journal is None:
             self._pub_journal = PublishJournal(ctx.cfg.state_dir / "publish.jsonl")
-        art = build_artifact(cell, kind, ctx.cfg.lander, ctx.cfg.terrain_seed)
+        drive = ctx.facts.drive(job_id)
+        art = build_artifact(
+            cell,
+            kind,
+            ctx.cfg.lander,
+            ctx.cfg.terrain_seed,
+            job_app_id=st.app_id,
+            provider=ctx.me.address,
+            survey_time=drive.survey_time() if drive is not None else "",
+        )
         res = publish_map(
             art,
             ipfs=ipfs,
@@ -250,6 +320,13 @@ class Delivery:
             price_microalgos=st.price,
             pioneer=ctx.tc.pioneer(st.cell, st.kind) is None,
         )
+        ctx.facts.set_minted(job_id, res.asset_id)
         ctx.facts.set_asset(job_id, res.asset_id)
-        log.info("job %d: map %s minted as asset %d", job_id, res.map_cid, res.asset_id)
+        log.info(
+            "job %d: map %s %s as asset %d",
+            job_id,
+            res.map_cid,
+            "already minted for this job" if res.reused else "minted",
+            res.asset_id,
+        )
         return res.asset_id

@@ -13,6 +13,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -43,6 +44,15 @@ class DriveResult(BaseModel):
     start: tuple[float, float]
     end: tuple[float, float]
     simulated: bool  # False when the DEM refused the path and a straight line was assumed
+    #: Unix time the survey ended (0: recorded before it was kept); journalled with the rest,
+    #: so the map artefact's survey time is the same after a restart
+    ended_at: float = 0.0
+
+    def survey_time(self) -> str:
+        """The survey's end as ISO-8601 UTC ('' when not recorded)."""
+        if not self.ended_at:
+            return ""
+        return datetime.fromtimestamp(self.ended_at, UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
 class Frame:
@@ -141,6 +151,7 @@ def execute_task(
         start=start,
         end=end,
         simulated=simulated,
+        ended_at=round(time.time(), 3),
     )
 
 
@@ -150,8 +161,14 @@ def build_artifact(
     lander: tuple[float, float],
     terrain_seed: int,
     metres_per_pixel: float | None = None,
+    *,
+    job_app_id: int = 0,
+    provider: str = "",
+    survey_time: str = "",
 ) -> MapArtifact:
-    """The deliverable of the task (deterministic: a restart rebuilds the same bytes)."""
+    """The deliverable of the task for the job `job_app_id`, surveyed by `provider` at
+    `survey_time` (deterministic: a restart rebuilds the same bytes; another job of the same
+    cell gets its own artefact)."""
     from mob.robot_client.maps.artifact import MapRequest, build_map
 
     art_kind = kind.value if kind.value in ("map", "image", "process", "relay") else "map"
@@ -162,5 +179,8 @@ def build_artifact(
             lander=lander,
             terrain_seed=terrain_seed,
             metres_per_pixel=metres_per_pixel,
+            job_app_id=job_app_id,
+            provider=provider,
+            survey_time=survey_time,
         )
     )

@@ -152,6 +152,20 @@ class Facts:
     def set_asset(self, job_id: int, asset_id: int) -> None:
         self._set(f"asset:{job_id}", asset_id)
 
+    def minted(self, job_id: int) -> int:
+        """The NFT minted for this very job (its publish journal entry), 0 while there is none."""
+        return int(self._get(f"minted:{job_id}", 0) or 0)
+
+    def set_minted(self, job_id: int, asset_id: int) -> None:
+        self._set(f"minted:{job_id}", asset_id)
+
+    def gave_up(self, job_id: int) -> str:
+        """Why the robot stopped trying to deliver the job ('' while it still tries)."""
+        return str(self._get(f"gave_up:{job_id}", "") or "")
+
+    def set_gave_up(self, job_id: int, reason: str) -> None:
+        self._set(f"gave_up:{job_id}", reason)
+
     # -- fault injection ----------------------------------------------------------------------
     def failpoint_fired(self, once_key: str) -> bool:
         return bool(self._get(f"fault:{once_key}"))

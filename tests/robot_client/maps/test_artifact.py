@@ -85,3 +85,27 @@ def test_synthetic_artifact_hits_the_size() -> None:
     s = synthetic_artifact(CELL, 100_000, seed=3)
     assert 90_000 < len(s.raster.data) < 110_000
     assert png_size(s.raster.data) == (s.width_px, s.height_px)
+
+
+def test_each_job_gets_its_own_artefact_and_the_same_job_rebuilds_it() -> None:
+    """Issue 20: a cell mapped again is a new artefact naming the job, robot and survey time;
+    the same (job, robot, survey time) rebuilds identical bytes."""
+    robot = "A" * 58
+    job = lambda app, t: MapRequest(  # noqa: E731
+        cell=CELL, metres_per_pixel=0.2, job_app_id=app, provider=robot, survey_time=t
+    )
+    first = build_map(job(1001, "2026-12-18T12:00:00.000000Z"))
+    second = build_map(job(1002, "2026-12-18T12:05:00.000000Z"))
+    assert first.sidecar.data != second.sidecar.data
+    sc1, sc2 = json.loads(first.sidecar.data), json.loads(second.sidecar.data)
+    assert sc1["survey"] == {
+        "job_app_id": 1001,
+        "provider": robot,
+        "time": "2026-12-18T12:00:00.000000Z",
+    }
+    assert sc2["survey"]["job_app_id"] == 1002
+    again = build_map(job(1001, "2026-12-18T12:00:00.000000Z"))
+    for key, f in first.files().items():
+        assert again.files()[key].data == f.data, key
+    # only the survey record differs: the terrain of the cell is the same
+    assert first.raster.data == second.raster.data

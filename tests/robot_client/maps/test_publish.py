@@ -178,3 +178,55 @@ def test_bad_inputs_mint_nothing(
             journal=PublishJournal(journal_path),
         )
     assert encoding.is_valid_address(addr2) and _created(localnet, addr2) == []
+
+
+def test_each_job_of_a_cell_mints_its_own_nft_idempotently_per_job(
+    localnet: LocalnetHandle, ipfs: IpfsClient, journal_path: Path
+) -> None:
+    """Issue 20: a second job for the same cell is a new NFT (the journal keys on the job),
+    and a rerun of one job - even with the journal lost - reuses that job's NFT."""
+    from mob.robot_client.maps.verify import verify_asset
+
+    sk, addr = localnet.new_account(3_000_000)
+    algod = localnet.algod()
+
+    def job_art(app: int, t: str):  # type: ignore[no-untyped-def]
+        return build_map(
+            MapRequest(
+                cell=CELL, metres_per_pixel=0.1, job_app_id=app, provider=addr, survey_time=t
+            )
+        )
+
+    a1, a2 = job_art(501, "2026-12-18T12:00:00.000000Z"), job_art(502, "2026-12-18T13:00:00.000Z")
+    j = PublishJournal(journal_path)
+    r1 = publish_map(a1, ipfs=ipfs, algod=algod, private_key=sk, journal=j)
+    r2 = publish_map(a2, ipfs=ipfs, algod=algod, private_key=sk, journal=j)
+    assert not r1.reused and not r2.reused and r1.asset_id != r2.asset_id
+    meta = parse_metadata(ipfs.cat(r2.metadata_cid)).properties
+    assert (meta.job_app_id, meta.provider, meta.survey_time) == (
+        502,
+        addr,
+        "2026-12-18T13:00:00.000Z",
+    )
+    rep = verify_asset(r2.asset_id, algod=algod, ipfs=ipfs)
+    assert rep.ok, rep.failed
+    # rerun of job 501 after a restart: the same bytes, the same NFT
+    again = publish_map(
+        job_art(501, "2026-12-18T12:00:00.000000Z"),
+        ipfs=ipfs,
+        algod=algod,
+        private_key=sk,
+        journal=PublishJournal(journal_path),
+    )
+    assert again.reused and again.asset_id == r1.asset_id
+    lost = publish_map(
+        a2,
+        ipfs=ipfs,
+        algod=algod,
+        private_key=sk,
+        journal=PublishJournal(journal_path.with_name("x")),
+    )
+    assert lost.reused and lost.asset_id == r2.asset_id
+    assert len(_created(localnet, addr)) == 2
+    with pytest.raises(NftError, match="job_app_id"):
+        publish_map(a1, ipfs=ipfs, algod=algod, private_key=sk, journal=j, job_app_id=999)
