@@ -5,6 +5,7 @@
     │   ├── ConfigError           (ValueError) a setting or file a user gave is unusable
     │   │   ├── KeyFileError      a key file is missing, unreadable or not a mnemonic
     │   │   └── KindError         a task kind that is not in the vocabulary
+    │   └── InUseError            (RuntimeError) a state directory another process holds
     ├── NotFoundError             (LookupError) something looked up is not there; each
     │                             package's own NotFoundError derives from it
     ├── contracts.errors.ContractsError
@@ -30,6 +31,10 @@ class CoreError(MobError):
 
 class ConfigError(CoreError, ValueError):
     """A setting, flag or file a user gave is unusable."""
+
+
+class InUseError(CoreError, RuntimeError):
+    """A state directory is held by another live process (one daemon or order per state)."""
 
 
 class KeyFileError(ConfigError):

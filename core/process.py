@@ -1,9 +1,13 @@
 """Process helpers shared by every service that runs in the background (localnet, IPFS node,
-robot daemons): is a pid still alive?"""
+robot daemons): is a pid still alive, and one process per state directory."""
 
 from __future__ import annotations
 
+import fcntl
 import os
+from pathlib import Path
+
+from mob.core.errors import InUseError
 
 
 def pid_alive(pid: int | None) -> bool:
@@ -23,3 +27,19 @@ def pid_alive(pid: int | None) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return True
+
+
+def hold_lock(path: Path) -> int:
+    """Take the exclusive lock on `path` (created if missing) for this process and write our
+    pid in it; returns the open descriptor - closing it (or dying, even by kill -9) releases
+    the lock. Raises `InUseError` naming the holder's pid when another process has it."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+        os.close(fd)
+        raise InUseError(f"{path.parent} is in use by another process (pid {other})") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd

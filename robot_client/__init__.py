@@ -8,7 +8,18 @@ from mob.core.lazy import lazy_exports
 #: the sub-packages, one concept each; imported on first use
 _EXPORTS = {
     name: f"mob.robot_client.{name}"
-    for name in ("audit", "chain", "customer", "errors", "ipfs", "maps", "mesh", "robot", "tools")
+    for name in (
+        "audit",
+        "chain",
+        "customer",
+        "errors",
+        "health",
+        "ipfs",
+        "maps",
+        "mesh",
+        "robot",
+        "tools",
+    )
 }
 
 __all__ = sorted(_EXPORTS)

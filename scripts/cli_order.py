@@ -326,12 +326,21 @@ def list_cmd(
 
     t = make_table(
         "orders",
-        ("name", "job", "step", "outcome", "pending", "state dir"),
-        left=("name", "step", "outcome", "state dir"),
+        ("name", "job", "step", "outcome", "pending", "process", "state dir"),
+        left=("name", "step", "outcome", "process", "state dir"),
     )
     for o in orders:
+        proc = f"running (pid {o.pid})" if o.pid else ("-" if o.done else "stopped: resume it")
+        if o.pid and o.waiting:
+            proc += "; " + "; ".join(w.describe() for w in o.waiting)
         t.add_row(
-            o.name, str(o.job_id or "-"), o.step, o.outcome, str(o.pending_intents), o.state_dir
+            o.name,
+            str(o.job_id or "-"),
+            o.step,
+            o.outcome,
+            str(o.pending_intents),
+            proc,
+            o.state_dir,
         )
     console.print(t)
 

@@ -40,8 +40,9 @@ def run(
     as_json: bool = JsonOpt,
 ) -> None:
     """Run one robot: follow jobs (chain + Zenoh), bid, execute in the simulation, deliver."""
+    from mob.robot_client.health.failure_policy import Unhealable
     from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig, parse_latlon
-    from mob.robot_client.robot.daemon import RobotDaemon
+    from mob.robot_client.robot.daemon import RobotDaemon, exit_unhealable
     from mob.robot_client.robot.state import read_status
 
     with cli_errors():
@@ -71,7 +72,10 @@ def run(
                 f"robot [bold]{datasheet}[/] {daemon.me.address} on Template "
                 f"{daemon.tc.app_id}; state in {cfg.state_dir} (Ctrl-C to stop)"
             )
-        daemon.run()
+        try:
+            daemon.run()
+        except Unhealable as exc:  # disk full, corrupt journal: for a supervisor to restart
+            raise typer.Exit(exit_unhealable(exc)) from None
         emit(read_status(cfg.state_dir), as_json, render=_render)
 
 
@@ -114,6 +118,8 @@ def _render(s: object) -> None:
         f"= ({s.x_m:.1f}, {s.y_m:.1f}) m; driven {s.distance_m:.1f} m; bids {s.bids_placed}; "
         f"dropped messages {s.dropped_messages}"
     )
+    for w in s.waiting if s.alive else []:
+        console.print(f"  [yellow]{w.describe()}[/]")
     t = Table(show_header=True)
     cols = (
         "job",

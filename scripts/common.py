@@ -74,11 +74,16 @@ def fail(message: str, code: int = 2) -> None:
 
 @contextmanager
 def cli_errors() -> Iterator[None]:
-    """Turn the project's errors and validation errors into one clear line and exit code 2."""
+    """Turn the project's errors and validation errors into one clear line and exit code 2;
+    a service fault the command could not ride out (unreachable at start, disk full, corrupt
+    journal: the failure policy) into one line and exit code 3."""
     from mob.core.errors import MobError  # every package's error tree hangs from it
+    from mob.robot_client.health.failure_policy import EXIT_UNHEALABLE, Unhealable, classify
 
     try:
         yield
+    except Unhealable as exc:
+        fail(str(exc), EXIT_UNHEALABLE)
     except ValidationError as exc:
         parts = []
         for e in exc.errors():
@@ -86,7 +91,14 @@ def cli_errors() -> Iterator[None]:
             parts.append(f"{loc}: {e['msg']}")
         fail("invalid input: " + "; ".join(parts))
     except MobError as exc:
-        fail(str(exc))
+        fault = classify(exc)
+        fail(str(exc), 2 if fault is None else EXIT_UNHEALABLE)
+    except Exception as exc:
+        fault = classify(exc)
+        if fault is None:
+            raise  # a bug: the traceback is the report
+        where = f"{fault.service} unavailable: " if fault.service else ""
+        fail(where + fault.reason, EXIT_UNHEALABLE)
 
 
 def setup_logging(verbose: int) -> None:

@@ -22,11 +22,14 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from mob.core.errors import InUseError
+from mob.core.process import hold_lock
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.customer.auction import BidSeen
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.review import Policy
 from mob.robot_client.errors import JournalError, OrderError
+from mob.robot_client.health.failure_policy import ServiceWait
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +43,7 @@ LOCK_FILE = "order.lock"
 #: `fund:recorded`, `decision:stored`, `confirm:recorded`; `<purpose>:recorded|confirmed` for
 #: every journalled group. Comma-separated for several.
 CRASH_ENV = "MOB_ORDER_CRASH_AT"
+WAITING_FACT = "waiting"  # the services the running order waits for (failure policy)
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
 
@@ -97,6 +101,8 @@ class OrderStatus(BaseModel):
     updated: float
     record: OrderRecord
     result: OrderResult | None = None
+    pid: int | None = None  # the live process driving it now (None: nobody)
+    waiting: list[ServiceWait] = Field(default_factory=list)  # services it waits for now
 
 
 def default_order_name(order: OrderRequest) -> str:
@@ -122,17 +128,12 @@ def open_order_journal(state_dir: Path | str, *, must_exist: bool = False) -> It
     try:
         if not d.exists():
             d.mkdir(parents=True, mode=0o700)  # the journal holds the escrow's key
-        fd = os.open(d / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o600)
+        fd = hold_lock(d / LOCK_FILE)
+    except InUseError as exc:
+        raise OrderError(f"state_dir: {exc}") from None
     except OSError as exc:
         raise OrderError(f"state_dir: {d}: {exc.strerror or exc}") from None
     try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-            raise OrderError(f"state_dir: {d} is in use by another process (pid {other})") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
         journal = TxnJournal(d / JOURNAL_FILE)
         try:
             yield journal
@@ -174,9 +175,29 @@ def read_order(state_dir: Path | str) -> OrderStatus | None:
             updated=float(st.get("updated", rec.created)),
             record=rec,
             result=OrderResult.model_validate(res) if res else None,
+            pid=_holder(d / LOCK_FILE),
+            waiting=[ServiceWait.model_validate(w) for w in journal.fact(WAITING_FACT) or []],
         )
     finally:
         journal.close()
+
+
+def _holder(lock: Path) -> int | None:
+    """The pid of the live process holding the order's lock (None: nobody holds it)."""
+    try:
+        fd = os.open(lock, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:  # held: the holder wrote its pid
+        text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+        return int(text) if text.isdigit() else -1
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
 
 
 def list_orders(root: Path | str) -> list[OrderStatus]:

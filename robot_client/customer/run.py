@@ -54,6 +54,7 @@ from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.record import (
     ORDER_FACT,
     STATE_FACT,
+    WAITING_FACT,
     OrderRecord,
     OrderResult,
     Progress,
@@ -62,6 +63,7 @@ from mob.robot_client.customer.record import (
 )
 from mob.robot_client.customer.review import Policy, policy_verdict, verify_delivery
 from mob.robot_client.errors import OrderError
+from mob.robot_client.health.failure_policy import Outages, Service, Unhealable, classify
 
 if TYPE_CHECKING:
     from mob.robot_client.customer.buyer import Buyer
@@ -261,7 +263,33 @@ class OrderRun:
 
     # -- Algorithm 2 ---------------------------------------------------------------------------
     def drive(self) -> OrderResult:
-        """Every step, from wherever the journal and the chain say the order is."""
+        """Every step, from wherever the journal and the chain say the order is - under the
+        failure policy: an algod or IPFS outage is waited out with bounded backoff (shown in
+        `mob order list`) and the steps carried on from the journal when it is back; a fault
+        that cannot heal (disk full, corrupt journal) raises `Unhealable`."""
+        outages = Outages(who=f"order {self.rec.name}")
+        while True:
+            try:
+                res = self._steps()
+            except Exception as exc:
+                fault = classify(exc)
+                if fault is None:
+                    raise
+                if not fault.transient:
+                    raise Unhealable(f"order {self.rec.name}: {fault.reason}") from exc
+                outages.failed(fault)
+                self._show_waiting(outages)
+                time.sleep(outages.delay(fault.service or Service.ALGOD))
+                continue
+            if outages.waiting():
+                outages.ok()
+                self._show_waiting(outages)
+            return res
+
+    def _show_waiting(self, outages: Outages) -> None:
+        self.journal.set_fact(WAITING_FACT, [w.model_dump(mode="json") for w in outages.waiting()])
+
+    def _steps(self) -> OrderResult:
         if self.done:
             return self.res
         job = self.watch(self.post())

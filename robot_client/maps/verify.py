@@ -27,7 +27,7 @@ from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from mob.robot_client.errors import Arc3Error, MapArtifactError, NftError
 from mob.robot_client.ipfs.client import IpfsClient
-from mob.robot_client.ipfs.errors import IpfsError, IpfsParamError
+from mob.robot_client.ipfs.errors import IpfsError, IpfsParamError, IpfsUnavailableError
 from mob.robot_client.ipfs.unixfs import AddParams, compute_cid, walk_file
 from mob.robot_client.maps.arc3 import (
     MAX_FILE_BYTES,
@@ -107,6 +107,8 @@ def asset_params(algod: AlgodClient, asset_id: int) -> dict[str, Any]:
     try:
         info: Any = algod.asset_info(asset_id)
     except AlgodHTTPError as exc:
+        if exc.code is not None and exc.code >= 500:
+            raise  # algod is failing, not telling us the asset is missing
         raise NftError(f"asset_id: asset {asset_id} not found on this algod ({exc})") from exc
     return dict(info.get("params", {}))
 
@@ -200,6 +202,8 @@ def verify_asset(
             raw = None
             r.add("metadata.fetched", True, "blocks fetched")
             r.add("metadata.cid", False, str(exc))
+        except IpfsUnavailableError:
+            raise  # our own node is down: an outage to wait out, not a failed check
         except (IpfsError, Arc3Error) as exc:
             raw = None
             r.add("metadata.fetched", False, str(exc))
@@ -237,6 +241,8 @@ def verify_asset(
             r.add(f"file.{key}.fetched", True, "blocks fetched")
             r.add(f"file.{key}.cid", False, str(exc))
             continue
+        except IpfsUnavailableError:
+            raise  # our own node is down: an outage to wait out, not a failed check
         except (IpfsError, Arc3Error) as exc:
             r.add(f"file.{key}.fetched", False, str(exc))
             continue

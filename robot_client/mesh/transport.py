@@ -284,6 +284,12 @@ class MeshTransport:
 
         self._subs.append(self.session.declare_subscriber(key, on_sample))
 
+    def connected(self) -> bool:
+        """Whether the session reaches any router or peer right now (Zenoh reconnects by
+        itself when a router comes back)."""
+        info = self.session.info
+        return bool(list(info.routers_zid()) or list(info.peers_zid()))
+
     def declare_alive(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))
 

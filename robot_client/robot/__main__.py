@@ -19,9 +19,18 @@ def main(argv: list[str]) -> int:
         level=logging.INFO,
         format=f"%(asctime)s {cfg.datasheet} %(name)s %(levelname)s %(message)s",
     )
-    from mob.robot_client.robot.daemon import run_daemon
+    from mob.robot_client.health.failure_policy import Unhealable
+    from mob.robot_client.robot.daemon import exit_unhealable, run_daemon
 
-    run_daemon(cfg)
+    from mob.core.errors import MobError
+
+    try:
+        run_daemon(cfg)
+    except Unhealable as exc:
+        return exit_unhealable(exc)
+    except MobError as exc:  # bad config, a second daemon on this state: one line, exit 2
+        sys.stderr.write(f"error: {exc}\n")
+        return 2
     return 0
 
 

@@ -167,6 +167,7 @@ class Books:
         if not force and now - self._last_status < STATUS_EVERY_S:
             return
         self._last_status = now
+        self.status.waiting = self.ctx.outages.waiting()
         mesh = self.ctx.mesh
         if mesh is not None:
             self.status.dropped_messages = len(mesh.dropped)

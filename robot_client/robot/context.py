@@ -2,7 +2,7 @@
 
 The daemon's phases (`auction`, `delivery`, `bookkeeping`) are separate objects so each stays
 small; they all need the same configuration, datasheet, signer, chain, journal and failpoints,
-and the IPFS and mesh connections opened once. `RobotContext` holds exactly those, built once
+the IPFS and mesh connections opened once, and which services are down (`outages`). `RobotContext` holds exactly those, built once
 by `RobotDaemon`, and nothing that changes per job.
 """
 
@@ -20,6 +20,7 @@ from mob.core.keys import Signer
 from mob.engine.datasheet import Datasheet
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.chain.market import Market
+from mob.robot_client.health.failure_policy import Outages
 from mob.robot_client.robot.config import DaemonConfig
 from mob.robot_client.robot.executor import Frame
 from mob.robot_client.robot.facts import Facts
@@ -40,12 +41,14 @@ class RobotContext:
     facts: Facts = field(init=False)
     faults: Failpoints = field(init=False)
     stop_event: threading.Event = field(default_factory=threading.Event)
+    outages: Outages = field(default_factory=Outages)  # the services down right now
     mesh: Any = None  # the Zenoh transport, when the robot is on the mesh
     _ipfs: Any = None
 
     def __post_init__(self) -> None:
         self.facts = Facts(self.journal)
         self.faults = Failpoints(self.cfg.fault, self.facts)
+        self.outages.who = f"robot {self.ds.name}"
 
     @property
     def tc(self) -> TemplateClient:

@@ -13,14 +13,23 @@ live with the phase they belong to and `RobotDaemon` only wires them and loops:
 
 A kill -9 at any point is safe: on restart `settle()` finishes every recorded group with its
 identical bytes, the simulated drive result and the minted asset are journal facts, and the
-state machine resumes from what the chain says.
+state machine resumes from what the chain says. One daemon per state directory: a second one is
+refused (an exclusive lock the kernel releases when the holder dies).
+
+Outages follow `mob.robot_client.health.failure_policy`: algod down stops the tick and it is
+retried with bounded backoff; IPFS down holds only the jobs that publish, the rest go on; a
+Zenoh router away is shown (the session reconnects by itself; the chain alone is enough). All
+of it shows in `status.json` (`waiting`). What cannot heal - disk full, corrupt journal - ends
+the daemon with one line and exit code `EXIT_UNHEALABLE` for a supervisor (docs/faults.md).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
+import time
 from typing import Any
 
 import h3
@@ -30,9 +39,13 @@ from mob.contracts.clients.template_client import TemplateClient
 from mob.contracts.constants import Status
 from mob.contracts.constants import TaskKind as ChainKind
 from mob.contracts.errors import ContractsError, NotFoundError
+from mob.core.errors import InUseError
+from mob.core.process import hold_lock
 from mob.engine.datasheet import get_datasheet
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.chain.market import KINDS, Market, chain_now
+from mob.robot_client.errors import DaemonError
+from mob.robot_client.health.failure_policy import Fault, Service, Unhealable, classify
 from mob.robot_client.robot.auction import Auction
 from mob.robot_client.robot.bookkeeping import Books
 from mob.robot_client.robot.config import DaemonConfig
@@ -54,6 +67,10 @@ class RobotDaemon:
         algod = algod or _algod(cfg)
         app_id = cfg.app_id or _deployed_app(algod)
         cfg.state_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self._lock_fd = hold_lock(cfg.state_dir / LOCK_FILE)
+        except InUseError as exc:
+            raise DaemonError(f"state_dir: {exc}; one daemon per state directory") from None
         journal = TxnJournal(cfg.state_dir / "journal.sqlite")
         self.cfg, self.me, self.journal = cfg, me, journal
         self.ctx = RobotContext(
@@ -67,7 +84,7 @@ class RobotDaemon:
         )
         self.tc: TemplateClient = self.ctx.tc
         self.stop_event = self.ctx.stop_event
-        self.params = self.tc.params()  # fails early when app_id is no Template
+        self.params = self._until_reachable(self.tc.params)  # fails early: app_id no Template
         self.books = Books(self.ctx)
         self.status: RobotStatusFile = self.books.status
         self.auction = Auction(self.ctx, self.books)
@@ -81,37 +98,102 @@ class RobotDaemon:
     def run(self) -> None:
         signal.signal(signal.SIGTERM, lambda *_: self.stop_event.set())
         signal.signal(signal.SIGINT, lambda *_: self.stop_event.set())
-        settled = self.journal.settle(self.ctx.algod)
-        for i in settled:
-            if i.state == "expired":
-                self.journal.forget_expired(i.key)
-        if settled:
-            log.info("settled %d pending intents after restart", len(settled))
-        self._open_mesh()
-        self.books.state("idle")
-        log.info(
-            "robot %s (%s) on Template %d at (%.1f, %.1f) m",
-            self.ctx.ds.name,
-            self.me.address,
-            self.tc.app_id,
-            *self.books.pos,
-        )
         try:
+            settled = self._until_reachable(lambda: self.journal.settle(self.ctx.algod))
+            for i in settled or []:
+                if i.state == "expired":
+                    self.journal.forget_expired(i.key)
+            if settled:
+                log.info("settled %d pending intents after restart", len(settled))
+            self._open_mesh()
+            self.books.state("idle")
+            log.info(
+                "robot %s (%s) on Template %d at (%.1f, %.1f) m",
+                self.ctx.ds.name,
+                self.me.address,
+                self.tc.app_id,
+                *self.books.pos,
+            )
             while not self.stop_event.is_set():
-                try:
-                    self.tick()
-                except ContractsError as exc:
-                    log.warning("tick: %s", exc)
-                except OSError as exc:  # algod briefly unreachable: keep following
-                    log.warning("tick: chain unreachable: %s", exc)
-                self.wake.wait(self.cfg.poll_s)
+                self._guarded_tick()
+                wait = max(self.cfg.poll_s, self.ctx.outages.delay(Service.ALGOD))
+                self.wake.wait(wait)
                 self.wake.clear()
+        except Unhealable:
+            raise
+        except Exception as exc:
+            fault = classify(exc)
+            if fault is not None and not fault.transient:
+                raise Unhealable(fault.reason) from exc
+            raise
         finally:
+            self._shutdown()
+
+    def _shutdown(self) -> None:
+        try:
             self.books.state("offline")
             self.books.publish_status(force=True)
-            if self.ctx.mesh is not None:
-                self.ctx.mesh.close()
-            self.journal.close()
+        except Exception as exc:  # a full disk: the pid going away says "not running"
+            log.debug("last status not written: %s", exc)
+        if self.ctx.mesh is not None:
+            self.ctx.mesh.close()
+        self.journal.close()
+        os.close(self._lock_fd)  # the next daemon on this state may start
+
+    def _until_reachable(self, call: Any) -> Any:
+        """`call()`, retried with the failure policy's backoff while algod is unreachable
+        (None if stopped meanwhile)."""
+        outages = self.ctx.outages
+        while True:
+            try:
+                out = call()
+            except Exception as exc:
+                fault = classify(exc)
+                if fault is None or not fault.transient:
+                    raise
+                outages.failed(fault)
+                if self.stop_event.wait(outages.delay(fault.service or Service.ALGOD)):
+                    return None
+                continue
+            outages.ok(Service.ALGOD)
+            return out
+
+    def _guarded_tick(self) -> None:
+        """One tick under the failure policy: a transient outage is waited out (with backoff,
+        shown in the status), an unhealable fault raises `Unhealable`, a refusal is logged."""
+        outages = self.ctx.outages
+        try:
+            self.tick()
+            outages.ok(Service.ALGOD)
+        except Exception as exc:
+            fault = classify(exc)
+            if fault is None:
+                if not isinstance(exc, ContractsError):
+                    raise
+                log.warning("tick: %s", exc)
+            elif not fault.transient:
+                raise Unhealable(fault.reason) from exc
+            else:
+                outages.failed(fault)
+        self._check_mesh()
+        try:
+            self.books.publish_status(force=bool(outages.waiting()))
+        except Exception as exc:
+            fault = classify(exc)
+            if fault is not None and not fault.transient:
+                raise Unhealable(fault.reason) from exc
+            raise
+
+    def _check_mesh(self) -> None:
+        """Zenoh reconnects by itself; we only show whether a router or peer is reachable."""
+        mesh = self.ctx.mesh
+        if mesh is None or not self.cfg.mesh_connect:
+            return
+        if mesh.connected():
+            self.ctx.outages.ok(Service.ZENOH)
+        elif not self.ctx.outages.down(Service.ZENOH) or self.ctx.outages.due(Service.ZENOH):
+            where = ", ".join(self.cfg.mesh_connect)
+            self.ctx.outages.failed(Fault(Service.ZENOH, f"no router or peer reachable at {where}"))
 
     def _open_mesh(self) -> None:
         cfg = self.cfg
@@ -162,7 +244,13 @@ class RobotDaemon:
         for job_id in sorted(books.tracked):
             if self.stop_event.is_set():
                 break
-            self.handle(job_id, now)
+            try:
+                self.handle(job_id, now)
+            except Exception as exc:
+                fault = classify(exc)
+                if fault is None or fault.service is not Service.IPFS:
+                    raise
+                self.ctx.outages.failed(fault)  # this job waits for IPFS; the others go on
         if not books.committed():
             books.state("idle")
             books.collect_credits(now)
@@ -219,3 +307,15 @@ def _deployed_app(algod: AlgodClient) -> int:
 
 def run_daemon(cfg: DaemonConfig) -> None:
     RobotDaemon(cfg).run()
+
+
+LOCK_FILE = "daemon.lock"
+
+
+def exit_unhealable(exc: Unhealable) -> int:
+    """Say why in one line (stderr and the log) and return the exit code for a supervisor."""
+    from mob.robot_client.health.failure_policy import EXIT_UNHEALABLE
+
+    line = f"robot daemon {os.getpid()} stopped at {time.strftime('%H:%M:%S')}: {exc}"
+    log.critical("%s", line)
+    return EXIT_UNHEALABLE

@@ -36,6 +36,7 @@ from mob.engine.make_or_buy import check_capability
 from mob.engine.task import Task, TaskKind
 from mob.robot_client.chain.market import KINDS
 from mob.robot_client.errors import DaemonError
+from mob.robot_client.health.failure_policy import Service
 from mob.robot_client.robot.bookkeeping import Books
 from mob.robot_client.robot.context import RobotContext
 from mob.robot_client.robot.executor import build_artifact, execute_task
@@ -152,7 +153,10 @@ class Delivery:
             if not self._drive(job_id, cell, kind, rec):
                 return
             self.books.state("mapping", job_id)
+            if not self.ctx.outages.due(Service.IPFS):
+                return  # IPFS is down: try again once its backoff has passed
             asset_id = self._publish(job_id, cell, kind, st)
+            self.ctx.outages.ok(Service.IPFS)
         rec.asset_id = asset_id
         self.books.state("delivering", job_id)
         market = self.ctx.market

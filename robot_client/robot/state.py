@@ -16,6 +16,7 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from mob.robot_client.errors import DaemonError
+from mob.robot_client.health.failure_policy import ServiceWait
 from mob.robot_client.robot.record import JobRecord
 
 STATUS_FILE = "status.json"
@@ -53,6 +54,7 @@ class RobotStatusFile(BaseModel):
     dropped_reasons: list[str] = Field(default_factory=list)
     announcements_heard: int = 0
     mesh: bool = False
+    waiting: list[ServiceWait] = Field(default_factory=list)  # services down right now
     started: float = Field(default_factory=time.time)
     updated: float = Field(default_factory=time.time)
 

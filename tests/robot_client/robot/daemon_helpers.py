@@ -83,9 +83,10 @@ class Robot:
     starts: int = 0
     kills: int = 0
     logs: list[Path] = field(default_factory=list)
+    log_dir: Path | None = None  # default: the state directory
 
     def start(self) -> None:
-        log = self.cfg.state_dir / f"daemon-{self.starts}.log"
+        log = (self.log_dir or self.cfg.state_dir) / f"{self.name}-{self.starts}.log"
         self.logs.append(log)
         cfg_path = self.cfg.state_dir / "config.json"
         cfg_path.write_text(self.cfg.model_dump_json())
