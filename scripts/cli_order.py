@@ -70,11 +70,15 @@ def bids_table(res: Any) -> Any:
     t = Table(
         title=f"job {res.job_id}: {res.kind} on {res.cell} (reserve {res.reserve_microalgo:,})"
     )
-    for col in ("#", "bidder", "µAlgo", "round", "seen on"):
+    for col in ("#", "bidder", "µAlgo", "round", "mesh notice"):
         t.add_column(col)
-    for i, b in enumerate([b for b in res.bids if b.source == "chain"], 1):
+    for i, b in enumerate(res.bids, 1):  # on chain only: notices just confirm them
         t.add_row(
-            str(i), b.bidder[:12] + "…", f"{b.price_microalgo:,}", str(b.round or ""), b.source
+            str(i),
+            b.bidder[:12] + "…",
+            f"{b.price_microalgo:,}",
+            str(b.round or ""),
+            "heard" if b.notice else "",
         )
     t.caption = " → ".join(res.timeline_s)
     return t
@@ -339,13 +343,14 @@ def list_cmd(
 def _render_result(res: Any) -> None:
     from mob.scripts.common import print_kv
 
-    chain = [b for b in res.bids if b.source == "chain"]
+    heard = sum(1 for b in res.bids if b.notice)
     print_kv(
         f"order {res.job_id}",
         {
             "outcome": res.outcome,
             "task": f"{res.kind} on cell {res.cell}",
-            "bids (chain / mesh notices)": f"{len(chain)} / {len(res.bids) - len(chain)}",
+            "bids on chain (mesh notice heard)": f"{len(res.bids)} ({heard})",
+            "unconfirmed mesh notices": f"{res.unconfirmed_notices} (ignored)",
             "winner": res.winner or "-",
             "price µAlgo": f"{res.price_microalgo:,} (reserve {res.reserve_microalgo:,})",
             "collateral µAlgo": f"{res.collateral_microalgo:,}",

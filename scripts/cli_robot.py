@@ -113,6 +113,11 @@ def _render(s: object) -> None:
         f"{f' job {s.job_id}' if s.job_id else ''} at ({s.lat:.6f}, {s.lon:.6f}) "
         f"= ({s.x_m:.1f}, {s.y_m:.1f}) m; driven {s.distance_m:.1f} m; bids {s.bids_placed}; "
         f"dropped messages {s.dropped_messages}"
+        + (
+            f" ({', '.join(f'{k} {v}' for k, v in sorted(s.dropped_by_reason.items()))})"
+            if s.dropped_by_reason
+            else ""
+        )
     )
     t = Table(show_header=True)
     cols = (

@@ -2,14 +2,17 @@
 every bid followed on chain, and the robots' signed bid notices heard on the mesh.
 
 The chain is the record (a `BidPlaced` event per bid, or the job box's best bid); the mesh
-only carries hints - an announcement robots may miss, notices a client may not hear - so both
-mesh sides are best-effort and live here, apart from the journalled run.
+only carries hints - an announcement robots may miss, notices a client may not hear, and
+notices any key can sign - so both mesh sides are best-effort and live here, apart from the
+journalled run. A notice never becomes a bid: it only marks the chain bid with the same bidder
+and price as `notice`, and the notices no chain bid matches are only counted.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+from collections import OrderedDict
 from typing import Any
 
 from algosdk.v2client.algod import AlgodClient
@@ -25,7 +28,11 @@ class BidSeen(BaseModel):
     bidder: str
     price_microalgo: int
     round: int = 0
-    source: str = "chain"  # chain: a change of the job box; mesh: a signed bid notice
+    # chain: a BidPlaced event or a change of the job box (an order's bids are only these);
+    # mesh: a signed bid notice as `BidNotices.of` returns it (records before issue 20 may
+    # still hold some)
+    source: str = "chain"
+    notice: bool = False  # the bidder's signed Zenoh notice of this bid was heard too
 
 
 class BidWatch:
@@ -75,27 +82,87 @@ class BidWatch:
         return seen
 
 
-class BidNotices:
-    """The signed bid notices robots publish on Zenoh for the jobs of one Template, by job
-    (thread-safe: one subscription serves every order of a client)."""
+MAX_WATCHED_JOBS = 64  # jobs whose notices are kept at once (one per open order)
+MAX_NOTICES_PER_JOB = 256  # distinct (bidder, price) pairs kept per job
 
-    def __init__(self, mesh: Any, app_id: int) -> None:
+
+class BidNotices:
+    """The signed bid notices robots publish on Zenoh for the jobs this client `watch`es, by
+    job (thread-safe: one subscription serves every order of a client).
+
+    Bounded: notices of jobs not watched are ignored, at most `max_jobs` jobs are watched (the
+    oldest is forgotten first), and each keeps at most `per_job` distinct (bidder, price)
+    pairs - a repeat is a no-op, one more is dropped as a `hint` by the transport."""
+
+    def __init__(
+        self,
+        mesh: Any,
+        app_id: int,
+        *,
+        max_jobs: int = MAX_WATCHED_JOBS,
+        per_job: int = MAX_NOTICES_PER_JOB,
+    ) -> None:
+        from mob.robot_client.errors import MessageRejected
         from mob.robot_client.mesh.transport import BidNotice, key_expr
 
-        self._notices: dict[int, list[BidSeen]] = {}
+        self.app_id, self.max_jobs, self.per_job = app_id, max_jobs, per_job
+        self._notices: OrderedDict[int, dict[tuple[str, int], None]] = OrderedDict()
         self._lock = threading.Lock()
+        self.ignored = 0  # notices of jobs not watched (other clients' jobs, or made up)
 
         def on_bid(env: Any, body: BidNotice) -> None:
+            key = (str(env.sender), body.price_microalgo)
             with self._lock:
-                self._notices.setdefault(body.job_id, []).append(
-                    BidSeen(bidder=env.sender, price_microalgo=body.price_microalgo, source="mesh")
+                notes = self._notices.get(body.job_id) if body.market == app_id else None
+                if notes is None:
+                    self.ignored += 1
+                    return
+                if key in notes:
+                    return
+                full = len(notes) >= self.per_job
+                if not full:
+                    notes[key] = None
+            if full:
+                raise MessageRejected(
+                    f"hint: job {body.job_id} already has {self.per_job} bid notices"
                 )
 
         mesh.subscribe(key_expr(app_id, "bid", "**"), "bid", on_bid)
 
-    def of(self, job_id: int) -> list[BidSeen]:
+    def watch(self, job_id: int) -> None:
+        """Keep the notices of `job_id` from now on (idempotent)."""
         with self._lock:
-            return list(self._notices.get(job_id, []))
+            if job_id in self._notices:
+                return
+            self._notices[job_id] = {}
+            while len(self._notices) > self.max_jobs:
+                self._notices.popitem(last=False)
+
+    def forget(self, job_id: int) -> None:
+        with self._lock:
+            self._notices.pop(job_id, None)
+
+    def of(self, job_id: int) -> list[BidSeen]:
+        """The distinct notices heard for `job_id`, in the order heard (hints, not bids)."""
+        with self._lock:
+            notes = list(self._notices.get(job_id, {}))
+        return [BidSeen(bidder=b, price_microalgo=p, source="mesh") for b, p in notes]
+
+    def size(self) -> int:
+        """The notices held in all (bounded by max_jobs * per_job)."""
+        with self._lock:
+            return sum(len(n) for n in self._notices.values())
+
+
+def confirm_notices(bids: list[BidSeen], notices: list[BidSeen]) -> int:
+    """Mark each chain bid whose (bidder, price) a notice repeats as `notice`; returns how
+    many notices match no chain bid (made up, or a bid the chain refused)."""
+    heard = {(n.bidder, n.price_microalgo) for n in notices}
+    on_chain = {(b.bidder, b.price_microalgo) for b in bids}
+    for b in bids:
+        if (b.bidder, b.price_microalgo) in heard:
+            b.notice = True
+    return len(heard - on_chain)
 
 
 def announce_job(mesh: Any, app_id: int, job: JobInfo, order: OrderRequest) -> None:

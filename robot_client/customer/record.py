@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.customer.auction import BidSeen
@@ -52,7 +52,10 @@ class OrderResult(BaseModel):
     winner: str | None = None
     price_microalgo: int = 0
     collateral_microalgo: int = 0
-    bids: list[BidSeen] = Field(default_factory=list)
+    bids: list[BidSeen] = Field(default_factory=list)  # on chain only, in order
+    # signed Zenoh bid notices heard for the job that match no bid on chain (any key signs
+    # one): counted only, never listed, never used to award
+    unconfirmed_notices: int = 0
     job_app: int = 0
     escrow: str | None = None
     asset_id: int = 0
@@ -64,6 +67,12 @@ class OrderResult(BaseModel):
     name: str = ""  # the order's name (its state directory under $MOB_HOME/orders)
     state_dir: str | None = None  # where its journal lives
     resumes: int = 0  # how many times a restarted process continued it
+
+    @field_validator("bids")
+    @classmethod
+    def _chain_bids(cls, v: list[BidSeen]) -> list[BidSeen]:
+        # results journalled before issue 20 listed mesh notices among the bids
+        return [b for b in v if b.source == "chain"]
 
 
 Progress = Callable[[str, OrderResult], None]

@@ -3,7 +3,8 @@
 1. broadcast: pin the job spec on IPFS, post `request_job` on the Template (its box is what
    robots follow), announce it on Zenoh (a hint only);
 2. until the bid deadline: watch the descending auction (the job box keeps the best bid; every
-   change is recorded, plus the robots' signed Zenoh bid notices);
+   change is recorded; the robots' signed Zenoh bid notices only mark the chain bids they
+   repeat, since any key can sign one);
 3. award the best bid (the contract only accepts bids <= reserve), fund a fresh escrow and
    rekey it to the Job app in one group;
 4. wait for the delivery (or liquidate after the execution deadline: the collateral is ours);
@@ -48,7 +49,7 @@ from mob.contracts.constants import FINAL_STATUSES, Status
 from mob.contracts.errors import ContractsError, NotFoundError, RuleViolation
 from mob.robot_client.chain.journal import Intent, TxnJournal
 from mob.robot_client.chain.market import Market, chain_now
-from mob.robot_client.customer.auction import BidWatch, announce_job
+from mob.robot_client.customer.auction import BidWatch, announce_job, confirm_notices
 from mob.robot_client.customer.intents import POLL_S, Intents
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.record import (
@@ -371,6 +372,8 @@ class OrderRun:
         raise OrderError(f"request: no JobRequested event in round {intent.confirmed_round}")
 
     def _announce(self, job: JobInfo) -> None:
+        if self.buyer.notices is not None:  # before robots can hear of it
+            self.buyer.notices.watch(job.job_id)
         if self.journal.fact("announced") or self.buyer.mesh is None:
             return
         announce_job(self.buyer.mesh, self.tc.app_id, job, self.order)
@@ -379,10 +382,13 @@ class OrderRun:
     def watch(self, job_id: int) -> JobInfo | None:
         """Step 2: follow an open auction to its deadline, every bid journalled with the next
         block to read, so a restarted order lists each bid once; then the signed Zenoh notices
-        heard. Returns the job box after the auction (None once it is deleted)."""
+        heard confirm the bids they repeat (the rest are only counted: `unconfirmed_notices`).
+        Returns the job box after the auction (None once it is deleted)."""
         job = self._job(job_id)
         if job is None or job.status != Status.OPEN:
             return job
+        if self.buyer.notices is not None:
+            self.buyer.notices.watch(job_id)
         watch = BidWatch(self.algod, self.tc.app_id, job_id, self.follow_round)
         cur: JobInfo | None = job
         while cur is not None:
@@ -399,10 +405,15 @@ class OrderRun:
             time.sleep(POLL_S)
             cur = self._job(job_id)
         if self.buyer.notices is not None:
-            known = {(b.bidder, b.price_microalgo) for b in self.res.bids if b.source == "mesh"}
-            for b in self.buyer.notices.of(job_id):
-                if (b.bidder, b.price_microalgo) not in known:
-                    self.res.bids.append(b)
+            notices = self.buyer.notices.of(job_id)
+            self.buyer.notices.forget(job_id)
+            self.res.unconfirmed_notices = confirm_notices(self.res.bids, notices)
+            if self.res.unconfirmed_notices:
+                log.info(
+                    "job %d: %d bid notices match no bid on chain (ignored)",
+                    job_id,
+                    self.res.unconfirmed_notices,
+                )
         self.save()
         return cur if cur is None else self._job(job_id)
 

@@ -12,6 +12,11 @@ Key expressions (one market = one Template app id):
     mob/v1/<market>/bids/<job_id>/<robot>    bid notices (robot -> client, informational)
     mob/v1/<market>/status/<robot>           robot status
     mob/v1/<market>/alive/<robot>            liveliness tokens
+
+A verified message is still only a hint (any key signs validly): each sender is rate limited
+(`ratelimit.SenderLimiter`, after the signature check and before the handler), handlers that
+find a hint false raise `MessageRejected("hint: ...")`, and every drop is counted by reason
+class in bounded memory and logged in aggregate (`drops.DropLog`).
 """
 
 from __future__ import annotations
@@ -32,6 +37,13 @@ from nacl.signing import SigningKey, VerifyKey
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from mob.robot_client.errors import MessageRejected, TransportError
+from mob.robot_client.mesh.drops import DEFAULT_LOG_INTERVAL_S, DropLog
+from mob.robot_client.mesh.ratelimit import (
+    DEFAULT_BURST,
+    DEFAULT_MAX_SENDERS,
+    DEFAULT_RATE_PER_S,
+    SenderLimiter,
+)
 
 log = logging.getLogger(__name__)
 
@@ -197,6 +209,11 @@ class MeshConfig(BaseModel):
     listen: list[str] = Field(default_factory=list)
     connect: list[str] = Field(default_factory=list)
     shared_memory: bool = False  # off: traffic must cross (emulated) links, not shared pages
+    # per-sender limit of verified messages delivered to handlers (None: no limit, benches)
+    sender_rate_per_s: float | None = Field(default=DEFAULT_RATE_PER_S, ge=0)
+    sender_burst: int = Field(default=DEFAULT_BURST, ge=1)
+    max_senders: int = Field(default=DEFAULT_MAX_SENDERS, ge=1, description="buckets kept")
+    drop_log_interval_s: float = Field(default=DEFAULT_LOG_INTERVAL_S, gt=0)
 
     @field_validator("listen", "connect")
     @classmethod
@@ -237,7 +254,12 @@ class MeshTransport:
         self.config = config
         self.private_key = private_key
         self.verifier = Verifier()
-        self.dropped: list[str] = []  # reasons of rejected messages, newest last
+        self.limiter = (
+            None
+            if config.sender_rate_per_s is None
+            else SenderLimiter(config.sender_rate_per_s, config.sender_burst, config.max_senders)
+        )
+        self.drops = DropLog(log, config.drop_log_interval_s)
         try:
             self.session = zenoh.open(config.zenoh_config())
         except Exception as exc:
@@ -251,7 +273,14 @@ class MeshTransport:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    @property
+    def dropped(self) -> list[str]:
+        """The last reasons of dropped messages, newest last (bounded: `drops.total` counts
+        them all, `drops.by_reason` by class)."""
+        return self.drops.reasons()
+
     def close(self) -> None:
+        self.drops.flush()
         for s in self._subs:
             try:
                 s.undeclare()
@@ -267,18 +296,19 @@ class MeshTransport:
         self.session.put(key, sign_message(kind, body, self.private_key))
 
     def subscribe(self, key: str, kind: MessageKind, handler: Handler) -> None:
-        """Call `handler(envelope, body)` for every verified message on `key` (wildcards ok)."""
+        """Call `handler(envelope, body)` for every verified message on `key` (wildcards ok)
+        whose sender is within its rate limit; a handler raising `MessageRejected` drops the
+        message (counted like the others)."""
 
         def on_sample(sample: Any) -> None:
             data = bytes(sample.payload.to_bytes())
             try:
                 env, body = self.verifier.verify(data, kind)
-            except MessageRejected as exc:
-                self.dropped.append(str(exc))
-                log.warning("dropped message on %s: %s", sample.key_expr, exc)
-                return
-            try:
+                if self.limiter is not None and not self.limiter.allow(env.sender):
+                    raise MessageRejected(f"rate: sender {env.sender} is over its rate limit")
                 handler(env, body)
+            except MessageRejected as exc:
+                self.drops.drop(str(exc), str(sample.key_expr))
             except Exception:
                 log.exception("handler failed for message on %s", sample.key_expr)
 

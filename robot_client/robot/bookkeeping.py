@@ -169,8 +169,9 @@ class Books:
         self._last_status = now
         mesh = self.ctx.mesh
         if mesh is not None:
-            self.status.dropped_messages = len(mesh.dropped)
+            self.status.dropped_messages = mesh.drops.total
             self.status.dropped_reasons = mesh.dropped[-5:]
+            self.status.dropped_by_reason = mesh.drops.stats()
             from mob.robot_client.mesh.transport import RobotStatus, key_expr
 
             tc = self.ctx.tc

@@ -33,6 +33,7 @@ from mob.contracts.errors import ContractsError, NotFoundError
 from mob.engine.datasheet import get_datasheet
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.chain.market import KINDS, Market, chain_now
+from mob.robot_client.errors import MessageRejected
 from mob.robot_client.robot.auction import Auction
 from mob.robot_client.robot.bookkeeping import Books
 from mob.robot_client.robot.config import DaemonConfig
@@ -123,6 +124,7 @@ class RobotDaemon:
             MeshTransport,
             key_expr,
         )
+        from mob.robot_client.robot.hints import AnnouncementCheck
 
         try:
             mesh = MeshTransport(
@@ -134,9 +136,19 @@ class RobotDaemon:
         self.ctx.mesh = mesh
         app_id = self.tc.app_id
 
+        check = AnnouncementCheck(self.tc, lambda: self.books.scanned)
+
         def on_job(env: Any, body: JobAnnouncement) -> None:
+            # any key signs validly: only a job that is on chain as announced counts
+            try:
+                why = check.why_false(body)
+            except Exception as exc:  # algod unreachable: the tick finds a real job anyway
+                why = f"cannot check it on chain ({type(exc).__name__})"
+            if why is not None:
+                self.status.announcements_dropped += 1
+                raise MessageRejected(f"hint: announcement from {env.sender}: {why}")
             self.status.announcements_heard += 1
-            if body.market == app_id and body.job_id not in self.books.tracked:
+            if body.job_id not in self.books.tracked:
                 log.info("heard announcement of job %d from %s", body.job_id, env.sender)
                 self.wake.set()  # the chain is still the source of truth
 

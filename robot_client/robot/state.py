@@ -50,8 +50,10 @@ class RobotStatusFile(BaseModel):
     bids_placed: int = 0
     jobs: dict[int, JobRecord] = Field(default_factory=dict)
     dropped_messages: int = 0
-    dropped_reasons: list[str] = Field(default_factory=list)
-    announcements_heard: int = 0
+    dropped_reasons: list[str] = Field(default_factory=list)  # the last few, verbatim
+    dropped_by_reason: dict[str, int] = Field(default_factory=dict)  # by class: sig, rate, hint
+    announcements_heard: int = 0  # of jobs that checked out on chain
+    announcements_dropped: int = 0  # of jobs not on chain (or not as announced)
     mesh: bool = False
     started: float = Field(default_factory=time.time)
     updated: float = Field(default_factory=time.time)

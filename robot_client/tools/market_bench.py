@@ -95,7 +95,8 @@ def bench_mesh(messages: int, seed: int) -> list[BenchRow]:
     try:
         with (
             MeshTransport(MeshConfig(connect=[router]), sk) as pub,
-            MeshTransport(MeshConfig(connect=[router])) as sub,
+            # one sender at ~1000 messages/s: no rate limit on the measuring side
+            MeshTransport(MeshConfig(connect=[router], sender_rate_per_s=None)) as sub,
         ):
             # baseline: the same bytes as raw Zenoh puts, received without any check
             raw_key, signed_key = "mob/bench/raw", key_expr(1001, "bid", "bench")

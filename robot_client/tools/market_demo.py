@@ -489,7 +489,7 @@ def _summary(
                 "winner": names.get(r.winner or "", ""),
                 "mode": rec.mode if rec else "",
                 "price_algo": r.price_microalgo / 1e6,
-                "bids": len([b for b in r.bids if b.source == "chain"]),
+                "bids": len(r.bids),
                 "distance_m": round(rec.distance_m, 1) if rec else 0.0,
                 "asset": r.asset_id,
                 "verified": r.verify_ok,

@@ -142,3 +142,52 @@ def test_two_real_sessions_deliver_only_verified_messages() -> None:
 def test_endpoint_validation() -> None:
     with pytest.raises(ValueError, match="endpoint"):
         MeshConfig(listen=["127.0.0.1:7447"])
+
+
+def test_a_flood_from_one_key_is_rate_limited_counted_and_logged_in_aggregate(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """10 000 validly signed notices from one stranger: the handler sees at most burst +
+    rate * t of them, the rest are counted as `rate` drops in bounded memory, and the log
+    gets a handful of lines, not one per message."""
+    import logging
+    import time
+
+    port = free_port()
+    sk, stranger = account.generate_account()
+    cfg = MeshConfig(listen=[f"tcp/127.0.0.1:{port}"], sender_rate_per_s=5.0, sender_burst=10)
+    got: list[int] = []
+    with (
+        caplog.at_level(logging.INFO, logger="mob.robot_client.mesh"),
+        MeshTransport(cfg) as listener,
+        MeshTransport(MeshConfig(connect=[f"tcp/127.0.0.1:{port}"]), sk) as flooder,
+    ):
+        listener.subscribe(key_expr(1001, "bid", "**"), "bid", lambda e, b: got.append(b.job_id))
+        probe = BidNotice(market=1001, job_id=0, price_microalgo=1)
+
+        def heard() -> bool:
+            flooder.publish(key_expr(1001, "bid", 0, "x"), "bid", probe)
+            return bool(got)
+
+        wait_until(heard, 10, "the subscription to reach the flooder")
+        t0 = time.monotonic()
+        payloads = [
+            sign_message("bid", BidNotice(market=1001, job_id=7, price_microalgo=i), sk)
+            for i in range(10_000)
+        ]
+        for data in payloads:
+            flooder.session.put(key_expr(1001, "bid", 7, "x"), data)
+        # everything that arrives is either delivered or dropped; wait until it settles
+        last = -1
+        while (n := len(got) + listener.drops.total) != last:
+            last = n
+            time.sleep(0.5)
+        elapsed = time.monotonic() - t0
+        delivered = [j for j in got if j == 7]
+        assert len(delivered) <= 10 + 5.0 * elapsed + 1
+        assert listener.drops.total >= 10_000 - len(delivered) - 500  # zenoh may shed a few
+        assert set(listener.drops.stats()) == {"rate"}
+        assert len(listener.dropped) <= 20 and stranger in listener.dropped[-1]
+    lines = [r for r in caplog.records if "dropped" in r.getMessage()]
+    assert 1 <= len(lines) <= 3, [r.getMessage() for r in lines]
+    assert "rate" in lines[-1].getMessage()

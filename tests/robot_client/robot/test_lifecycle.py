@@ -102,8 +102,10 @@ def test_three_robots_compete_lowest_floor_wins_and_job_settles(
     prices = [b.price_microalgo for b in chain_bids]
     assert prices == sorted(prices, reverse=True) and len(set(prices)) == len(prices)
     assert res.verify_ok and res.failed_checks == []
-    # mesh: the client heard signed bid notices; robots heard the announcement
-    assert any(b.source == "mesh" for b in res.bids)
+    # mesh: the client heard signed bid notices (they only confirm chain bids); robots heard
+    # the announcement
+    assert all(b.source == "chain" for b in res.bids)
+    assert any(b.notice for b in res.bids) and res.unconfirmed_notices == 0
     st_near, st_rival = near.status(), rival.status()
     assert st_near.announcements_heard >= 1
     rec = st_near.jobs[res.job_id]
