@@ -19,10 +19,9 @@ def main(argv: list[str]) -> int:
         level=logging.INFO,
         format=f"%(asctime)s {cfg.datasheet} %(name)s %(levelname)s %(message)s",
     )
+    from mob.core.errors import MobError
     from mob.robot_client.health.failure_policy import Unhealable
     from mob.robot_client.robot.daemon import exit_unhealable, run_daemon
-
-    from mob.core.errors import MobError
 
     try:
         run_daemon(cfg)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import errno
 import logging
-import socket
 import sqlite3
 import urllib.error
 
@@ -40,7 +39,7 @@ def _raised_from(outer: BaseException, inner: BaseException) -> BaseException:
     [
         (urllib.error.URLError(ConnectionRefusedError(111, "Connection refused")), Service.ALGOD),
         (ConnectionResetError(104, "reset"), Service.ALGOD),
-        (socket.timeout("timed out"), Service.ALGOD),
+        (TimeoutError("timed out"), Service.ALGOD),
         (AlgodHTTPError("bad gateway", 502), Service.ALGOD),
         (IpfsUnavailableError("IPFS_API: no IPFS RPC"), Service.IPFS),
         # the publish step wraps the node's error; the cause decides
