@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import typer
 
 app = typer.Typer(
@@ -431,3 +434,179 @@ def bench_market(
         )
     console.print(table)
     console.print(f"reproduce: {cmd}")
+
+
+def _subset(option: str, text: str | None, allowed: tuple[str, ...]) -> tuple[str, ...]:
+    """A comma-separated subset of `allowed`, in `allowed`'s order (None: all of them)."""
+    from mob.scripts.common import fail
+
+    if text is None:
+        return allowed
+    chosen = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in chosen if s not in allowed]
+    if bad or not chosen:
+        fail(f"{option}: {', '.join(bad) or repr(text)} not in {','.join(allowed)}")
+    return tuple(a for a in allowed if a in chosen)
+
+
+@app.command("faults")
+def bench_faults(
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the cells and placements."),
+    components: str | None = typer.Option(
+        None, "--components", help="Comma-separated subset of robot,client,localnet,ipfs,router."
+    ),
+    phases: str | None = typer.Option(
+        None,
+        "--phases",
+        help="Comma-separated subset of bidding,awarded,funded,driving,publishing,delivered,review.",
+    ),
+    outage_s: float = typer.Option(
+        3.0, "--outage-s", min=0.0, max=120.0, help="How long a component is away, s."
+    ),
+    workers: int = typer.Option(
+        3, "--workers", min=1, max=8, help="Robot/client cells run side by side."
+    ),
+    quick: bool = typer.Option(
+        False, "--quick", help="Only the bidding, funded and publishing phases."
+    ),
+    keep: Path | None = typer.Option(
+        None, "--keep", help="Run in this directory and keep its logs (default: a temp dir)."
+    ),
+    extras: bool = typer.Option(
+        True, "--extras/--no-extras", help="Also a repeat order on a mapped cell, a full disk."
+    ),
+    markdown: bool = typer.Option(
+        False, "--markdown", help="Also print the matrix as a Markdown table (the README's)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
+) -> None:
+    """Fault-injection matrix: kill each component in each phase of a job, bring it back,
+    check the job settles with nothing duplicated and the audit balanced; time to recover."""
+    from rich.markup import escape
+    from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    from mob.robot_client.tools.fault_matrix import (
+        COMPONENTS,
+        PHASES,
+        MatrixOptions,
+        run_fault_matrix,
+    )
+    from mob.scripts.common import console, err_console, make_table, print_json
+
+    comps = _subset("--components", components, COMPONENTS)
+    if quick and phases is not None:
+        from mob.scripts.common import fail
+
+        fail("--quick: picks the phases itself; give --phases or --quick")
+    chosen = ("bidding", "funded", "publishing") if quick else _subset("--phases", phases, PHASES)
+    opts = MatrixOptions(
+        seed=seed,
+        components=comps,  # type: ignore[arg-type]
+        phases=chosen,  # type: ignore[arg-type]
+        outage_s=outage_s,
+        workers=workers,
+        extras=extras,
+        root=keep,
+        keep=keep is not None,
+    )
+    err_console.print(f"fault matrix, seed {seed}")
+    with Progress(
+        SpinnerColumn(), TextColumn("{task.description}"), console=err_console, disable=as_json
+    ) as bar:
+        task = bar.add_task(f"fault matrix (seed {seed})")
+
+        def say(msg: str) -> None:
+            bar.update(task, description=msg)
+            if not as_json:
+                bar.console.print(msg, markup=False, highlight=False)
+
+        report = run_fault_matrix(opts, progress=say)
+    if as_json:
+        print_json(report)
+    else:
+        console.print(fault_table(report))
+        beside = [c for c in report.cells if c.component == "extra"]
+        if beside:
+            et = make_table(
+                "beside the matrix", ("cell", "outcome", "job s"), left=("cell", "outcome")
+            )
+            for c in beside:
+                label = escape(c.label)
+                et.add_row(c.phase, label if c.ok else f"[red]{label}[/]", f"{c.final_s or 0:.1f}")
+            console.print(et)
+        for c in report.cells:
+            if not c.ok:
+                console.print(f"[bold]{c.component} x {c.phase}[/]: {escape(c.label)}")
+                if c.excerpt:
+                    console.print(c.excerpt, markup=False, highlight=False)
+        base = f"{report.baseline_s:.1f} s" if report.baseline_s is not None else "n/a"
+        green = sum(c.ok for c in report.cells if c.component != "none")
+        total = sum(1 for c in report.cells if c.component != "none")
+        console.print(
+            f"baseline job (no fault) {base}; {green}/{total} cells green; wall "
+            f"{report.wall_s:.0f} s; load average (1 min) at start {report.load_average_1m:.2f}"
+        )
+        if report.root:
+            console.print(f"logs: {report.root}")
+        if markdown:
+            print(fault_markdown(report))
+        console.print(f"reproduce: {report.command}")
+    if not report.green:
+        raise typer.Exit(1)
+
+
+def fault_table(report: Any) -> Any:
+    """component x phase -> outcome and time to recover (x the baseline job)."""
+    from rich.markup import escape
+
+    from mob.scripts.common import make_table
+
+    cells = [c for c in report.cells if c.component not in ("none", "extra")]
+    comps = list(dict.fromkeys(c.component for c in cells))
+    phases = list(dict.fromkeys(c.phase for c in cells))
+    table = make_table(
+        f"fault matrix: outcome, time to recover (outage {report.outage_s:g} s, seed "
+        f"{report.seed})",
+        ("component", *phases),
+        left=("component", *phases),
+    )
+    by = {(c.component, c.phase): c for c in cells}
+    for comp in comps:
+        row = []
+        for p in phases:
+            c = by.get((comp, p))
+            if c is None:
+                row.append("")
+            elif c.ok and report.baseline_s:
+                row.append(f"{escape(c.label)} (x{c.final_s / report.baseline_s:.1f})")
+            else:
+                row.append(escape(c.label) if c.ok else f"[red]{escape(c.label)}[/]")
+        table.add_row(comp, *row)
+    return table
+
+
+def fault_markdown(report: Any) -> str:
+    """The matrix as a Markdown table (what the README shows), then the extra cells."""
+    cells = [c for c in report.cells if c.component not in ("none", "extra")]
+    phases = list(dict.fromkeys(c.phase for c in cells))
+    by = {(c.component, c.phase): c for c in cells}
+    out = ["| component | " + " | ".join(phases) + " |", "|---" * (len(phases) + 1) + "|"]
+    for comp in dict.fromkeys(c.component for c in cells):
+        row = []
+        for p in phases:
+            c = by.get((comp, p))
+            if c is None:
+                row.append("")
+            elif c.ok:
+                ratio = f" (x{c.final_s / report.baseline_s:.1f})" if report.baseline_s else ""
+                row.append(f"{c.label}{ratio}")
+            else:
+                row.append(f"**FAIL** {c.short[5:]}".replace("|", "/"))
+        out.append(f"| {comp} | " + " | ".join(row) + " |")
+    extras = [c for c in report.cells if c.component == "extra"]
+    if extras:
+        out += ["", "| extra cell | outcome |", "|---|---|"]
+        for c in extras:
+            what = c.label if c.ok else f"**FAIL** {c.short[5:]}".replace("|", "/")
+            out.append(f"| {c.phase} | {what} |")
+    return "\n".join(out)
