@@ -90,6 +90,7 @@ class RobotDaemon:
         self.auction = Auction(self.ctx, self.books)
         self.delivery = Delivery(self.ctx, self.books)
         self.wake = threading.Event()
+        self._swept = time.monotonic()
         from mob.robot_client.chain.follower import EventFollower
 
         self.follower = EventFollower(algod, app_id, self.ctx.facts.follow_round())
@@ -165,6 +166,7 @@ class RobotDaemon:
         try:
             self.tick()
             outages.ok(Service.ALGOD)
+            self._sweep_pending()
         except Exception as exc:
             fault = classify(exc)
             if fault is None:
@@ -183,6 +185,19 @@ class RobotDaemon:
             if fault is not None and not fault.transient:
                 raise Unhealable(fault.reason) from exc
             raise
+
+    def _sweep_pending(self) -> None:
+        """Finish intents left pending by an outage under a key no step asks for again (an
+        award or claim key carries a time bucket): resent with identical bytes until they
+        commit, are refused or pass their last valid round - never left pending for good."""
+        now = time.monotonic()
+        if now - self._swept < SWEEP_EVERY_S:
+            return
+        self._swept = now
+        for i in self.journal.settle(self.ctx.algod, wait_rounds=2):
+            if i.state == "expired":
+                self.journal.forget_expired(i.key)
+            log.info("swept intent %s: %s", i.key, i.state)
 
     def _check_mesh(self) -> None:
         """Zenoh reconnects by itself; we only show whether a router or peer is reachable."""
@@ -321,6 +336,7 @@ def run_daemon(cfg: DaemonConfig) -> None:
 
 
 LOCK_FILE = "daemon.lock"
+SWEEP_EVERY_S = 5.0  # how often pending intents no step revisits are driven to an end
 
 
 def exit_unhealable(exc: Unhealable) -> int:
