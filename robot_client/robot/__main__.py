@@ -20,15 +20,18 @@ def main(argv: list[str]) -> int:
         format=f"%(asctime)s {cfg.datasheet} %(name)s %(levelname)s %(message)s",
     )
     from mob.core.errors import MobError
-    from mob.robot_client.health.failure_policy import Unhealable
+    from mob.robot_client.health.failure_policy import Unhealable, classify
     from mob.robot_client.robot.daemon import exit_unhealable, run_daemon
 
     try:
         run_daemon(cfg)
     except Unhealable as exc:
         return exit_unhealable(exc)
-    except MobError as exc:  # bad config, a second daemon on this state: one line, exit 2
-        sys.stderr.write(f"error: {exc}\n")
+    except MobError as exc:
+        fault = classify(exc)
+        if fault is not None and not fault.transient:  # a corrupt journal found at start
+            return exit_unhealable(Unhealable(fault.reason))
+        sys.stderr.write(f"error: {exc}\n")  # bad config, a second daemon: one line, exit 2
         return 2
     return 0
 

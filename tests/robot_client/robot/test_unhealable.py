@@ -110,3 +110,38 @@ def test_second_daemon_on_the_same_state_is_refused(
         assert robot.wait_ready().pid != first.pid
     finally:
         robot.stop()
+
+
+def test_corrupt_journal_is_named_in_one_line_and_exit_3(tmp_path: Path) -> None:
+    # no chain is contacted before the journal is opened: a dead algod address is fine
+    from algosdk import account
+
+    from mob.core.keys import write_key
+    from mob.robot_client.robot.config import DaemonConfig
+
+    sk, _addr = account.generate_account()  # type: ignore[no-untyped-call]
+    d = tmp_path / "state"
+    d.mkdir()
+    (d / "journal.sqlite").write_bytes(b"this is not a sqlite database" * 100)
+    cfg = DaemonConfig(
+        datasheet="j100_0003",
+        key_file=write_key(tmp_path / "owner.key", sk),
+        state_dir=d,
+        app_id=1234,
+        algod_server="http://127.0.0.1:9",
+        algod_token="a" * 64,
+    )
+    cfg_path = tmp_path / "config.json"
+    cfg_path.write_text(cfg.model_dump_json())
+    before = (d / "journal.sqlite").read_bytes()
+    proc = subprocess.run(
+        [sys.executable, "-m", "mob.robot_client.robot", str(cfg_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == EXIT_UNHEALABLE, proc.stderr
+    critical = [ln for ln in proc.stderr.splitlines() if " CRITICAL " in ln]
+    assert len(critical) == 1 and "journal is corrupt" in critical[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert (d / "journal.sqlite").read_bytes() == before  # nothing rewritten
