@@ -464,7 +464,7 @@ def bench_faults(
         3.0, "--outage-s", min=0.0, max=120.0, help="How long a component is away, s."
     ),
     workers: int = typer.Option(
-        3, "--workers", min=1, max=8, help="Robot/client cells run side by side."
+        3, "--workers", min=1, max=8, help="Cells run side by side (localnet cells run alone)."
     ),
     quick: bool = typer.Option(
         False, "--quick", help="Only the bidding, funded and publishing phases."

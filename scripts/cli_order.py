@@ -49,6 +49,13 @@ FLAGS = {
 RESUME_HINT = "mob order resume"
 
 
+def _flagged(message: str) -> str:
+    """An `OrderError` naming a field, with the field's flag instead (`--bid-window: ...`)."""
+    field, sep, rest = message.partition(": ")
+    flag = {**FLAGS, "app_id": "--app-id"}.get(field)
+    return f"{flag}: {rest}" if sep and flag else message
+
+
 def orders_root() -> Path:
     from mob.core.settings import mob_home
 
@@ -235,6 +242,10 @@ def run_order(
             )
         algod, app = deployed_market(app_id)
         buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+        try:
+            buyer.preflight(order)  # nothing is created for an order the chain would refuse
+        except OrderError as exc:
+            fail(_flagged(str(exc)))
         res = _drive(
             buyer,
             lambda progress: buyer.run(

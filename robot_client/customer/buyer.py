@@ -69,6 +69,7 @@ class Buyer:
         """A new order journalled in `state_dir` (default `<orders_dir>/<name>`), held open
         while the caller drives it (`OrderRun.drive`, or its steps one by one)."""
         name = check_order_name(name or default_order_name(order))
+        self.preflight(order)  # before the journal: a refused order leaves nothing behind
         if state_dir is None:
             if self.orders_dir is None:
                 raise OrderError("state_dir: an order needs a state directory (or orders_dir)")
@@ -85,6 +86,39 @@ class Buyer:
                 progress=progress,
                 tidy=tidy,
             )
+
+    def preflight(self, order: OrderRequest) -> None:
+        """Check what the chain and the IPFS node would refuse, before anything is created:
+        the Template exists, the windows are within its durations, the IPFS node answers.
+        Raises `OrderError` naming the field (an unreachable node: its own outage error)."""
+        from algosdk.error import AlgodHTTPError
+
+        from mob.contracts.errors import NotFoundError
+
+        try:
+            prm = self.tc.params()
+        except (AlgodHTTPError, NotFoundError, KeyError) as exc:
+            if isinstance(exc, AlgodHTTPError) and (exc.code or 500) >= 500:
+                raise
+            raise OrderError(
+                f"app_id: no Template app {self.tc.app_id} on this algod ({exc})"
+            ) from None
+        lo, hi = prm.min_duration, prm.max_duration
+        for field, value in (
+            ("bid_window_s", order.bid_window_s),
+            ("review_window_s", order.review_window_s),
+        ):
+            if not lo <= value <= hi:
+                raise OrderError(
+                    f"{field}: {value} s is outside the Template's durations [{lo}, {hi}] s"
+                )
+        if order.exec_window_s > hi:
+            raise OrderError(
+                f"exec_window_s: {order.exec_window_s} s is longer than the Template's longest"
+                f" window {hi} s"
+            )
+        if self.ipfs is not None:
+            self.ipfs.id()  # the spec is pinned first: an unreachable node fails here
 
     @contextmanager
     def reopen(

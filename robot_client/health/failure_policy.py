@@ -101,8 +101,10 @@ def classify(exc: BaseException) -> Fault | None:
         if isinstance(e, IpfsUnavailableError | IpfsNotFoundError):
             return Fault(Service.IPFS, _one_line(e))
     for e in chain:
-        if isinstance(e, AlgodHTTPError) and (e.code is None or e.code >= 500):
-            return Fault(Service.ALGOD, _one_line(e))
+        if isinstance(e, AlgodHTTPError | urllib.error.HTTPError):
+            if e.code is None or e.code >= 500:
+                return Fault(Service.ALGOD, _one_line(e))
+            return None  # the service answered: a 4xx is a refusal, not an outage
         if isinstance(
             e,
             urllib.error.URLError

@@ -20,8 +20,10 @@ changes nothing the client reports.
 
 Time to recover runs from the moment the fault is cleared (the process answers again) until the
 job's Job app reaches its final status; a fault-free baseline job of the same run gives the
-ratios. Cells whose fault stays inside the cell (robot, client) run `workers` at a time; cells
-that take a shared service away run alone, since every job in flight would feel them.
+ratios. Cells whose fault stays inside the cell run `workers` at a time: robot and client
+cells, and the IPFS and router cells, which take away a node / router of their own (their
+robot and client use it; the localnet is shared). Localnet cells run alone, since every job in
+flight would feel the outage.
 
 How a phase is reached, so that the fault lands *in* it and not after it:
 
@@ -82,7 +84,10 @@ PHASES: tuple[Phase, ...] = (
     "review",
 )
 #: components whose fault stays inside its cell: their cells may run side by side
-LOCAL: frozenset[str] = frozenset({"robot", "client"})
+LOCAL: frozenset[str] = frozenset({"robot", "client", "ipfs", "router"})
+#: services a cell that takes them away runs privately (its own IPFS node or Zenoh router on
+#: the shared localnet), so that the outage hits its own job only
+PRIVATE: frozenset[str] = frozenset({"ipfs", "router"})
 #: the `mob order run` crash points (`MOB_ORDER_CRASH_AT`) of the phases the chain cannot show
 #: before the client has moved on
 CLIENT_CRASH_AT: dict[str, str] = {
@@ -112,7 +117,7 @@ class MatrixOptions(BaseModel):
     bid_window_s: int = Field(default=4, ge=2)
     exec_window_s: int = Field(default=120, ge=10)
     review_window_s: int = Field(default=30, ge=3)
-    workers: int = Field(default=3, ge=1, le=8, description="robot/client cells side by side")
+    workers: int = Field(default=3, ge=1, le=8, description="cells (all but localnet) side by side")
     cell_timeout_s: float = Field(default=120.0, gt=0)
     baseline: bool = True
     extras: bool = Field(
@@ -489,6 +494,20 @@ class Cell:
         # the `mob order run` / `resume` process
         self._proc: subprocess.Popen[bytes] | None = None
         self._proc_logs: list[Path] = []
+        self.own: Services | None = None  # the private IPFS node / router of an ipfs/router cell
+
+    @property
+    def faulty(self) -> Services:
+        """Where the component this cell takes away runs: its own, or the shared services."""
+        return self.own if self.own is not None else self.m.services
+
+    @property
+    def ipfs_api(self) -> str:
+        return self.faulty.ipfs_api if self.component == "ipfs" else self.m.services.ipfs_api
+
+    @property
+    def router_ep(self) -> str:
+        return self.faulty.router_ep if self.component == "router" else self.m.services.router_ep
 
     # -- set-up ----------------------------------------------------------------------------------
     def setup(self) -> None:
@@ -499,6 +518,9 @@ class Cell:
         from mob.robot_client.robot.config import DaemonConfig
 
         self.dir.mkdir(parents=True, exist_ok=True)
+        if self.component in PRIVATE:
+            self.own = Services(self.dir / "own")
+            self.own.restore(self.component)
         algod = self.m.services.algod()
         rsk, raddr = account.generate_account()  # type: ignore[no-untyped-call]
         csk, caddr = account.generate_account()  # type: ignore[no-untyped-call]
@@ -519,8 +541,8 @@ class Cell:
             app_id=self.tc.app_id,
             algod_server=svc.algod_server,
             algod_token=svc.token,
-            ipfs_api=svc.ipfs_api,
-            mesh_connect=[svc.router_ep],
+            ipfs_api=self.ipfs_api,
+            mesh_connect=[self.router_ep],
             time_scale=self._time_scale(),
             poll_s=0.3,
             award_grace_s=2.0,
@@ -565,9 +587,9 @@ class Cell:
         assert self.client is not None
         svc = self.m.services
         self._mesh = MeshTransport(
-            MeshConfig(connect=[svc.router_ep]), self.client.private_key
+            MeshConfig(connect=[self.router_ep]), self.client.private_key
         ).__enter__()
-        self._ipfs = IpfsClient(svc.ipfs_api)
+        self._ipfs = IpfsClient(self.ipfs_api)
         buyer = Buyer(svc.algod(), self.tc.app_id, self.client, ipfs=self._ipfs, mesh=self._mesh)
         order = OrderRequest(
             cell=self.place.cell,
@@ -619,7 +641,7 @@ class Cell:
         self._proc_logs.append(log_path)
         cmd = [
             sys.executable, "-m", "mob", *args, "--key", str(self.dir / "client.key"),
-            "--ipfs-api", svc.ipfs_api, "--connect", svc.router_ep,
+            "--ipfs-api", self.ipfs_api, "--connect", self.router_ep,
             "--state-dir", str(self.order_dir), "--json",
         ]  # fmt: skip
         with open(log_path, "wb") as fh:
@@ -714,7 +736,7 @@ class Cell:
                 _killpg(self._proc.pid)
                 self._proc.wait(timeout=10)
         else:
-            self.m.services.kill(c)
+            self.faulty.kill(c)
         if self.phase == "review" and c != "client":
             threading.Timer(self.opts.outage_s / 2, self._release.set).start()
         self._injected.set()
@@ -729,7 +751,7 @@ class Cell:
         elif c == "client":
             self._spawn(["order", "resume", "--auto"], {})
         else:
-            self.m.services.restore(c)
+            self.faulty.restore(c)
 
     # -- the run ---------------------------------------------------------------------------------
     def run(self) -> CellResult:
@@ -755,7 +777,7 @@ class Cell:
             self._release.set()
             self._injected.set()
             self._teardown()
-            if self.component in ("localnet", "ipfs", "router"):
+            if self.component in ("localnet", "ipfs", "router") and self.own is None:
                 self.m.services.ensure(self.component)
             self.res.wall_s = round(time.monotonic() - t_start, 2)
         self.res.ok = not self.res.checks and not self.res.reason
@@ -933,6 +955,8 @@ class Cell:
         if self._ipfs is not None:
             with contextlib.suppress(Exception):
                 self._ipfs.close()
+        if self.own is not None:
+            self.own.close()
 
     def _excerpt(self, lines: int = 8) -> str:
         """The log lines that tell why: the project's frames of a client traceback, then each

@@ -26,10 +26,16 @@ import pytest
 
 from mob.contracts.clients.client_base import Signer, execute
 from mob.contracts.clients.job_client import JobClient
-from mob.contracts.clients.template_client import JobRequest, TemplateClient, job_id_taken
+from mob.contracts.clients.template_client import (
+    JobRequest,
+    TemplateClient,
+    TemplateParams,
+    job_id_taken,
+)
 from mob.contracts.constants import Status, TaskKind
 from mob.contracts.errors import TransactionRejected
 from mob.core.keys import write_key
+from mob.core.net import free_port
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.chain.follower import EventFollower
 from mob.robot_client.chain.journal import TxnJournal
@@ -367,3 +373,35 @@ def test_order_cli_names_the_bad_field(tmp_path: Path) -> None:
         assert out.exit_code == 2, (args, out.output)
         assert field in out.output, (args, out.output)
     assert OrderRequest(cell=cell, reserve_microalgo=1).spec_bytes()
+
+
+def test_an_order_the_chain_would_refuse_leaves_nothing_behind(
+    localnet: LocalnetHandle, ipfs_node: NodeStatus, tmp_path: Path
+) -> None:
+    """Pre-flight: windows outside the Template's durations, a Template that does not exist and
+    a dead IPFS node are refused with one line naming the flag before the journal exists."""
+    assert ipfs_node.api
+    sk, addr = localnet.new_account(100_000_000)
+    key = write_key(tmp_path / "client.key", sk)
+    tc = TemplateClient.deploy(
+        localnet.algod(), Signer(addr, sk), TemplateParams(min_duration=10, max_duration=600)
+    )
+    home = tmp_path / "home"
+    cli = OrderCli(localnet, str(ipfs_node.api), home, key, tc.app_id)
+    cell = cell_near(3.0, 3.0)
+    dead_ipfs = f"http://127.0.0.1:{free_port()}"
+    for extra, flag, code in (
+        (["--bid-window", "3"], "--bid-window", 2),  # shorter than min_duration
+        (["--review-window", "900"], "--review-window", 2),  # longer than max_duration
+        (["--exec-window", "601"], "--exec-window", 2),
+        (["--app-id", "999999"], "--app-id", 2),
+        (["--ipfs-api", dead_ipfs], "IPFS_API: no IPFS RPC", 3),  # an outage: exit 3
+    ):
+        args = ["run", "--cell", cell, "--reserve", "1", "--app-id", str(tc.app_id), "--auto"]
+        proc = cli.start([*args, "--name", "refused", *extra])
+        rc, err = proc.wait(timeout=60), proc.stderr.read() if proc.stderr else ""
+        lines = [ln for ln in err.splitlines() if ln.strip() and "journal in" not in ln]
+        assert rc == code, (extra, err)
+        assert any(flag in ln for ln in lines) and "Traceback" not in err, (extra, err)
+        assert not (home / "orders" / "refused").exists(), (extra, "an order dir was created")
+    assert tc.job_counter() == 0  # nothing was posted

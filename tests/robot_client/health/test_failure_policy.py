@@ -73,6 +73,7 @@ def test_disk_full_and_corrupt_journal_cannot_heal(exc: BaseException) -> None:
     [
         ValueError("a bug"),
         AlgodHTTPError("logic eval error: assert failed", 400),  # a refusal, not an outage
+        urllib.error.HTTPError("http://x/v2/applications/9", 404, "Not Found", {}, None),  # type: ignore[arg-type]
         IpfsRpcError("add: bad request"),
         ContractsError("rule: bid_price"),
         sqlite3.OperationalError("no such table: intents"),
