@@ -211,6 +211,7 @@ class Services:
         from mob.core.net import free_port
 
         self.root = root
+        root.mkdir(parents=True, exist_ok=True)
         self.localnet_dir = root / "localnet"
         self.ipfs_dir = root / "ipfs"
         self.algod_port = free_port()
