@@ -94,12 +94,13 @@ class Buyer:
         from algosdk.error import AlgodHTTPError
 
         from mob.contracts.errors import NotFoundError
+        from mob.robot_client.health.failure_policy import classify
 
         try:
             prm = self.tc.params()
         except (AlgodHTTPError, NotFoundError, KeyError) as exc:
-            if isinstance(exc, AlgodHTTPError) and (exc.code or 500) >= 500:
-                raise
+            if classify(exc) is not None:
+                raise  # algod failing, not saying there is no such app
             raise OrderError(
                 f"app_id: no Template app {self.tc.app_id} on this algod ({exc})"
             ) from None

@@ -120,9 +120,7 @@ class RobotDaemon:
                 wait = max(self.cfg.poll_s, self.ctx.outages.delay(Service.ALGOD))
                 self.wake.wait(wait)
                 self.wake.clear()
-        except Unhealable:
-            raise
-        except Exception as exc:
+        except Exception as exc:  # the one place an unhealable fault becomes `Unhealable`
             fault = classify(exc)
             if fault is not None and not fault.transient:
                 raise Unhealable(fault.reason) from exc
@@ -161,7 +159,8 @@ class RobotDaemon:
 
     def _guarded_tick(self) -> None:
         """One tick under the failure policy: a transient outage is waited out (with backoff,
-        shown in the status), an unhealable fault raises `Unhealable`, a refusal is logged."""
+        shown in the status), a refusal is logged, anything else - an unhealable fault, a bug -
+        ends the loop (`run` says which)."""
         outages = self.ctx.outages
         try:
             self.tick()
@@ -169,22 +168,14 @@ class RobotDaemon:
             self._sweep_pending()
         except Exception as exc:
             fault = classify(exc)
-            if fault is None:
-                if not isinstance(exc, ContractsError):
-                    raise
-                log.warning("tick: %s", exc)
-            elif not fault.transient:
-                raise Unhealable(fault.reason) from exc
-            else:
+            if fault is not None and fault.transient:
                 outages.failed(fault)
+            elif fault is None and isinstance(exc, ContractsError):
+                log.warning("tick: %s", exc)
+            else:
+                raise
         self._check_mesh()
-        try:
-            self.books.publish_status(force=bool(outages.waiting()))
-        except Exception as exc:
-            fault = classify(exc)
-            if fault is not None and not fault.transient:
-                raise Unhealable(fault.reason) from exc
-            raise
+        self.books.publish_status(force=bool(outages.waiting()))
 
     def _sweep_pending(self) -> None:
         """Finish intents left pending by an outage under a key no step asks for again (an

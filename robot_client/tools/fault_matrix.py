@@ -60,7 +60,7 @@ import time
 import traceback
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, cast
 
@@ -68,6 +68,7 @@ from pydantic import BaseModel, Field
 
 from mob.contracts.clients.client_base import Signer, asset_holding
 from mob.contracts.constants import FINAL_STATUSES, Status
+from mob.robot_client.robot.process import DaemonProcess
 
 log = logging.getLogger(__name__)
 
@@ -388,31 +389,16 @@ def placements(seed: int, n: int, robot_distance_m: float = 14.0) -> list[Placem
 # -- one robot daemon ------------------------------------------------------------------------------
 
 
-@dataclass
-class RobotProc:
-    cfg: Any  # DaemonConfig
-    address: str
-    proc: subprocess.Popen[bytes] | None = None
-    starts: int = 0
-    logs: list[Path] = field(default_factory=list)
+@dataclass(kw_only=True)
+class RobotProc(DaemonProcess):
+    """The cell's daemon, in a session of its own; `killed` tells the harness's SIGKILL from a
+    daemon that died on its own."""
+
+    own_session: bool = True
     killed: bool = False  # by the harness
-    log_dir: Path | None = None  # default: the state directory
 
     def start(self) -> None:
-        log_path = (self.log_dir or self.cfg.state_dir) / f"daemon-{self.starts}.log"
-        self.logs.append(log_path)
-        cfg_path = self.cfg.state_dir / "config.json"
-        cfg_path.write_text(self.cfg.model_dump_json())
-        with open(log_path, "wb") as fh:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "mob.robot_client.robot", str(cfg_path)],
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-                env=_env(),
-            )
-        self.starts += 1
+        super().start()
         self.killed = False
 
     def kill(self) -> None:
@@ -421,32 +407,11 @@ class RobotProc:
             _killpg(self.proc.pid)
             self.proc.wait(timeout=10)
 
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                _killpg(self.proc.pid)
-                self.proc.wait(timeout=5)
-
     def exited(self) -> int | None:
         """The exit status when the daemon died on its own (not killed by the harness)."""
         if self.proc is None or self.killed:
             return None
         return self.proc.poll()
-
-    def status(self) -> Any:
-        from mob.robot_client.robot.state import read_status
-
-        return read_status(self.cfg.state_dir)
-
-    def ready(self) -> bool:
-        st = self.status()
-        return bool(self.proc is not None and st.state != "starting" and st.pid == self.proc.pid)
-
-    def log_text(self) -> str:
-        return "\n".join(p.read_text(errors="replace") for p in self.logs if p.exists())
 
 
 # -- one cell --------------------------------------------------------------------------------------
@@ -549,7 +514,7 @@ class Cell:
             award_grace_s=2.0,
             terrain_seed=self.opts.seed,
         )
-        self.robot = RobotProc(cfg, str(raddr), log_dir=self._log_dir)
+        self.robot = RobotProc(cfg=cfg, address=str(raddr), log_dir=self._log_dir, env=_env())
         self.robot.start()
         if not _wait(self.robot.ready, 60.0, 0.1):
             raise CellFailed(f"the robot daemon was not ready in 60 s:\n{self.robot.log_text()}")

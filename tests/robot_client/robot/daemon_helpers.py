@@ -3,15 +3,11 @@ and IPFS node, a Zenoh router thread, a fresh Template per test module."""
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +19,8 @@ from mob.goldberg import LocalTangentPlane, MoonGrid
 from mob.localnet.testing import LocalnetHandle
 from mob.robot_client.maps.artifact import MOON_RADIUS_M
 from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
-from mob.robot_client.robot.state import RobotStatusFile, read_status
+from mob.robot_client.robot.process import DaemonProcess
+from mob.robot_client.robot.state import RobotStatusFile
 from tests.waiting import port_open, wait_until
 
 PLANE = LocalTangentPlane(DEFAULT_LANDER[0], DEFAULT_LANDER[1], radius_m=MOON_RADIUS_M)
@@ -74,52 +71,21 @@ def new_market(ln: LocalnetHandle, **params: Any) -> tuple[TemplateClient, Signe
     return tc, Signer(caddr, csk)
 
 
-@dataclass
-class Robot:
-    name: str
-    cfg: DaemonConfig
-    address: str
-    proc: subprocess.Popen[bytes] | None = None
-    starts: int = 0
-    kills: int = 0
-    logs: list[Path] = field(default_factory=list)
-    log_dir: Path | None = None  # default: the state directory
+@dataclass(kw_only=True)
+class Robot(DaemonProcess):
+    """A test's daemon: its name names its logs; `kills` counts the SIGKILLs that landed."""
 
-    def start(self) -> None:
-        log = (self.log_dir or self.cfg.state_dir) / f"{self.name}-{self.starts}.log"
-        self.logs.append(log)
-        cfg_path = self.cfg.state_dir / "config.json"
-        cfg_path.write_text(self.cfg.model_dump_json())
-        with open(log, "wb") as fh:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", "mob.robot_client.robot", str(cfg_path)],
-                stdout=fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-            )
-        self.starts += 1
+    name: str
+    kills: int = 0
+
+    def __post_init__(self) -> None:
+        self.log_name = self.name
 
     def kill9(self) -> None:
         assert self.proc is not None
         if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGKILL)
             self.kills += 1
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-
-    def status(self) -> RobotStatusFile:
-        return read_status(self.cfg.state_dir)
-
-    def log_text(self) -> str:
-        return "\n".join(p.read_text(errors="replace") for p in self.logs if p.exists())
+        super().kill9()
 
     def wait_ready(self, timeout_s: float = 45.0) -> RobotStatusFile:
         deadline = time.monotonic() + timeout_s
@@ -130,10 +96,9 @@ class Robot:
                     f"{self.name} exited {self.proc.returncode}:\n{self.log_text()}"
                 )
             try:
-                st = self.status()
-                if st.state != "starting" and st.pid == self.proc.pid:
-                    return st
-            except Exception:
+                if self.ready():
+                    return self.status()
+            except Exception:  # no status file yet, or one being replaced
                 pass
             time.sleep(0.2)
         raise AssertionError(f"{self.name} not ready:\n{self.log_text()}")
