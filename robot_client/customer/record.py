@@ -10,7 +10,6 @@ are defined in one place.
 
 from __future__ import annotations
 
-import fcntl
 import logging
 import os
 import re
@@ -23,7 +22,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mob.core.errors import InUseError
-from mob.core.process import hold_lock
+from mob.core.process import hold_lock, lock_holder
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.customer.auction import BidSeen
 from mob.robot_client.customer.order import OrderRequest
@@ -57,8 +56,6 @@ class OrderResult(BaseModel):
     price_microalgo: int = 0
     collateral_microalgo: int = 0
     bids: list[BidSeen] = Field(default_factory=list)  # on chain only, in order
-    # signed Zenoh bid notices heard for the job that match no bid on chain (any key signs
-    # one): counted only, never listed, never used to award
     job_app: int = 0
     escrow: str | None = None
     asset_id: int = 0
@@ -183,29 +180,11 @@ def read_order(state_dir: Path | str) -> OrderStatus | None:
             updated=float(st.get("updated", rec.created)),
             record=rec,
             result=OrderResult.model_validate(res) if res else None,
-            pid=_holder(d / LOCK_FILE),
+            pid=lock_holder(d / LOCK_FILE),
             waiting=[ServiceWait.model_validate(w) for w in journal.fact(WAITING_FACT) or []],
         )
     finally:
         journal.close()
-
-
-def _holder(lock: Path) -> int | None:
-    """The pid of the live process holding the order's lock (None: nobody holds it)."""
-    try:
-        fd = os.open(lock, os.O_RDONLY)
-    except OSError:
-        return None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except BlockingIOError:  # held: the holder wrote its pid
-        text = os.pread(fd, 32, 0).decode(errors="replace").strip()
-        return int(text) if text.isdigit() else -1
-    else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return None
-    finally:
-        os.close(fd)
 
 
 def list_orders(root: Path | str) -> list[OrderStatus]:
