@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 $(STAMP): pyproject.toml requirements.lock
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade "pip>=24"
-	$(BIN)/python -m pip install -q -c requirements.lock -e '.[dev,cluster]'
+	$(BIN)/python -m pip install -q -c requirements.lock -e '.[dev,cluster,mesh]'
 	@touch $(STAMP)
 
 install: $(STAMP)

@@ -27,3 +27,11 @@ class OptionalDependencyError(SimulationError, ImportError):
 
 class PlanningError(SimulationError, RuntimeError):
     """No traversable path exists between two positions."""
+
+
+class EmulationError(SimulationError, RuntimeError):
+    """The mesh emulator could not build, run or tear down a mesh as asked."""
+
+
+class EmulationUnavailable(EmulationError):
+    """This machine cannot emulate a mesh (not root, no /dev/net/tun, no ns-3): the reason."""
