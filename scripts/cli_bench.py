@@ -610,3 +610,68 @@ def fault_markdown(report: Any) -> str:
             what = c.label if c.ok else f"**FAIL** {c.short[5:]}".replace("|", "/")
             out.append(f"| {c.phase} | {what} |")
     return "\n".join(out)
+
+
+@app.command("mesh")
+def bench_mesh(
+    sizes: str = typer.Option(
+        "4,8,16", "--sizes", help="Mesh sizes (hosts on a line), comma-separated."
+    ),
+    load_s: float = typer.Option(
+        10.0, "--load-s", min=1.0, max=600.0, help="Seconds of load per size."
+    ),
+    pings: int = typer.Option(40, "--pings", min=3, max=10000, help="UDP round trips per path."),
+    tcp_s: float = typer.Option(
+        5.0, "--tcp-s", min=1.0, max=600.0, help="Seconds of TCP per path."
+    ),
+    seed: int = typer.Option(0, "--seed", min=0, help="ns-3's random seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+) -> None:
+    """Emulated mesh: set-up time, ns-3 CPU and real-time lag for 4/8/16 hosts; delay and
+    throughput of one and three hops against loopback measured in the same run (as root)."""
+    from mob.scripts.common import cli_errors, console, err_console, fail, make_table, print_json
+    from mob.simulation.emulation.bench import run_mesh_bench
+
+    try:
+        ns = tuple(int(x) for x in sizes.split(",") if x.strip())
+    except ValueError:
+        fail("--sizes: comma-separated integers, e.g. 4,8,16")
+    if not ns or any(not 2 <= n <= 200 for n in ns):
+        fail("--sizes: each size must be between 2 and 200")
+    err_console.print(f"mesh bench, seed {seed}")
+    with cli_errors():
+        res = run_mesh_bench(ns, load_s, pings, tcp_s, seed, say=lambda s: err_console.print(s))
+    if as_json:
+        print_json(res)
+        return
+    t = make_table(
+        f"emulator cost (seed {seed}; every host pings its neighbour at 10 Hz for {load_s:g} s)",
+        ("hosts", "set-up s", "ns-3 CPU %", "lag max ms", "ping delivery"),
+    )
+    for r in res["sizes"]:
+        t.add_row(
+            str(r["hosts"]),
+            f"{r['setup_s']:.1f}",
+            f"{r['ns3_cpu_pct']:.1f}",
+            f"{r['lag_max_ms']:.1f}",
+            f"{r['ping_delivery']:.3f}",
+        )
+    console.print(t)
+    p = make_table(
+        "paths vs loopback (same run)",
+        ("path", "UDP RTT p50 ms", "x loopback", "TCP Mbit/s", "vs loopback"),
+        left=("path",),
+    )
+    for r in res["paths"]:
+        p.add_row(
+            r["path"],
+            "-" if r["rtt_ms_p50"] is None else f"{r['rtt_ms_p50']:.3f}",
+            "-" if r["rtt_x_loopback"] is None else f"{r['rtt_x_loopback']:.1f}",
+            f"{r['tcp_mbit_s']:.2f}",
+            f"{r['tcp_vs_loopback']:.4f}",
+        )
+    console.print(p)
+    console.print(
+        f"reproduce: mob bench mesh --sizes {sizes} --load-s {load_s:g} --pings {pings} "
+        f"--tcp-s {tcp_s:g} --seed {seed}"
+    )
