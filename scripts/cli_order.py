@@ -45,6 +45,7 @@ FLAGS = {
     "exec_window_s": "--exec-window",
     "review_window_s": "--review-window",
     "metres_per_pixel": "--resolution",
+    "hold_s": "--hold",
 }
 RESUME_HINT = "mob order resume"
 
@@ -142,7 +143,7 @@ def _drive(buyer: Buyer, call: Callable[[Any], Any], as_json: bool, name: str, s
 
 @app.command("run")
 def run_order(
-    kind: str = typer.Option("map", "--kind", help="map | image | process."),
+    kind: str = typer.Option("map", "--kind", help="map | image | process | relay."),
     cell: str | None = typer.Option(None, "--cell", help="H3 cell id of the task."),
     at: str | None = typer.Option(None, "--at", help="LAT,LON of the task (res-12 cell)."),
     reserve: float = typer.Option(..., "--reserve", help="Reserve price, Algo."),
@@ -156,6 +157,9 @@ def run_order(
     exec_window: int = typer.Option(300, "--exec-window", help="Time to deliver after it, s."),
     review_window: int = typer.Option(60, "--review-window", help="Review window, s."),
     resolution: float | None = typer.Option(None, "--resolution", help="Coarsest m/pixel."),
+    hold: float | None = typer.Option(
+        None, "--hold", help="relay / image / process: how long to stay there, simulated s."
+    ),
     key: Path | None = typer.Option(None, "--key", help="Client's mnemonic file."),
     app_id: int | None = typer.Option(None, "--app-id", help="Template (default: deployed)."),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
@@ -212,6 +216,7 @@ def run_order(
                 exec_window_s=exec_window,
                 review_window_s=review_window,
                 metres_per_pixel=resolution,
+                hold_s=hold,
             )
         except ValidationError as exc:
             fail(

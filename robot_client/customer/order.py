@@ -12,7 +12,7 @@ import json
 from typing import Any
 
 import h3
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from mob.contracts.clients.template_client import JobRequest
 from mob.engine.task import H3Cell, Kind, TaskKind
@@ -38,6 +38,19 @@ class OrderRequest(BaseModel):
     review_window_s: int = Field(default=60, ge=1, le=30 * 86_400)
     metres_per_pixel: float | None = Field(default=None, gt=0)
     sensors: tuple[str, ...] = ()
+    hold_s: float | None = Field(
+        default=None,
+        gt=0,
+        le=30 * 86_400,
+        description="relay / image / process: how long to stay (simulated s); default the "
+        "robot's datasheet",
+    )
+
+    @model_validator(mode="after")
+    def _hold(self) -> OrderRequest:
+        if self.hold_s is not None and self.kind is TaskKind.MAP:
+            raise ValueError("hold_s: only for relay, image and process jobs")
+        return self
 
     def spec_bytes(self) -> bytes:
         """The canonical job spec robots read from IPFS and the verifier checks against."""
@@ -46,6 +59,8 @@ class OrderRequest(BaseModel):
             spec["metres_per_pixel"] = self.metres_per_pixel
         if self.sensors:
             spec["sensors"] = list(self.sensors)
+        if self.hold_s is not None:
+            spec["hold_s"] = self.hold_s
         return json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()
 
     def spec_hash(self) -> bytes:

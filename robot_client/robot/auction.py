@@ -160,7 +160,9 @@ class Auction:
                 if hashlib.sha256(raw).digest() == job.spec_hash:
                     d = json.loads(raw)
                     spec = TaskSpec(
-                        resolution_m=d.get("metres_per_pixel"), sensors=tuple(d.get("sensors", ()))
+                        resolution_m=d.get("metres_per_pixel"),
+                        sensors=tuple(d.get("sensors", ())),
+                        stationary_time_s=d.get("hold_s"),
                     )
                 else:
                     log.warning("job %d: spec %s does not match its hash", job.job_id, job.spec_cid)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 #: Where the demo lander stands (selenographic degrees); robots and cells are placed around it.
 DEFAULT_LANDER = (-43.3, -11.2)
@@ -63,6 +63,21 @@ class DaemonConfig(BaseModel):
     usd_per_algo: float = Field(default=0.2, gt=0, description="exchange rate used for pricing")
     terrain_seed: int = Field(default=0, ge=0)
     fault: Fault = "none"
+    position_socket: Path | None = Field(
+        default=None,
+        description="mesh emulator's positions socket: report where the drive is, 4 Hz",
+    )
+    mesh_host: str | None = Field(
+        default=None,
+        pattern=r"^[a-z][a-z0-9]{0,7}$",
+        description="this robot's host name in the emulated mesh (with position_socket)",
+    )
+
+    @model_validator(mode="after")
+    def _position_report(self) -> DaemonConfig:
+        if (self.position_socket is None) != (self.mesh_host is None):
+            raise ValueError("position_socket and mesh_host go together")
+        return self
 
     @field_validator("start", "lander")
     @classmethod

@@ -90,6 +90,7 @@ class RobotDaemon:
         self.auction = Auction(self.ctx, self.books)
         self.delivery = Delivery(self.ctx, self.books)
         self.wake = threading.Event()
+        self._reporter: Any = None
         self._swept = time.monotonic()
         from mob.robot_client.chain.follower import EventFollower
 
@@ -107,6 +108,7 @@ class RobotDaemon:
             if settled:
                 log.info("settled %d pending intents after restart", len(settled))
             self._open_mesh()
+            self._report_position()
             self.books.state("idle")
             log.info(
                 "robot %s (%s) on Template %d at (%.1f, %.1f) m",
@@ -128,7 +130,23 @@ class RobotDaemon:
         finally:
             self._shutdown()
 
+    def _report_position(self) -> None:
+        """In an emulated mesh, tell the emulator where this robot is, also mid-drive (its
+        links follow the position)."""
+        cfg = self.cfg
+        if cfg.position_socket is None or cfg.mesh_host is None:
+            return
+        from mob.simulation.emulation.positions import PositionReporter
+
+        st = self.books.status
+        self._reporter = PositionReporter(
+            cfg.position_socket, cfg.mesh_host, lambda: (st.x_m, st.y_m)
+        ).start()
+        log.info("reporting positions as mesh host %s", cfg.mesh_host)
+
     def _shutdown(self) -> None:
+        if self._reporter is not None:
+            self._reporter.stop()
         try:
             self.books.state("offline")
             self.books.publish_status(force=True)

@@ -239,6 +239,7 @@ class Delivery:
                 terrain_seed=ctx.cfg.terrain_seed,
                 on_progress=lambda s, p: self.books.moving(s, p, job_id),
                 stop=ctx.stop_event.is_set,
+                spec=ctx.facts.spec(job_id),
             )
             if ctx.stop_event.is_set():
                 return False

@@ -21,7 +21,7 @@ from pydantic import BaseModel
 
 from mob.engine.cost_model import stationary_profile
 from mob.engine.datasheet import Datasheet
-from mob.engine.task import Task, TaskKind
+from mob.engine.task import Task, TaskKind, TaskSpec
 from mob.goldberg import MOON_RADIUS_M, LocalTangentPlane, MoonGrid
 from mob.goldberg.coverage import cell_coverage
 
@@ -125,12 +125,16 @@ def execute_task(
     terrain_seed: int = 0,
     on_progress: Callable[[str, tuple[float, float]], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    spec: TaskSpec | None = None,
 ) -> DriveResult:
-    """Drive and work in simulated time, played out at `time_scale` x real time."""
+    """Drive and work in simulated time, played out at `time_scale` x real time; `spec`: the
+    client's job spec (its hold time overrides the datasheet's, as it did in the price)."""
     wps = frame.task_waypoints(cell, kind)
     dist, t_drive, energy, end, simulated = simulate_drive(ds, start, wps, terrain_seed)
     # the same stationary part (picture / processing time and power) the cost model priced
-    p_stat, t_stat = stationary_profile(ds, Task(task_id="exec", kind=kind, cell=cell))
+    p_stat, t_stat = stationary_profile(
+        ds, Task(task_id="exec", kind=kind, cell=cell, spec=spec or TaskSpec())
+    )
     total_wall = (t_drive + t_stat) / time_scale
     t0 = time.monotonic()
     sx, sy = start

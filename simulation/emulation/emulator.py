@@ -27,6 +27,7 @@ from typing import Any
 from mob.simulation.errors import EmulationError, EmulationUnavailable
 
 from . import netns
+from .positions import send_position
 from .scenario import MeshScenario, ResolvedRun, resolve
 from .status import pid_alive, read_status
 
@@ -320,16 +321,6 @@ class Mesh:
             "mesh": {k: v for k, v in ns3.items() if k != "positions"},
             "earth": earth,
         }
-
-
-def send_position(sock_path: Path, host: str, x: float, y: float) -> None:
-    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    try:
-        s.sendto(json.dumps({"host": host, "x": x, "y": y}).encode(), str(sock_path))
-    except OSError as exc:
-        raise EmulationError(f"positions socket {sock_path}: {exc}") from exc
-    finally:
-        s.close()
 
 
 def _stop(pid: int, timeout_s: float) -> None:

@@ -28,9 +28,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ValidationError
 
 from . import netns
+from .positions import PositionUpdate
 from .radio_link import LinkModel
 from .scenario import ResolvedRun
 from .status import write_status
@@ -97,16 +98,6 @@ void start() {
 }
 }
 """.replace("%d", str(TICK_MS))
-
-
-class PositionUpdate(BaseModel):
-    """One datagram on the positions socket."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    host: str = Field(max_length=8)
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
 
 
 class MeshRunner:
