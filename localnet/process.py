@@ -144,9 +144,12 @@ def start(
     seed: str | None = None,
     block_interval_s: float = 0.0,
     timeout_s: float = 30.0,
+    host: str = "127.0.0.1",
 ) -> LocalnetStatus:
     """Start the node (algod, and KMD and the indexer unless their port is None; see AUTO_PORT)
-    in the background and wait until it answers; idempotent when running."""
+    in the background and wait until it answers; idempotent when running. `host`: the address
+    to bind ("0.0.0.0" inside an emulated lander, so the mesh reaches it; this process still
+    talks to it over loopback)."""
     kmd_port = _service_port(kmd_port, port, DEFAULT_KMD_PORT)
     indexer_port = _service_port(indexer_port, port, DEFAULT_INDEXER_PORT)
     data_dir = Path(data_dir)
@@ -166,6 +169,8 @@ def start(
         "mob.localnet.server",
         "--data-dir",
         str(data_dir),
+        "--host",
+        host,
         "--port",
         str(port),
         "--kmd-port",

@@ -29,6 +29,15 @@ def register(app: typer.Typer) -> None:
             help="Then resell one map: a second client orders the same cell and a robot buys "
             "the existing map instead of making one (make or buy).",
         ),
+        mesh: bool = typer.Option(
+            False,
+            "--mesh",
+            help="Run the market over the emulated lunar mesh (ns-3, as root): a robot cut off "
+            "behind a ridge, a relay hired on the market, an Earth blackout during an auction.",
+        ),
+        earth_delay: float = typer.Option(
+            2.5, "--earth-delay", min=0.0, max=10.0, help="--mesh: Earth link one way, s."
+        ),
         as_json: bool = JsonOpt,
     ) -> None:
         """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
@@ -37,6 +46,9 @@ def register(app: typer.Typer) -> None:
 
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"
+        if mesh:
+            _mesh_demo(base / "mesh", seed, min(robots, 6), time_scale, earth_delay, as_json)
+            return
         if foundation:
             _foundation(base / "localnet", as_json)
             return
@@ -49,6 +61,77 @@ def register(app: typer.Typer) -> None:
             out.print(f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x)")
             result = run_market_demo(base / "market", lambda m: out.print(f"[cyan]•[/] {m}"), opts)
         emit(result, as_json, render=_render_market)
+
+
+def _mesh_demo(
+    run_dir: Path, seed: int, robots: int, time_scale: float, earth_delay: float, as_json: bool
+) -> None:
+    from mob.robot_client.tools.mesh_demo import MeshDemoOptions, run_mesh_demo
+    from mob.simulation.emulation.emulator import check_machine
+
+    out = err_console if as_json else console
+    with cli_errors():
+        check_machine()
+        opts = MeshDemoOptions(
+            seed=seed, robots=max(2, robots), time_scale=time_scale, earth_delay_s=earth_delay
+        )
+        out.print(
+            f"[bold]mob mesh demo[/] (seed {seed}, time scale {time_scale:g}x, Earth link "
+            f"{earth_delay:g} s each way)"
+        )
+        result = run_mesh_demo(run_dir, opts, lambda m: out.print(f"[cyan]•[/] {m}"))
+    emit(result, as_json, render=_render_mesh)
+
+
+def _render_mesh(result: Any) -> None:
+    from rich.table import Table
+
+    names = result.get("names", {})
+    t = Table(title=f"jobs on Template {result['app_id']} over the emulated mesh")
+    for col in (
+        "ordered by",
+        "job",
+        "kind",
+        "cell",
+        "winner",
+        "Algo",
+        "bids",
+        "outcome",
+        "verified",
+    ):
+        t.add_column(col)
+    for who, rows in (
+        ("ground", result.get("orders", [])),
+        ("robot", result.get("relay_orders", [])),
+    ):
+        for r in rows:
+            t.add_row(
+                who,
+                str(r["job_id"]),
+                r["kind"],
+                r["cell"],
+                names.get(r.get("winner") or "", "-"),
+                f"{r['price_microalgo'] / 1e6:.3f}",
+                str(len(r.get("bids", []))),
+                r["outcome"],
+                str(r.get("verify_ok")),
+            )
+    console.print(t)
+    kinds = [e.get("kind") for e in result.get("events", [])]
+    console.print(
+        f"cut-offs {kinds.count('cutoff')}, reconnections {kinds.count('reconnect')}, Earth "
+        f"blackouts {kinds.count('blackout')}, relay decided by BackPropagation: "
+        f"{any(e.get('kind') == 'bp' and e.get('relay') for e in result.get('events', []))}"
+    )
+    m = result.get("mesh_stats", {})
+    console.print(
+        f"ns-3 captures: {m.get('frames')} frames, {m.get('flows')} flows "
+        f"({m.get('relayed_flows')} relayed over 2+ hops); pictures: "
+        + ", ".join(result.get("pictures", []))
+    )
+    console.print(
+        f"run directory {result['run_dir']} (mob mesh stats --run-dir {result['run_dir']})"
+    )
 
 
 def _render_market(result: Any) -> None:

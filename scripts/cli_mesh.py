@@ -229,6 +229,19 @@ def move(
 
 
 @app.command()
+def cut(
+    a: str = typer.Argument(..., help="A host with a radio."),
+    b: str = typer.Argument(..., help="Another one."),
+    restore: bool = typer.Option(False, "--restore", help="Give the link back to the model."),
+    run_dir: Path | None = RunDirOpt,
+) -> None:
+    """Force the radio link between two hosts down (jamming, a failed radio), or --restore it."""
+    with cli_errors():
+        _mesh(run_dir).cut(a, b, down=not restore)
+    console.print(f"link {a}-{b} {'restored' if restore else 'cut'}")
+
+
+@app.command()
 def blackout(
     seconds: float = typer.Argument(..., min=0.001, max=86400.0, help="How long, s."),
     in_s: float = typer.Option(

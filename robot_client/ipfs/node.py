@@ -130,8 +130,11 @@ def start(
     api_port: int | None = DEFAULT_API_PORT,
     swarm_port: int | None = DEFAULT_SWARM_PORT,
     timeout: float = 90.0,
+    host: str = "127.0.0.1",
 ) -> NodeStatus:
-    """Start a node under `data_dir` in the background (port 0 or None: pick a free one).
+    """Start a node under `data_dir` in the background (port 0 or None: pick a free one);
+    `host`: the address it binds (0.0.0.0 inside an emulated lander; clients here still use
+    loopback).
 
     Idempotent: a node already running there is returned as is.
     """
@@ -167,6 +170,8 @@ def start(
         str(api_p),
         "--swarm-port",
         str(swarm_p),
+        "--host",
+        host,
     ]
     log_path = d / LOG_FILE
     t0 = time.monotonic()

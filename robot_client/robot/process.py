@@ -26,6 +26,7 @@ class DaemonProcess:
     log_name: str = "daemon"  # logs are <log_name>-<start>.log
     env: dict[str, str] | None = None  # None: this process's environment
     own_session: bool = False  # a process group of its own (killed as a whole)
+    prefix: list[str] = field(default_factory=list)  # e.g. `ip netns exec HOST` (it execs)
 
     def start(self) -> None:
         log_path = (self.log_dir or self.cfg.state_dir) / f"{self.log_name}-{self.starts}.log"
@@ -34,7 +35,7 @@ class DaemonProcess:
         cfg_path.write_text(self.cfg.model_dump_json())
         with open(log_path, "wb") as fh:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "mob.robot_client.robot", str(cfg_path)],
+                [*self.prefix, sys.executable, "-m", "mob.robot_client.robot", str(cfg_path)],
                 stdout=fh,
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,

@@ -27,7 +27,7 @@ from typing import Any
 from mob.simulation.errors import EmulationError, EmulationUnavailable
 
 from . import netns
-from .positions import send_position
+from .positions import send_datagram, send_position
 from .scenario import MeshScenario, ResolvedRun, resolve
 from .status import pid_alive, read_status
 
@@ -254,6 +254,23 @@ class Mesh:
                     return
                 time.sleep(0.05)
             raise EmulationError(f"the emulator did not apply {host}'s move within {wait_s} s")
+
+    def cut(self, a: str, b: str, down: bool = True, wait_s: float = 5.0) -> None:
+        """Force the radio link a-b down (or give it back to the radio model)."""
+        run = self.resolved()
+        for h in (a, b):
+            if run.host(h).index < 0:
+                raise EmulationError(f"host {h} has no radio")
+        if a == b:
+            raise EmulationError("cut: two different hosts")
+        send_datagram(run.positions_socket, {"cut": [a, b], "down": down})
+        end = time.monotonic() + wait_s
+        while time.monotonic() < end:
+            cuts = read_status(self.run_dir / "ns3.status.json").get("cuts", [])
+            if (sorted([a, b]) in cuts) == down:
+                return
+            time.sleep(0.05)
+        raise EmulationError(f"the emulator did not apply the cut {a}-{b} within {wait_s} s")
 
     def blackout(self, duration_s: float, in_s: float = 0.0) -> None:
         """Cut the Earth link for `duration_s`, starting `in_s` from now."""

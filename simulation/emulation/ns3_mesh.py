@@ -31,7 +31,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from . import netns
-from .positions import PositionUpdate
+from .positions import LinkOverride, PositionUpdate
 from .radio_link import LinkModel
 from .scenario import ResolvedRun
 from .status import write_status
@@ -119,6 +119,7 @@ class MeshRunner:
         self.links: list[dict[str, Any]] = []
         self.updates = 0
         self.rejected = 0
+        self.cuts: set[frozenset[str]] = set()
         self.started_wall = time.time()
         self.t_run = 0.0
         self.ns: Any = None
@@ -157,7 +158,9 @@ class MeshRunner:
         names = [h.name for h in self.moon]
         links = []
         for p in pairs:
-            self.emu.push_loss(p.a, p.b, p.loss_db)
+            cut = frozenset((names[p.a], names[p.b])) in self.cuts
+            loss = self.scn.wifi.nlos_loss_db + 200.0 if cut else p.loss_db
+            self.emu.push_loss(p.a, p.b, loss)
             links.append(
                 {
                     "a": names[p.a],
@@ -165,7 +168,8 @@ class MeshRunner:
                     "loss_db": round(p.loss_db, 2),
                     "rx_dbm": round(p.rx_dbm, 2) if math.isfinite(p.rx_dbm) else None,
                     "los": p.los,
-                    "up": p.up,
+                    "up": p.up and not cut,
+                    "cut": cut,
                 }
             )
         for i, (x, y) in enumerate(pos):
@@ -179,6 +183,9 @@ class MeshRunner:
         while not stop.is_set():
             try:
                 data = sock.recv(4096)
+                if b'"cut"' in data:
+                    self._override(data)
+                    continue
                 try:
                     u = PositionUpdate.model_validate_json(data)
                     idx = self.by_name[u.host]
@@ -199,6 +206,23 @@ class MeshRunner:
                 except Exception as exc:  # a DEM query failing must not kill the mesh silently
                     log.exception("loss update failed")
                     self.error = f"loss update failed: {exc}"
+
+    def _override(self, data: bytes) -> None:
+        try:
+            o = LinkOverride.model_validate_json(data)
+            if not set(o.cut) <= set(self.by_name) or o.cut[0] == o.cut[1]:
+                raise KeyError(o.cut)
+        except (ValidationError, KeyError):
+            self.rejected += 1
+            return
+        pair = frozenset(o.cut)
+        with self.lock:
+            if o.down:
+                self.cuts.add(pair)
+            else:
+                self.cuts.discard(pair)
+            self.dirty = True
+        log.info("link %s-%s %s", *o.cut, "cut" if o.down else "restored")
 
     def watch_loop(self, stop: threading.Event) -> None:
         over = 0

@@ -30,14 +30,28 @@ class PositionUpdate(BaseModel):
     y: float = Field(allow_inf_nan=False)
 
 
-def send_position(sock_path: Path, host: str, x: float, y: float) -> None:
+class LinkOverride(BaseModel):
+    """One datagram: force the radio link between two hosts down (jamming, a failed radio, an
+    outage a test orders) or give it back to the radio model."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cut: tuple[str, str]
+    down: bool = True
+
+
+def send_datagram(sock_path: Path, payload: dict[str, object]) -> None:
     s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     try:
-        s.sendto(json.dumps({"host": host, "x": x, "y": y}).encode(), str(sock_path))
+        s.sendto(json.dumps(payload).encode(), str(sock_path))
     except OSError as exc:
         raise EmulationError(f"positions socket {sock_path}: {exc}") from exc
     finally:
         s.close()
+
+
+def send_position(sock_path: Path, host: str, x: float, y: float) -> None:
+    send_datagram(sock_path, {"host": host, "x": x, "y": y})
 
 
 class PositionReporter:

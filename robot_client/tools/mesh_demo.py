@@ -1,0 +1,699 @@
+"""`mob demo --mesh`: the market running over the emulated lunar mesh (issue 13).
+
+Every participant is a host of `mob mesh up` (`mob.simulation.emulation`): the lander (algod,
+IPFS, the Zenoh router), one robot daemon per host, the ground station on Earth (the client,
+2.5 s away each way). The demo shows what the thesis is about:
+
+1. the client orders, from Earth, a map of a cell behind a crater ridge and a picture near the
+   lander; an Earth blackout hits during the first auction;
+2. the robot that wins the far cell runs BackPropagation (Algorithm 3, the offline
+   experiment's code) on the scenario's DEM before driving: the goal needs a relay;
+3. it hires the relay on the market: it requests a RELAY job (the relay point, a hold time, its
+   own reserve) on the Template; the other robots price it with their cost model and bid; the
+   winner drives to the relay point and holds it, and is paid when its job ends;
+4. the far robot drives behind the ridge - cut off until the relay is in place - maps, and
+   delivers through the relay; the client verifies from Earth and pays.
+
+Processes: `run_mesh_demo` (root namespace) brings the mesh up and runs `inner` inside the
+lander's namespace; `inner` starts the services and the daemons, and runs the client on the
+ground host and the relay request on the far robot's host (`host-orders`), reporting what
+happens as it happens; afterwards the root process turns ns-3's captures into flow statistics
+and topology pictures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from mob.engine.task import TaskKind
+from mob.robot_client.robot.config import DEFAULT_LANDER
+from mob.robot_client.robot.executor import Frame
+from mob.simulation.emulation.scenario import (
+    EarthLinkSpec,
+    HostSpec,
+    MeshScenario,
+    ResolvedRun,
+    Ridge,
+    TerrainSpec,
+    WifiSpec,
+)
+
+log = logging.getLogger(__name__)
+
+RESERVE = 400_000_000
+RELAY_RESERVE = 300_000_000
+
+
+class MeshDemoOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    seed: int = Field(default=7, ge=0)
+    robots: int = Field(default=4, ge=2, le=6)
+    earth_delay_s: float = Field(default=2.5, ge=0, le=10, description="one way (thesis 3.2.2)")
+    earth_kbps: float = Field(default=2048.0, gt=0)
+    blackout_s: float = Field(default=8.0, gt=0, le=120)
+    time_scale: float = Field(default=40.0, gt=0, le=1000)
+    bid_window_s: int = Field(default=20, ge=5, le=600)
+    exec_window_s: int = Field(default=420, ge=60, le=7200)
+    review_window_s: int = Field(default=60, ge=10, le=3600)
+    relay_hold_s: float = Field(default=2400.0, gt=0, description="simulated s (60 s wall at x40)")
+    far_xy: tuple[float, float] = (105.0, 30.0)
+    timeout_s: float = Field(default=1200.0, gt=0)
+
+
+def demo_scenario(opts: MeshDemoOptions) -> MeshScenario:
+    """The lander, the ground station, robots on a ring of 15-25 m around the lander, and a
+    crater ridge 55 m east that hides the far cell from the lander."""
+    rng = random.Random(opts.seed + 1)
+    hosts = [HostSpec(name="lander", role="lander"), HostSpec(name="ground", role="ground")]
+    for i in range(opts.robots):
+        a = 2 * math.pi * i / opts.robots + rng.uniform(-0.3, 0.3)
+        r = rng.uniform(15.0, 25.0)
+        hosts.append(
+            HostSpec(name=f"r{i + 1}", x=round(r * math.cos(a), 2), y=round(r * math.sin(a), 2))
+        )
+    ridge = Ridge(x0=55.0, y0=-5.0, x1=55.0, y1=90.0, height_m=15.0, width_m=6.0)
+    return MeshScenario(
+        name="mesh-demo",
+        seed=opts.seed,
+        hosts=hosts,
+        terrain=TerrainSpec(kind="flat", size_m=600.0, ridges=[ridge]),
+        wifi=WifiSpec(pcap=True),
+        earth=EarthLinkSpec(delay_s=opts.earth_delay_s, bandwidth_kbps=opts.earth_kbps),
+    )
+
+
+# -- orders placed from a host (the ground station, or a robot hiring a relay) ---------------
+class HostOrder(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str
+    kind: str
+    cell: str
+    reserve_microalgo: int
+    hold_s: float | None = None
+    delay_s: float = 0.0  # wait this long before placing it
+
+
+class HostOrders(BaseModel):
+    """What `host-orders` runs inside a host: orders on a Template, over that host's links."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    who: str
+    key_file: Path
+    app_id: int
+    algod_server: str
+    algod_token: str
+    ipfs_api: str
+    mesh_connect: list[str]
+    orders_dir: Path
+    orders: list[HostOrder]
+    bid_window_s: int
+    exec_window_s: int
+    review_window_s: int
+    http_timeout_s: float = 60.0
+
+
+def run_host_orders(
+    cfg: HostOrders, emit: Callable[[dict[str, Any]], None]
+) -> list[dict[str, Any]]:
+    """Place every order of `cfg` and drive them to the end; every step is emitted as a JSON
+    line. HTTP timeouts are sized for the Earth link; the failure policy rides out blackouts."""
+    from mob.contracts.clients.client_base import Signer
+    from mob.core.keys import load_key
+    from mob.robot_client.chain.keepalive import KeepAliveAlgodClient
+    from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
+    from mob.robot_client.ipfs.client import IpfsClient
+    from mob.robot_client.mesh.transport import MeshConfig, MeshTransport
+
+    k = load_key(cfg.key_file)
+    sk = k.private_key
+    me = Signer(k.address, sk)
+    algod = KeepAliveAlgodClient(cfg.algod_token, cfg.algod_server, timeout_s=cfg.http_timeout_s)
+    ipfs = IpfsClient(cfg.ipfs_api, timeout=cfg.http_timeout_s)
+    mesh = MeshTransport(MeshConfig(connect=cfg.mesh_connect), sk)
+    buyer = Buyer(algod, cfg.app_id, me, ipfs=ipfs, mesh=mesh, orders_dir=cfg.orders_dir)
+    t0 = time.monotonic()
+
+    def progress(step: str, r: OrderResult) -> None:
+        ev: dict[str, Any] = {
+            "who": cfg.who,
+            "t": round(time.monotonic() - t0, 1),
+            "step": step,
+            "job_id": r.job_id,
+            "kind": r.kind,
+            "cell": r.cell,
+        }
+        if step == "bid" and r.bids:
+            ev.update(price=r.bids[-1].price_microalgo, bidder=r.bids[-1].bidder)
+        if step == "awarded":
+            ev.update(winner=r.winner, price=r.price_microalgo)
+        if step == "delivered":
+            ev.update(asset_id=r.asset_id)
+        if step == "verified":
+            ev.update(ok=r.verify_ok, failed=r.failed_checks)
+        emit(ev)
+
+    def one(o: HostOrder) -> dict[str, Any]:
+        time.sleep(o.delay_s)
+        req = OrderRequest(
+            kind=TaskKind.parse(o.kind),
+            cell=o.cell,
+            reserve_microalgo=o.reserve_microalgo,
+            bid_window_s=cfg.bid_window_s,
+            exec_window_s=cfg.exec_window_s,
+            review_window_s=cfg.review_window_s,
+            hold_s=o.hold_s,
+        )
+        emit(
+            {
+                "who": cfg.who,
+                "t": round(time.monotonic() - t0, 1),
+                "step": "ordering",
+                "kind": o.kind,
+                "cell": o.cell,
+                "name": o.name,
+            }
+        )
+        r = buyer.run(req, policy=Policy.VERIFY, progress=progress, name=o.name)
+        return r.model_dump(mode="json")
+
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, len(cfg.orders))) as pool:
+            return list(pool.map(one, cfg.orders))
+    finally:
+        mesh.close()
+        ipfs.close()
+        algod.close()
+
+
+# -- the orchestrator inside the lander ------------------------------------------------------
+class Inner:
+    def __init__(self, run: ResolvedRun, root: Path, opts: MeshDemoOptions) -> None:
+        self.run, self.root, self.opts = run, root, opts
+        self.t0 = time.monotonic()
+        self.frame = Frame(DEFAULT_LANDER)
+        self.events: list[dict[str, Any]] = []
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.names: dict[str, str] = {}  # address -> host
+        self.snapshots: list[dict[str, Any]] = []
+
+    def say(self, msg: str, **ev: Any) -> None:
+        t = round(time.monotonic() - self.t0, 1)
+        print(f"[{t:6.1f}s] {msg}", flush=True)
+        with self.lock:
+            self.events.append({"t": t, "msg": msg, **ev})
+
+    # connectivity as the emulator's model links say, printed when it changes
+    def watch_mesh(self) -> None:
+        from mob.simulation.emulation.status import read_status
+
+        lander = next(h.name for h in self.run.hosts if h.role == "lander")
+        robots = [h.name for h in self.run.hosts if h.role == "robot"]
+        last: dict[str, int | None] = {}
+        path = self.run.run_dir / "ns3.status.json"
+        while not self.stop.wait(0.5):
+            st = read_status(path)
+            hops = _hops(lander, st.get("links", []))
+            for r in robots:
+                h = hops.get(r)
+                if r in last and last[r] != h:
+                    if h is None:
+                        self.say(
+                            f"[mesh] {r} cut off from the lander (no route)", kind="cutoff", host=r
+                        )
+                        self.snapshot(st, f"{r} cut off")
+                    elif last[r] is None:
+                        via = _via(lander, r, st.get("links", []))
+                        self.say(
+                            f"[mesh] {r} reaches the lander again, {h} hop(s){via}",
+                            kind="reconnect",
+                            host=r,
+                            hops=h,
+                        )
+                        self.snapshot(st, f"{r} back, {h} hops")
+                last[r] = h
+            if not self.snapshots and st.get("state") == "running":
+                self.snapshot(st, "start")
+
+    def snapshot(self, st: dict[str, Any], label: str) -> None:
+        sim = float(st.get("sim_time_s", 0.0))
+        self.snapshots.append(
+            {
+                "label": label,
+                "sim_time_s": sim,
+                "positions": st.get("positions", {}),
+                "links": st.get("links", []),
+            }
+        )
+
+    def run_demo(self) -> dict[str, Any]:
+        from algosdk import account
+
+        from mob.contracts.clients.client_base import Signer
+        from mob.contracts.clients.template_client import TemplateClient, TemplateParams
+        from mob.core.keys import write_key
+        from mob.engine.datasheet import table_4_7
+        from mob.localnet.funding import dispenser_key
+        from mob.robot_client.tools.mesh_market import LanderServices, fund, start_robot
+
+        opts, run = self.opts, self.run
+        services = LanderServices(self.root)
+        robots: dict[str, Any] = {}
+        children: list[subprocess.Popen[str]] = []
+        try:
+            algod = services.start()
+            self.say(
+                f"lander: algod, IPFS and the Zenoh router up (algod port {services.algod_port})"
+            )
+            sk = dispenser_key(self.root / "localnet")
+            disp = Signer(str(account.address_from_private_key(sk)), sk)  # type: ignore[no-untyped-call]
+            tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
+            self.say(f"Template deployed: app {tc.app_id}")
+            hosts = [h for h in run.hosts if h.role == "robot"]
+            people = fund(algod, disp, [1_000_000_000] * len(hosts) + [5_000_000_000])
+            owners, client = people[:-1], people[-1]
+            sheets = table_4_7()
+            for h, owner, ds in zip(hosts, owners, sheets, strict=False):
+                robots[h.name] = start_robot(
+                    run,
+                    h.name,
+                    services,
+                    owner,
+                    tc.app_id,
+                    self.root,
+                    datasheet=ds.name,
+                    time_scale=opts.time_scale,
+                )
+                self.names[owner.address] = h.name
+            from mob.robot_client.tools.mesh_market import wait_ready
+
+            for p in robots.values():
+                wait_ready(p)
+            self.say(
+                f"{len(robots)} robot daemons up, each on its own mesh host: {', '.join(robots)}"
+            )
+            threading.Thread(target=self.watch_mesh, daemon=True).start()
+            lander_ip = next(h.earth_ip for h in run.hosts if h.role == "lander")
+            assert lander_ip is not None
+            far_cell = self.frame.grid.cell(*self.frame.to_latlon(*opts.far_xy))
+            near_xy = (-12.0, 14.0)
+            near_cell = self.frame.grid.cell(*self.frame.to_latlon(*near_xy))
+            ckey = write_key(self.root / "client.key", client.private_key)
+            ground = HostOrders(
+                who="ground",
+                key_file=ckey,
+                app_id=tc.app_id,
+                orders_dir=self.root / "orders" / "ground",
+                orders=[
+                    HostOrder(name="far-map", kind="map", cell=far_cell, reserve_microalgo=RESERVE),
+                    HostOrder(
+                        name="near-image",
+                        kind="image",
+                        cell=near_cell,
+                        reserve_microalgo=RESERVE,
+                        delay_s=5.0,
+                    ),
+                ],
+                bid_window_s=opts.bid_window_s,
+                exec_window_s=opts.exec_window_s,
+                review_window_s=opts.review_window_s,
+                http_timeout_s=60.0 + 4 * opts.earth_delay_s,
+                **services.urls(lander_ip),
+            )
+            self.say(
+                f"ground station (Earth, {opts.earth_delay_s:g} s away) orders a map of cell "
+                f"{far_cell} behind the ridge and a picture of {near_cell}"
+            )
+            gproc = self.spawn_orders("ground", ground)
+            children.append(gproc)
+            threading.Thread(target=self.relay_lines, args=(gproc, "ground"), daemon=True).start()
+            relay = threading.Thread(
+                target=self.hire_relay,
+                args=(tc, far_cell, services, robots, owners, hosts),
+                daemon=True,
+            )
+            relay.start()
+            threading.Thread(
+                target=self.blackout_during_first_auction, args=(tc,), daemon=True
+            ).start()
+            deadline = time.monotonic() + opts.timeout_s
+            while gproc.poll() is None:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"the demo did not finish in {opts.timeout_s:g} s")
+                time.sleep(0.5)
+            relay.join(timeout=max(1.0, deadline - time.monotonic()))
+            for c in children:
+                c.wait(timeout=max(1.0, deadline - time.monotonic()))
+            time.sleep(3.0)
+            results = self.read_results("ground")
+            relay_results = self.read_results("relay")
+            self.stop.set()
+            status = {n: p.status().model_dump(mode="json") for n, p in robots.items()}
+            return {
+                "app_id": tc.app_id,
+                "far_cell": far_cell,
+                "near_cell": near_cell,
+                "orders": results,
+                "relay_orders": relay_results,
+                "robots": {
+                    n: {
+                        "address": s["address"],
+                        "datasheet": s["datasheet"],
+                        "distance_m": s["distance_m"],
+                        "state": s["state"],
+                    }
+                    for n, s in status.items()
+                },
+                "names": self.names,
+                "events": self.events,
+                "snapshots": self.snapshots,
+            }
+        finally:
+            self.stop.set()
+            for c in children:
+                if c.poll() is None:
+                    c.terminate()
+            for p in robots.values():
+                p.stop()
+            services.stop()
+
+    def spawn_orders(self, who: str, cfg: HostOrders) -> subprocess.Popen[str]:
+        host = {"ground": next(h.name for h in self.run.hosts if h.role == "ground")}.get(who, who)
+        path = self.root / f"orders-{who}.json"
+        path.write_text(cfg.model_dump_json(indent=1))
+        from mob.simulation.emulation.netns import exec_argv
+
+        log_path = self.root / f"orders-{who}.log"
+        return subprocess.Popen(
+            exec_argv(
+                self.run.host(host).netns,
+                [
+                    sys.executable,
+                    "-m",
+                    __name__,
+                    "host-orders",
+                    str(path),
+                    str(self.root / f"results-{who}.json"),
+                ],
+            ),
+            stdout=subprocess.PIPE,
+            stderr=open(log_path, "w"),
+            text=True,
+        )
+
+    def read_results(self, who: str) -> list[dict[str, Any]]:
+        p = self.root / f"results-{who}.json"
+        return json.loads(p.read_text()) if p.exists() else []
+
+    def relay_lines(self, proc: subprocess.Popen[str], who: str) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                continue
+            self.say(
+                _describe(ev, self.names), source=who, **{k: v for k, v in ev.items() if k != "t"}
+            )
+
+    def blackout_during_first_auction(self, tc: Any) -> None:
+        from mob.simulation.emulation.positions import send_datagram
+
+        while not self.stop.is_set():
+            try:
+                if tc.job_counter() >= 1 and tc.job(1).bid_count >= 1:
+                    break
+            except Exception:
+                pass
+            time.sleep(0.3)
+        else:
+            return
+        send_datagram(self.run.run_dir / "earth.sock", {"duration_s": self.opts.blackout_s})
+        self.say(
+            f"[earth] blackout: the Earth link is dark for {self.opts.blackout_s:g} s, "
+            f"during the auction of job 1",
+            kind="blackout",
+        )
+
+    def hire_relay(
+        self,
+        tc: Any,
+        far_cell: str,
+        services: Any,
+        robots: dict[str, Any],
+        owners: list[Any],
+        hosts: list[Any],
+    ) -> None:
+        """When the far job is awarded: its winner plans with BackPropagation and, when the
+        goal needs a relay, requests a RELAY job from its own host."""
+        import h3
+
+        from mob.contracts.constants import Status
+        from mob.simulation.emulation.radio_link import build_terrain
+        from mob.simulation.emulation.relay_plan import plan_relays
+
+        far_int = h3.str_to_int(far_cell)
+        job = None
+        while not self.stop.is_set():
+            try:
+                for j in range(1, tc.job_counter() + 1):
+                    info = tc.job(j)
+                    if (
+                        info.cell == far_int
+                        and info.status not in (Status.OPEN,)
+                        and info.best_bidder
+                    ):
+                        job = info
+                        break
+            except Exception:
+                pass
+            if job is not None:
+                break
+            time.sleep(0.5)
+        if job is None:
+            return
+        winner = self.names.get(job.best_bidder or "", "?")
+        others = [n for n in robots if n != winner]
+        me = robots[winner].status()
+        pos = {n: (robots[n].status().x_m, robots[n].status().y_m) for n in others}
+        goal = self.frame.to_xy(*h3.cell_to_latlng(far_cell))
+        plan = plan_relays(
+            build_terrain(self.run.scenario.terrain),
+            self.run.scenario.radio,
+            (me.x_m, me.y_m),
+            goal,
+            [pos[n] for n in others],
+        )
+        if plan.reachable_alone or not plan.relays:
+            self.say(
+                f"[{winner}] BackPropagation: cell {far_cell} is in reach, no relay needed"
+                + (f" ({plan.aborted})" if plan.aborted else ""),
+                kind="bp",
+                relay=False,
+            )
+            return
+        rx, ry = plan.relays[0]
+        relay_cell = self.frame.grid.cell(*self.frame.to_latlon(rx, ry))
+        self.say(
+            f"[{winner}] BackPropagation (Algorithm 3) after {plan.decided_after_s:.1f} s simulated: "
+            f"the goal ({goal[0]:.0f}, {goal[1]:.0f}) m is out of reach behind the ridge; a relay "
+            f"is needed at ({rx:.0f}, {ry:.0f}) m, cell {relay_cell}: requesting a RELAY job",
+            kind="bp",
+            relay=True,
+            relay_xy=[rx, ry],
+        )
+        owner = next(o for o, h in zip(owners, hosts, strict=False) if h.name == winner)
+        from mob.core.keys import write_key
+
+        lander_ip = next(h.mesh_ip for h in self.run.hosts if h.role == "lander")
+        assert lander_ip is not None
+        cfg = HostOrders(
+            who=winner,
+            key_file=write_key(self.root / f"{winner}-client.key", owner.private_key),
+            app_id=tc.app_id,
+            orders_dir=self.root / "orders" / winner,
+            orders=[
+                HostOrder(
+                    name="relay",
+                    kind="relay",
+                    cell=relay_cell,
+                    reserve_microalgo=RELAY_RESERVE,
+                    hold_s=self.opts.relay_hold_s,
+                )
+            ],
+            bid_window_s=max(8, self.opts.bid_window_s // 2),
+            exec_window_s=self.opts.exec_window_s,
+            review_window_s=self.opts.review_window_s,
+            **services.urls(lander_ip),
+        )
+        proc = self.spawn_orders(winner, cfg)
+        (self.root / "relay-host").write_text(winner)
+        self.relay_lines(proc, winner)
+        proc.wait()
+        (self.root / "results-relay.json").write_text(
+            (self.root / f"results-{winner}.json").read_text()
+            if (self.root / f"results-{winner}.json").exists()
+            else "[]"
+        )
+
+
+def _describe(ev: dict[str, Any], names: dict[str, str]) -> str:
+    who, step = ev.get("who"), ev.get("step")
+    job = f"job {ev.get('job_id')}"
+    if step == "ordering":
+        return f"[{who}] orders {ev.get('kind')} of cell {ev.get('cell')}"
+    if step == "bid":
+        return f"[{who}] {job}: best bid {ev.get('price', 0) / 1e6:.3f} Algo by {names.get(ev.get('bidder', ''), '?')}"
+    if step == "awarded":
+        return f"[{who}] {job}: awarded to {names.get(ev.get('winner') or '', '?')} at {ev.get('price', 0) / 1e6:.3f} Algo"
+    if step == "delivered":
+        return f"[{who}] {job}: delivered (asset {ev.get('asset_id')})"
+    if step == "verified":
+        return f"[{who}] {job}: verification {'passed' if ev.get('ok') else 'FAILED ' + str(ev.get('failed'))}"
+    return f"[{who}] {job}: {step}"
+
+
+def _hops(src: str, links: list[dict[str, Any]]) -> dict[str, int]:
+    adj: dict[str, list[str]] = {}
+    for ln in links:
+        if ln.get("up"):
+            adj.setdefault(ln["a"], []).append(ln["b"])
+            adj.setdefault(ln["b"], []).append(ln["a"])
+    out = {src: 0}
+    q = deque([src])
+    while q:
+        u = q.popleft()
+        for v in adj.get(u, []):
+            if v not in out:
+                out[v] = out[u] + 1
+                q.append(v)
+    return out
+
+
+def _via(src: str, dst: str, links: list[dict[str, Any]]) -> str:
+    hops = _hops(dst, links)
+    if hops.get(src, 0) < 2:
+        return ""
+    # the neighbour of dst closest to the lander
+    adj = {
+        ln["b"] if ln["a"] == dst else ln["a"]
+        for ln in links
+        if ln.get("up") and dst in (ln["a"], ln["b"])
+    }
+    lh = _hops(src, links)
+    best = min(adj, key=lambda n: lh.get(n, 99), default=None)
+    return f" via {best}" if best else ""
+
+
+def main(argv: list[str]) -> int:
+    logging.basicConfig(
+        level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    p = argparse.ArgumentParser(prog="mesh_demo")
+    sp = p.add_subparsers(dest="cmd", required=True)
+    q = sp.add_parser("inner")
+    q.add_argument("run_dir", type=Path)
+    q.add_argument("opts", type=Path)
+    q.add_argument("out", type=Path)
+    h = sp.add_parser("host-orders")
+    h.add_argument("config", type=Path)
+    h.add_argument("out", type=Path)
+    a = p.parse_args(argv)
+    if a.cmd == "host-orders":
+        cfg = HostOrders.model_validate_json(a.config.read_text())
+
+        def emit(ev: dict[str, Any]) -> None:
+            print(json.dumps(ev), flush=True)
+
+        orders = run_host_orders(cfg, emit)
+        a.out.write_text(json.dumps(orders, indent=1))
+        return 0
+    run = ResolvedRun.model_validate_json((a.run_dir / "run.json").read_text())
+    opts = MeshDemoOptions.model_validate_json(a.opts.read_text())
+    root = a.run_dir / "market"
+    root.mkdir(exist_ok=True)
+    res = Inner(run, root, opts).run_demo()
+    a.out.write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main(sys.argv[1:]))
+
+
+# -- the root-namespace side ------------------------------------------------------------------
+def run_mesh_demo(
+    run_dir: Path, opts: MeshDemoOptions, say: Callable[[str], None]
+) -> dict[str, Any]:
+    """Bring the demo's mesh up, run the market inside it, bring it down, then measure."""
+    from mob.simulation.emulation.emulator import Mesh
+    from mob.simulation.emulation.topology_plot import draw_topology, hops_in_use
+
+    scn = demo_scenario(opts)
+    mesh = Mesh(run_dir)
+    say(f"mesh demo, seed {opts.seed}: bringing up {len(scn.hosts)} hosts")
+    mesh.up(scn, say=say)
+    out = mesh.run_dir / "demo-result.json"
+    optf = mesh.run_dir / "demo-options.json"
+    optf.write_text(opts.model_dump_json())
+    try:
+        proc = subprocess.Popen(
+            mesh.exec_argv(
+                "lander",
+                [sys.executable, "-m", __name__, "inner", str(mesh.run_dir), str(optf), str(out)],
+            ),
+            stdout=subprocess.PIPE,
+            stderr=open(mesh.run_dir / "logs" / "inner.log", "w"),  # noqa: SIM115 - the child owns it
+            text=True,
+        )
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            say(line.rstrip())
+        code = proc.wait()
+        if code != 0:
+            tail = (mesh.run_dir / "logs" / "inner.log").read_text(errors="replace")[-2500:]
+            raise RuntimeError(f"the market inside the mesh failed (exit {code}):\n{tail}")
+    finally:
+        mesh.down()
+    result: dict[str, Any] = json.loads(out.read_text())
+    stats = mesh.stats()
+    macs = json.loads((mesh.run_dir / "macs.json").read_text())
+    pictures = []
+    for k, snap in enumerate(result.get("snapshots", [])):
+        t = float(snap["sim_time_s"])
+        routes = hops_in_use(mesh.run_dir / "pcap", macs, t - 3.0, t + 3.0)
+        pictures.append(
+            str(draw_topology(scn, snap, mesh.run_dir / "pictures" / f"topology-{k}.png", routes))
+        )
+    result["pictures"] = pictures
+    result["mesh_stats"] = {
+        "frames": stats["frames"],
+        "wire_bytes": stats["wire_bytes"],
+        "management_bytes": stats["management_bytes"],
+        "flows": len(stats["flows"]),
+        "relayed_flows": sum(1 for f in stats["flows"] if (f["hops_max"] or 0) >= 2),
+        "earth": stats["earth"],
+    }
+    result["run_dir"] = str(mesh.run_dir)
+    result["seed"] = opts.seed
+    return result
