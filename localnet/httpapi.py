@@ -139,6 +139,9 @@ def make_handler(
     class ServiceHandler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"
         server_version = server_name
+        # headers and body leave in two writes: with Nagle on, the body waits for the
+        # client's ACK of the headers - one extra round trip, 5 s across the Earth link
+        disable_nagle_algorithm = True
 
         def log_message(self, format: str, *args: Any) -> None:
             log.debug("%s - %s", self.address_string(), format % args)

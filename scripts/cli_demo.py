@@ -79,7 +79,10 @@ def _mesh_demo(
             f"[bold]mob mesh demo[/] (seed {seed}, time scale {time_scale:g}x, Earth link "
             f"{earth_delay:g} s each way)"
         )
-        result = run_mesh_demo(run_dir, opts, lambda m: out.print(f"[cyan]•[/] {m}"))
+        from rich.markup import escape
+
+        # the lines name their source in brackets ([ground], [mesh], [r2]): not rich markup
+        result = run_mesh_demo(run_dir, opts, lambda m: out.print(f"[cyan]•[/] {escape(m)}"))
     emit(result, as_json, render=_render_mesh)
 
 

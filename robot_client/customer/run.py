@@ -72,6 +72,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 CLAIM_WAIT_S = 60.0  # after our review window: how long to wait for the provider's claim
+REQUEST_ROUND_TRIPS = 12  # algod round trips from reading the clock to the request landing
+SLOW_LINK_RTT_S = 0.05  # below this a round trip is a LAN: no lead
 
 Decide = Callable[[OrderResult, Any], tuple[bool, str]]  # (accept?, reason) from the report
 
@@ -381,7 +383,15 @@ class OrderRun:
         if self.follow_round is None:  # bids can only come after the request: read from here
             self.follow_round = int(cast(dict[str, Any], self.algod.status())["last-round"]) + 1
             self.save()
-        req = self.order.job_request(spec_cid, int(chain_now(self.algod)) + 1)
+        t0 = time.monotonic()
+        now = chain_now(self.algod)
+        rtt = time.monotonic() - t0
+        # building the group reads the Template (counter, parameters, boxes, fees) and the
+        # group then travels to algod: ~REQUEST_ROUND_TRIPS round trips. Across the Earth
+        # link (5 s each) that is a minute, so the windows start when the request can land,
+        # not when this process read the clock (on loopback the lead is 0).
+        lead = REQUEST_ROUND_TRIPS * rtt if rtt > SLOW_LINK_RTT_S else 0.0
+        req = self.order.job_request(spec_cid, int(now + lead) + 1)
         return signed_group(self.tc.add_request_job, self.me, req)
 
     def _requested_job_id(self, intent: Intent) -> int:

@@ -56,6 +56,7 @@ from mob.simulation.emulation.scenario import (
 
 log = logging.getLogger(__name__)
 
+MODULE = "mob.robot_client.tools.mesh_demo"  # run as `python -m` inside the hosts
 RESERVE = 400_000_000
 RELAY_RESERVE = 300_000_000
 
@@ -409,7 +410,7 @@ class Inner:
                 [
                     sys.executable,
                     "-m",
-                    __name__,
+                    MODULE,
                     "host-orders",
                     str(path),
                     str(self.root / f"results-{who}.json"),
@@ -642,15 +643,24 @@ if __name__ == "__main__":
 
 
 # -- the root-namespace side ------------------------------------------------------------------
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
 def run_mesh_demo(
     run_dir: Path, opts: MeshDemoOptions, say: Callable[[str], None]
 ) -> dict[str, Any]:
     """Bring the demo's mesh up, run the market inside it, bring it down, then measure."""
+    import signal
+
     from mob.simulation.emulation.emulator import Mesh
     from mob.simulation.emulation.topology_plot import draw_topology, hops_in_use
 
     scn = demo_scenario(opts)
     mesh = Mesh(run_dir)
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM tears the mesh down like Ctrl-C does (the default would leave it behind)
+        signal.signal(signal.SIGTERM, _interrupt)
     say(f"mesh demo, seed {opts.seed}: bringing up {len(scn.hosts)} hosts")
     mesh.up(scn, say=say)
     out = mesh.run_dir / "demo-result.json"
@@ -660,7 +670,7 @@ def run_mesh_demo(
         proc = subprocess.Popen(
             mesh.exec_argv(
                 "lander",
-                [sys.executable, "-m", __name__, "inner", str(mesh.run_dir), str(optf), str(out)],
+                [sys.executable, "-m", MODULE, "inner", str(mesh.run_dir), str(optf), str(out)],
             ),
             stdout=subprocess.PIPE,
             stderr=open(mesh.run_dir / "logs" / "inner.log", "w"),  # noqa: SIM115 - the child owns it

@@ -158,9 +158,16 @@ class Mesh:
             earth = self._spawn("earth", "mob.simulation.emulation.earth_link")
             taps = [h.earth_tap for h in run.hosts if h.earth_tap]
             self._wait(lambda: all(t in netns.links() for t in taps), earth, "earth link", 20.0)
-            for h in run.hosts:
-                if h.earth_tap and h.earth_ip:
-                    netns.move_and_configure(h.earth_tap, h.netns, "earth0", f"{h.earth_ip}/30")
+            ends = [h for h in run.hosts if h.earth_tap and h.earth_ip]
+            for h in ends:
+                assert h.earth_ip is not None and h.earth_tap is not None
+                netns.move_and_configure(h.earth_tap, h.netns, "earth0", f"{h.earth_ip}/30")
+            for h in ends:  # each end knows the other's MAC: no ARP over 5 s round trips
+                peer = next(p for p in ends if p is not h)
+                assert peer.earth_ip is not None
+                netns.static_neighbour(
+                    h.netns, "earth0", peer.earth_ip, netns.mac_of("earth0", peer.netns)
+                )
             say(
                 f"Earth link up: {run.scenario.earth.delay_s} s each way, "
                 f"{run.scenario.earth.bandwidth_kbps:g} kbit/s"

@@ -89,6 +89,18 @@ def move_and_configure(tap: str, netns: str, new_name: str, cidr: str) -> None:
     ip("link", "set", new_name, "up", netns=netns)
 
 
+def mac_of(dev: str, netns: str) -> str:
+    out = ip("-o", "link", "show", dev, netns=netns)
+    parts = out.split()
+    return parts[parts.index("link/ether") + 1]
+
+
+def static_neighbour(netns: str, dev: str, peer_ip: str, peer_mac: str) -> None:
+    """A permanent ARP entry: a point-to-point link with seconds of delay cannot resolve
+    addresses (Linux gives up after ~3 s of unanswered ARP probes: "no route to host")."""
+    ip("neigh", "replace", peer_ip, "lladdr", peer_mac, "dev", dev, "nud", "permanent", netns=netns)
+
+
 def open_tap(name: str) -> int:
     """Create (or attach to) tap `name` and return its fd (frames without packet info)."""
     fd = os.open("/dev/net/tun", os.O_RDWR | os.O_NONBLOCK)
