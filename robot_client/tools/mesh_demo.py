@@ -57,8 +57,10 @@ from mob.simulation.emulation.scenario import (
 log = logging.getLogger(__name__)
 
 MODULE = "mob.robot_client.tools.mesh_demo"  # run as `python -m` inside the hosts
-RESERVE = 400_000_000
-RELAY_RESERVE = 300_000_000
+RESERVE = 400_000_000  # a picture near the lander (the Table 4.7 robots ask ~270-370)
+FAR_RESERVE = 1_500_000_000  # the map behind the ridge, ~110 m away (they ask ~520-800)
+RELAY_RESERVE = 4_000_000_000  # holding a relay point for 3600 s: they ask ~2300-12000
+ROBOT_FUNDS = 5_000_000_000
 
 
 class MeshDemoOptions(BaseModel):
@@ -73,7 +75,12 @@ class MeshDemoOptions(BaseModel):
     bid_window_s: int = Field(default=20, ge=5, le=600)
     exec_window_s: int = Field(default=420, ge=60, le=7200)
     review_window_s: int = Field(default=60, ge=10, le=3600)
-    relay_hold_s: float = Field(default=2400.0, gt=0, description="simulated s (60 s wall at x40)")
+    relay_hold_s: float = Field(
+        default=3600.0,
+        gt=0,
+        description="simulated s (90 s wall at x40: the Earth client's funding, the drive, "
+        "the map and its delivery)",
+    )
     far_xy: tuple[float, float] = (105.0, 30.0)
     timeout_s: float = Field(default=1200.0, gt=0)
 
@@ -290,7 +297,7 @@ class Inner:
             tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
             self.say(f"Template deployed: app {tc.app_id}")
             hosts = [h for h in run.hosts if h.role == "robot"]
-            people = fund(algod, disp, [1_000_000_000] * len(hosts) + [5_000_000_000])
+            people = fund(algod, disp, [ROBOT_FUNDS] * len(hosts) + [5_000_000_000])
             owners, client = people[:-1], people[-1]
             sheets = table_4_7()
             for h, owner, ds in zip(hosts, owners, sheets, strict=False):
@@ -325,7 +332,9 @@ class Inner:
                 app_id=tc.app_id,
                 orders_dir=self.root / "orders" / "ground",
                 orders=[
-                    HostOrder(name="far-map", kind="map", cell=far_cell, reserve_microalgo=RESERVE),
+                    HostOrder(
+                        name="far-map", kind="map", cell=far_cell, reserve_microalgo=FAR_RESERVE
+                    ),
                     HostOrder(
                         name="near-image",
                         kind="image",
@@ -427,11 +436,17 @@ class Inner:
 
     def relay_lines(self, proc: subprocess.Popen[str], who: str) -> None:
         assert proc.stdout is not None
+        shown: set[tuple[Any, ...]] = set()
         for line in proc.stdout:
             try:
                 ev = json.loads(line)
             except ValueError:
                 continue
+            if ev.get("step") == "bid":  # the same best bid, seen in a block and a notice
+                seen = (ev.get("job_id"), ev.get("price"))
+                if seen in shown:
+                    continue
+                shown.add(seen)
             self.say(
                 _describe(ev, self.names), source=who, **{k: v for k, v in ev.items() if k != "t"}
             )
@@ -439,21 +454,55 @@ class Inner:
     def blackout_during_first_auction(self, tc: Any) -> None:
         from mob.simulation.emulation.positions import send_datagram
 
-        while not self.stop.is_set():
+        job = 0
+        while not self.stop.is_set() and not job:
             try:
-                if tc.job_counter() >= 1 and tc.job(1).bid_count >= 1:
-                    break
+                job = next(
+                    (j for j in range(1, tc.job_counter() + 1) if tc.job(j).bid_count >= 1), 0
+                )
             except Exception:
                 pass
             time.sleep(0.3)
-        else:
+        if not job:
             return
         send_datagram(self.run.run_dir / "earth.sock", {"duration_s": self.opts.blackout_s})
         self.say(
             f"[earth] blackout: the Earth link is dark for {self.opts.blackout_s:g} s, "
-            f"during the auction of job 1",
+            f"during the auction of job {job}",
             kind="blackout",
+            job_id=job,
         )
+
+    def _relay_cell(
+        self, point: tuple[float, float], goal: tuple[float, float], terrain: Any
+    ) -> str:
+        """The cell a relay job names: the relay holds its cell's centre, up to a few metres
+        from BackPropagation's point, which sits on the edge of line of sight. Of the point's
+        cell and two rings around it, the centre nearest the point that links both to the
+        lander and to the goal (the radio model of the emulator)."""
+        from mob.simulation.emulation.radio_link import LinkModel
+
+        scn = self.run.scenario
+        trio = scn.model_copy(
+            update={
+                "hosts": [
+                    HostSpec(name="lander", role="lander"),
+                    HostSpec(name="g"),
+                    HostSpec(name="c"),
+                ]
+            }
+        )
+        model = LinkModel(trio, terrain=terrain)
+        home = self.frame.grid.cell(*self.frame.to_latlon(*point))
+        best, best_d = home, math.inf
+        for c in [home, *self.frame.grid.ring(home, 1), *self.frame.grid.ring(home, 2)]:
+            lat, lon = self.frame.grid.centre(c)
+            xy = self.frame.to_xy(lat, lon)
+            links = {(p.a, p.b): p.up for p in model.losses([(0.0, 0.0), goal, xy])}
+            d = math.hypot(xy[0] - point[0], xy[1] - point[1])
+            if links[(0, 2)] and links[(1, 2)] and d < best_d:
+                best, best_d = c, d
+        return best
 
     def hire_relay(
         self,
@@ -464,8 +513,9 @@ class Inner:
         owners: list[Any],
         hosts: list[Any],
     ) -> None:
-        """When the far job is awarded: its winner plans with BackPropagation and, when the
-        goal needs a relay, requests a RELAY job from its own host."""
+        """When the far job is awarded: its winner plans with BackPropagation before it drives
+        (once out of reach it could not hire anyone) and, when the goal needs a relay,
+        requests a RELAY job from its own host, while the client on Earth funds the job."""
         import h3
 
         from mob.contracts.constants import Status
@@ -496,9 +546,11 @@ class Inner:
         others = [n for n in robots if n != winner]
         me = robots[winner].status()
         pos = {n: (robots[n].status().x_m, robots[n].status().y_m) for n in others}
-        goal = self.frame.to_xy(*h3.cell_to_latlng(far_cell))
+        # the robot publishes and delivers where its coverage path ends: keep that in reach
+        goal = self.frame.task_waypoints(far_cell, TaskKind.MAP)[-1]
+        terrain = build_terrain(self.run.scenario.terrain)
         plan = plan_relays(
-            build_terrain(self.run.scenario.terrain),
+            terrain,
             self.run.scenario.radio,
             (me.x_m, me.y_m),
             goal,
@@ -513,7 +565,7 @@ class Inner:
             )
             return
         rx, ry = plan.relays[0]
-        relay_cell = self.frame.grid.cell(*self.frame.to_latlon(rx, ry))
+        relay_cell = self._relay_cell((rx, ry), goal, terrain)
         self.say(
             f"[{winner}] BackPropagation (Algorithm 3) after {plan.decided_after_s:.1f} s simulated: "
             f"the goal ({goal[0]:.0f}, {goal[1]:.0f}) m is out of reach behind the ridge; a relay "
@@ -644,6 +696,11 @@ if __name__ == "__main__":
 
 # -- the root-namespace side ------------------------------------------------------------------
 def _interrupt(*_: object) -> None:
+    import signal
+
+    # one stop is enough: a second SIGTERM (a supervisor's, `timeout`'s) must not cut the
+    # teardown short and leave namespaces behind
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 
@@ -691,7 +748,7 @@ def run_mesh_demo(
     pictures = []
     for k, snap in enumerate(result.get("snapshots", [])):
         t = float(snap["sim_time_s"])
-        routes = hops_in_use(mesh.run_dir / "pcap", macs, t - 3.0, t + 3.0)
+        routes = hops_in_use(mesh.run_dir / "pcap", macs, t, t + 2.0)
         pictures.append(
             str(draw_topology(scn, snap, mesh.run_dir / "pictures" / f"topology-{k}.png", routes))
         )

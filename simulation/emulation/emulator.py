@@ -398,8 +398,29 @@ def sweep_all() -> list[str]:
             removed += [f"pid {p}" for p in _kill_all(netns.pids_in(ns_name), 5.0)]
             netns.del_netns(ns_name)
             removed.append(f"netns {ns_name}")
+    for pid in _emulator_pids():
+        _stop(pid, 5.0)
+        removed.append(f"emulator pid {pid}")
     for link in netns.links():
         if re.fullmatch(r"m[0-9a-f]{6}\d{3}|e[0-9a-f]{6}[gl]", link):
             netns.del_link(link)
             removed.append(f"tap {link}")
     return removed
+
+
+def _emulator_pids() -> list[int]:
+    """ns-3 and Earth-link processes of any run (by their command line)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or int(d) == os.getpid():
+            continue
+        try:
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if any(
+            c in (b"mob.simulation.emulation.ns3_mesh", b"mob.simulation.emulation.earth_link")
+            for c in cmd
+        ):
+            out.append(int(d))
+    return out

@@ -45,6 +45,9 @@ _CPP = r"""
 #include <atomic>
 #include <mutex>
 #include <vector>
+#include <cstdio>
+#include <cstring>
+#include <sstream>
 namespace mobemu {
 struct LossUpdate { uint32_t a; uint32_t b; double db; };
 struct MoveUpdate { uint32_t n; double x; double y; };
@@ -89,6 +92,42 @@ void tick() {
   if (stop_flag) { ns3::Simulator::Stop(); return; }
   ns3::Simulator::Schedule(ns3::MilliSeconds(%d), &tick);
 }
+// Captures: a pcap per radio of the frames it sends and the frames addressed to it, cut to
+// SNAP bytes (headers: enough for mob mesh stats). ns-3's own pcaps keep every frame each
+// radio overhears, whole: a 13-minute demo wrote 1.4 GB.
+static const uint32_t SNAP = 160;
+struct Cap { FILE* f; uint8_t mac[6]; };
+static std::vector<Cap> caps;
+static void cap_write(uint32_t n, ns3::Ptr<const ns3::Packet> p) {
+  FILE* f = caps[n].f; if (!f) return;
+  uint8_t buf[SNAP]; uint32_t size = p->GetSize(); uint32_t k = size < SNAP ? size : SNAP;
+  p->CopyData(buf, k);
+  int64_t us = ns3::Simulator::Now().GetMicroSeconds();
+  uint32_t hdr[4] = {(uint32_t)(us / 1000000), (uint32_t)(us % 1000000), k, size};
+  fwrite(hdr, 4, 4, f); fwrite(buf, 1, k, f);
+}
+void on_tx(uint32_t n, ns3::Ptr<const ns3::Packet> p, uint16_t freq, ns3::WifiTxVector v,
+           ns3::MpduInfo m, uint16_t sta) { cap_write(n, p); }
+void on_rx(uint32_t n, ns3::Ptr<const ns3::Packet> p, uint16_t freq, ns3::WifiTxVector v,
+           ns3::MpduInfo m, ns3::SignalNoiseDbm s, uint16_t sta) {
+  uint8_t h[10]; if (p->GetSize() < 10) return; p->CopyData(h, 10);
+  if (memcmp(h + 4, caps[n].mac, 6) != 0) return;  // overheard: not for this radio
+  cap_write(n, p);
+}
+void cap_open(uint32_t n, std::string path, uint64_t mac) {
+  if (caps.size() <= n) caps.resize(n + 1, Cap{nullptr, {0}});
+  FILE* f = fopen(path.c_str(), "wb");
+  uint32_t gh[6] = {0xa1b2c3d4u, 0x00040002u, 0, 0, SNAP, 105};  // v2.4, LINKTYPE_IEEE802_11
+  fwrite(gh, 4, 6, f);
+  caps[n].f = f;
+  for (int i = 0; i < 6; i++) caps[n].mac[i] = (uint8_t)(mac >> (8 * (5 - i)));
+  std::ostringstream tx, rx;
+  tx << "/NodeList/" << n << "/DeviceList/*/$ns3::WifiNetDevice/Phy/MonitorSnifferTx";
+  rx << "/NodeList/" << n << "/DeviceList/*/$ns3::WifiNetDevice/Phy/MonitorSnifferRx";
+  ns3::Config::ConnectWithoutContext(tx.str(), ns3::MakeBoundCallback(&on_tx, n));
+  ns3::Config::ConnectWithoutContext(rx.str(), ns3::MakeBoundCallback(&on_rx, n));
+}
+void cap_close() { for (auto& c : caps) if (c.f) { fclose(c.f); c.f = nullptr; } }
 void start() {
   ns3::Config::Connect("/NodeList/*/DeviceList/*/$ns3::dot11s::PeerManagementProtocol/LinkOpen",
                        ns3::MakeCallback(&on_open));
@@ -321,9 +360,6 @@ class MeshRunner:
                 f"/NodeList/{h.index}/DeviceList/*/$ns3::WifiNetDevice/Phy/TxPowerEnd",
                 ns.DoubleValue(dbm),
             )
-        if w.pcap:
-            (self.run.run_dir / "pcap").mkdir(exist_ok=True)
-            phy.EnablePcapAll(str(self.run.run_dir / "pcap" / "mesh"))
         self.mesh_helper = mesh
         self.devs = devs
         macs = {}
@@ -337,6 +373,15 @@ class MeshRunner:
             tb.SetAttribute("DeviceName", ns.StringValue(h.mesh_tap))
             tb.Install(nodes.Get(h.index), devs.Get(h.index))
         (self.run.run_dir / "macs.json").write_text(json.dumps(macs))
+        if w.pcap:
+            pdir = self.run.run_dir / "pcap"
+            pdir.mkdir(exist_ok=True)
+            for h in self.moon:
+                emu.cap_open(
+                    h.index,
+                    str(pdir / f"mesh-{h.index}-1.pcap"),
+                    int(macs[h.name].replace(":", ""), 16),
+                )
         self.push_losses()
         emu.apply()
         emu.start()
@@ -386,7 +431,8 @@ class MeshRunner:
             self.reports()
         except Exception:
             log.exception("mesh reports failed")
-        ns.Simulator.Destroy()  # flushes the pcaps
+        self.emu.cap_close()  # flushes the captures
+        ns.Simulator.Destroy()
         if not failed:
             self.state = "stopped"
         self.write()

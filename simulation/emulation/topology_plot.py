@@ -17,7 +17,9 @@ from .scenario import MeshScenario
 def hops_in_use(
     pcap_dir: Path, macs: dict[str, str], t_from: float, t_to: float
 ) -> dict[tuple[str, str], int]:
-    """(transmitter, receiver) host pairs and how many data frames each carried in the window."""
+    """(transmitter, receiver) host pairs and how many IP data frames the receiver got over
+    that hop in the window (received frames, not attempts: a radio retrying a peer that is
+    gone transmits without anyone hearing it)."""
     host_of = {bytes.fromhex(m.replace(":", "")): h for h, m in macs.items()}
     out: dict[tuple[str, str], int] = {}
     for k, host in enumerate(macs):
@@ -25,11 +27,10 @@ def hops_in_use(
             for f in read_pcap(path, k):
                 if f.ip is None or f.addr2 is None or not (t_from <= f.t <= t_to):
                     continue
-                if host_of.get(f.addr2) != host:  # only the transmitter's own record
+                tx = host_of.get(f.addr2)
+                if tx is None or tx == host:  # our own transmission, not a reception
                     continue
-                rx = host_of.get(f.addr1)
-                if rx is not None:
-                    out[(host, rx)] = out.get((host, rx), 0) + 1
+                out[(tx, host)] = out.get((tx, host), 0) + 1
     return out
 
 
@@ -70,7 +71,15 @@ def draw_topology(
         a, b = pos.get(ln["a"]), pos.get(ln["b"])
         if a is None or b is None or not ln.get("up"):
             continue
-        ax.plot([a[0], b[0]], [a[1], b[1]], color=cmap(norm(ln["rx_dbm"] or -100)), lw=2, zorder=2)
+        ax.plot(
+            [a[0], b[0]],
+            [a[1], b[1]],
+            color=cmap(norm(ln["rx_dbm"] or -100)),
+            lw=5,
+            alpha=0.8,
+            zorder=2,
+            solid_capstyle="round",
+        )
     for (t, r), n in (routes or {}).items():
         a, b = pos.get(t), pos.get(r)
         if a is None or b is None:
