@@ -103,11 +103,15 @@ def _render_mesh(result: Any) -> None:
         "verified",
     ):
         t.add_column(col)
+    audited = result.get("audit", {}).get("jobs", {})
     for who, rows in (
         ("ground", result.get("orders", [])),
         ("robot", result.get("relay_orders", [])),
     ):
         for r in rows:
+            # bids as the audit read them from every block; the client's own list is what its
+            # follower had read when the auction closed (across the Earth link, often none yet)
+            bids = audited.get(str(r["job_id"]), {}).get("bids", len(r.get("bids", [])))
             t.add_row(
                 who,
                 str(r["job_id"]),
@@ -115,7 +119,7 @@ def _render_mesh(result: Any) -> None:
                 r["cell"],
                 names.get(r.get("winner") or "", "-"),
                 f"{r['price_microalgo'] / 1e6:.3f}",
-                str(len(r.get("bids", []))),
+                str(bids),
                 r["outcome"],
                 str(r.get("verify_ok")),
             )
@@ -132,6 +136,13 @@ def _render_mesh(result: Any) -> None:
         f"({m.get('relayed_flows')} relayed over 2+ hops); pictures: "
         + ", ".join(result.get("pictures", []))
     )
+    audit = result.get("audit", {})
+    if audit.get("jobs"):
+        console.print(
+            "audit (from blocks): "
+            + ", ".join(f"job {j} {v['status']}" for j, v in audit["jobs"].items())
+            + f"; money flows balance: {audit.get('balanced')}"
+        )
     console.print(
         f"run directory {result['run_dir']} (mob mesh stats --run-dir {result['run_dir']})"
     )

@@ -70,6 +70,19 @@ class DemoOptions(BaseModel):
     resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
 
 
+def fund_accounts(algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
+    """New accounts, one per amount, funded by `disp` in one group."""
+    out: list[Signer] = []
+    atc = AtomicTransactionComposer()
+    for amount in amounts:
+        sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
+        out.append(Signer(str(addr), str(sk)))
+        pay = transaction.PaymentTxn(disp.address, suggested(algod), addr, amount)
+        atc.add_transaction(twsig(pay, disp))
+    execute(algod, atc)
+    return out
+
+
 def task_plan(opts: DemoOptions) -> list[tuple[TaskKind, str]]:
     """Five cells 3-5 rings (about 15-25 m) from the lander's cell, mapping and imaging."""
     from mob.goldberg import MoonGrid
@@ -160,15 +173,7 @@ class MarketDemo:
         return self.mesh
 
     def fund(self, algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
-        out: list[Signer] = []
-        atc = AtomicTransactionComposer()
-        for amount in amounts:
-            sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
-            out.append(Signer(str(addr), str(sk)))
-            pay = transaction.PaymentTxn(disp.address, suggested(algod), addr, amount)
-            atc.add_transaction(twsig(pay, disp))
-        execute(algod, atc)
-        return out
+        return fund_accounts(algod, disp, amounts)
 
     def start_robots(
         self, algod: AlgodClient, app_id: int, owners: list[Signer], ipfs_api: str, router: str

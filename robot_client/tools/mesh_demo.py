@@ -377,6 +377,7 @@ class Inner:
             results = self.read_results("ground")
             relay_results = self.read_results("relay")
             self.stop.set()
+            audit = self.audit(algod, tc.app_id)
             status = {n: p.status().model_dump(mode="json") for n, p in robots.items()}
             return {
                 "app_id": tc.app_id,
@@ -396,6 +397,7 @@ class Inner:
                 "names": self.names,
                 "events": self.events,
                 "snapshots": self.snapshots,
+                "audit": audit,
             }
         finally:
             self.stop.set()
@@ -405,6 +407,41 @@ class Inner:
             for p in robots.values():
                 p.stop()
             services.stop()
+
+    def audit(self, algod: Any, app_id: int) -> dict[str, Any]:
+        """Every job rebuilt from blocks by the audit (`mob audit job`): the relay job is a job
+        like the others; and the whole chain's money flows balance."""
+        from mob.contracts.clients.template_client import TemplateClient
+        from mob.robot_client.audit.flows import balance_report
+        from mob.robot_client.audit.indexer import AuditIndex
+        from mob.robot_client.audit.reports import job_timeline
+
+        index = AuditIndex(self.root / "audit.sqlite")
+        try:
+            index.sync(algod)
+            jobs = {}
+            for j in range(1, TemplateClient(algod, app_id).job_counter() + 1):
+                tl = job_timeline(index, app_id, j)
+                jobs[str(j)] = {
+                    "status": tl.status,
+                    "events": [st["event"] for st in tl.steps],
+                    "bids": len(tl.bids),
+                    "payments": len(tl.payments),
+                }
+            rep = balance_report(index)
+            out = {"jobs": jobs, "balanced": rep.balanced}
+            self.say(
+                "audit (from blocks): "
+                + ", ".join(f"job {j} {v['status']}" for j, v in jobs.items())
+                + f"; money flows balance: {rep.balanced}",
+                kind="audit",
+            )
+            return out
+        except Exception as exc:  # the audit is a report here, not a step of the market
+            log.warning("audit unavailable: %s", exc)
+            return {"error": str(exc)}
+        finally:
+            index.close()
 
     def spawn_orders(self, who: str, cfg: HostOrders) -> subprocess.Popen[str]:
         host = {"ground": next(h.name for h in self.run.hosts if h.role == "ground")}.get(who, who)

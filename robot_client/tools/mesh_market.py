@@ -27,11 +27,10 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from algosdk import account, transaction
-from algosdk.atomic_transaction_composer import AtomicTransactionComposer
+from algosdk import account
 from algosdk.v2client.algod import AlgodClient
 
-from mob.contracts.clients.client_base import Signer, execute, suggested, twsig
+from mob.contracts.clients.client_base import Signer
 from mob.contracts.clients.template_client import TemplateClient, TemplateParams
 from mob.core.net import free_port
 from mob.engine.task import TaskKind
@@ -41,6 +40,7 @@ from mob.robot_client.errors import DemoError
 from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
 from mob.robot_client.robot.executor import Frame
 from mob.robot_client.robot.process import DaemonProcess
+from mob.robot_client.tools.market_demo import fund_accounts
 from mob.simulation.emulation.netns import exec_argv
 from mob.simulation.emulation.positions import send_datagram
 from mob.simulation.emulation.scenario import ResolvedRun
@@ -113,16 +113,7 @@ class LanderServices:
         stop_localnet(self.root / "localnet")
 
 
-def fund(algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
-    out: list[Signer] = []
-    atc = AtomicTransactionComposer()
-    for amount in amounts:
-        sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
-        out.append(Signer(str(addr), str(sk)))
-        pay = transaction.PaymentTxn(disp.address, suggested(algod), addr, amount)
-        atc.add_transaction(twsig(pay, disp))
-    execute(algod, atc)
-    return out
+fund = fund_accounts  # the market demo's: new accounts funded in one group
 
 
 def start_robot(

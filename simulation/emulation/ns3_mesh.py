@@ -303,7 +303,9 @@ class MeshRunner:
         # under load made them flap a few times a minute with nobody moving. 10 of each (a
         # 0.5 s beacon: 5 s) still notices a link that is really gone.
         for attr in ("MaxBeaconLoss", "MaxPacketFailure"):
-            ns.Config.SetDefault(f"ns3::dot11s::PeerLink::{attr}", ns.UintegerValue(10))
+            ns.Config.SetDefault(
+                f"ns3::dot11s::PeerLink::{attr}", ns.UintegerValue(w.peer_link_tolerance)
+            )
         n = len(self.moon)
         nodes = ns.NodeContainer()
         nodes.Create(n)

@@ -159,6 +159,12 @@ class WifiSpec(BaseModel):
         default=0.5, gt=0, le=60, description="fail when real time lags more than this"
     )
     pcap: bool = Field(default=True, description="write per-host pcaps (mob mesh stats)")
+    peer_link_tolerance: int = Field(
+        default=10,
+        ge=1,
+        le=255,
+        description="lost beacons / failed frames before a peer link closes (ns-3: 2)",
+    )
 
 
 class MeshScenario(BaseModel):

@@ -7,6 +7,10 @@ import os
 from pathlib import Path
 from typing import Any
 
+from mob.core.process import pid_alive
+
+__all__ = ["pid_alive", "read_status", "write_status"]
+
 
 def write_status(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_suffix(".tmp")
@@ -21,18 +25,3 @@ def read_status(path: Path) -> dict[str, Any]:
     except (FileNotFoundError, json.JSONDecodeError):
         return {}
     return data if isinstance(data, dict) else {}
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    # a zombie is not alive: it only waits to be reaped
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False

@@ -17,19 +17,15 @@ from pathlib import Path
 import pytest
 
 from mob.simulation.emulation import netns
-from mob.simulation.emulation.emulator import Mesh, check_machine
+from mob.simulation.emulation.emulator import Mesh
 from mob.simulation.emulation.scenario import EarthLinkSpec, line_scenario, run_id_for
-from mob.simulation.errors import EmulationUnavailable
+from mob.simulation.emulation.topology_plot import draw_topology, hops_in_use
+from tests.simulation.emulation.conftest import needs_mesh
 
-try:
-    check_machine()
-    _SKIP = ""
-except EmulationUnavailable as exc:
-    _SKIP = str(exc)
-
-pytestmark = pytest.mark.skipif(bool(_SKIP), reason=f"mesh emulation unavailable: {_SKIP}")
+pytestmark = needs_mesh
 
 PROBE = [sys.executable, "-m", "mob.simulation.emulation.probe"]
+SNAPSHOTS: list[dict] = []  # status snapshots taken by the tests, drawn after `down`
 
 
 def _leftovers(run_dir: Path) -> list[str]:
@@ -117,8 +113,19 @@ def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_p
     d1 = statistics.median(r["delay_s"] for r in got["h1"])
     d2 = statistics.median(r["delay_s"] for r in got["h2"])
     assert d2 > d1, (d1, d2)
-    links = {(ln["a"], ln["b"]): ln["up"] for ln in mesh.status()["mesh"]["links"]}
+    st = mesh.status()["mesh"]
+    links = {(ln["a"], ln["b"]): ln["up"] for ln in st["links"]}
     assert links == {("h0", "h1"): True, ("h0", "h2"): False, ("h1", "h2"): True}
+    SNAPSHOTS.append(
+        {
+            "label": "zenoh",
+            "sim_time_s": st["sim_time_s"],
+            "links": st["links"],
+            "positions": {
+                h["name"]: h["position"] for h in mesh.status()["hosts"] if h["position"]
+            },
+        }
+    )
 
 
 def _ping(mesh: Mesh, to: str, count: int, tmp: Path, timeout: float = 0.5) -> list[dict]:
@@ -214,6 +221,15 @@ def test_down_removes_everything_and_the_captures_show_the_relay(mesh: Mesh) -> 
     assert b_to_a and b_to_a[0]["hops_max"] == 1
     assert st["wire_bytes"] > st["management_bytes"] > 0
     assert mesh.down() == []  # idempotent
+    # the picture of the Zenoh test's moment: C's traffic went through B, not straight to A
+    snap = SNAPSHOTS[0]
+    macs = json.loads((mesh.run_dir / "macs.json").read_text())
+    t = snap["sim_time_s"]
+    routes = hops_in_use(mesh.run_dir / "pcap", macs, t - 10.0, t)
+    assert routes.get(("h2", "h1"), 0) > 0 and routes.get(("h1", "h0"), 0) > 0
+    assert ("h2", "h0") not in routes and ("h0", "h2") not in routes
+    png = draw_topology(mesh.resolved().scenario, snap, mesh.run_dir / "topology.png", routes)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_a_mesh_up_killed_half_way_is_removed_by_down(tmp_path: Path) -> None:

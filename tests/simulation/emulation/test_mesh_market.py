@@ -9,19 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-from mob.simulation.emulation.emulator import Mesh, check_machine
+from mob.simulation.emulation.emulator import Mesh
 from mob.simulation.emulation.scenario import HostSpec, MeshScenario, TerrainSpec, WifiSpec
-from mob.simulation.errors import EmulationUnavailable
+from tests.simulation.emulation.conftest import needs_mesh
 
-try:
-    check_machine()
-    _SKIP = ""
-except EmulationUnavailable as exc:
-    _SKIP = str(exc)
-
-pytestmark = pytest.mark.skipif(bool(_SKIP), reason=f"mesh emulation unavailable: {_SKIP}")
+pytestmark = needs_mesh
 
 
 def test_a_robot_cut_off_mid_auction_delivers_once_when_its_link_returns(tmp_path: Path) -> None:
