@@ -73,7 +73,7 @@ log = logging.getLogger(__name__)
 
 CLAIM_WAIT_S = 60.0  # after our review window: how long to wait for the provider's claim
 REQUEST_ROUND_TRIPS = 12  # algod round trips from reading the clock to the request landing
-SLOW_LINK_RTT_S = 0.05  # below this a round trip is a LAN: no lead
+SLOW_LINK_RTT_S = 0.5  # below this a round trip is a LAN (or a loaded localhost): no lead
 
 Decide = Callable[[OrderResult, Any], tuple[bool, str]]  # (accept?, reason) from the report
 

@@ -74,7 +74,9 @@ class MeshDemoOptions(BaseModel):
     time_scale: float = Field(default=40.0, gt=0, le=1000)
     bid_window_s: int = Field(default=20, ge=5, le=600)
     exec_window_s: int = Field(default=420, ge=60, le=7200)
-    review_window_s: int = Field(default=60, ge=10, le=3600)
+    # the Earth client needs ~35 s to verify and ~60 s to land its confirmation: a shorter
+    # window lets the robot claim first (settled all the same, but the confirm is refused)
+    review_window_s: int = Field(default=240, ge=10, le=3600)
     relay_hold_s: float = Field(
         default=3600.0,
         gt=0,
