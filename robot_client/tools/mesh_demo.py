@@ -225,6 +225,7 @@ class Inner:
         self.stop = threading.Event()
         self.names: dict[str, str] = {}  # address -> host
         self.snapshots: list[dict[str, Any]] = []
+        self.relay_host = ""  # the robot that ordered a relay (its results-<host>.json)
 
     def say(self, msg: str, **ev: Any) -> None:
         t = round(time.monotonic() - self.t0, 1)
@@ -276,14 +277,11 @@ class Inner:
         )
 
     def run_demo(self) -> dict[str, Any]:
-        from algosdk import account
 
-        from mob.contracts.clients.client_base import Signer
-        from mob.contracts.clients.template_client import TemplateClient, TemplateParams
         from mob.core.keys import write_key
         from mob.engine.datasheet import table_4_7
-        from mob.localnet.funding import dispenser_key
-        from mob.robot_client.tools.mesh_market import LanderServices, fund, start_robot
+        from mob.robot_client.tools.market_demo import fund_accounts
+        from mob.robot_client.tools.mesh_market import LanderServices, start_robot
 
         opts, run = self.opts, self.run
         services = LanderServices(self.root)
@@ -294,12 +292,10 @@ class Inner:
             self.say(
                 f"lander: algod, IPFS and the Zenoh router up (algod port {services.algod_port})"
             )
-            sk = dispenser_key(self.root / "localnet")
-            disp = Signer(str(account.address_from_private_key(sk)), sk)  # type: ignore[no-untyped-call]
-            tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
+            tc, disp = services.deploy(algod)
             self.say(f"Template deployed: app {tc.app_id}")
             hosts = [h for h in run.hosts if h.role == "robot"]
-            people = fund(algod, disp, [ROBOT_FUNDS] * len(hosts) + [5_000_000_000])
+            people = fund_accounts(algod, disp, [ROBOT_FUNDS] * len(hosts) + [5_000_000_000])
             owners, client = people[:-1], people[-1]
             sheets = table_4_7()
             for h, owner, ds in zip(hosts, owners, sheets, strict=False):
@@ -377,7 +373,7 @@ class Inner:
                 c.wait(timeout=max(1.0, deadline - time.monotonic()))
             time.sleep(3.0)
             results = self.read_results("ground")
-            relay_results = self.read_results("relay")
+            relay_results = self.read_results(self.relay_host) if self.relay_host else []
             self.stop.set()
             audit = self.audit(algod, tc.app_id)
             status = {n: p.status().model_dump(mode="json") for n, p in robots.items()}
@@ -638,14 +634,9 @@ class Inner:
             **services.urls(lander_ip),
         )
         proc = self.spawn_orders(winner, cfg)
-        (self.root / "relay-host").write_text(winner)
+        self.relay_host = winner
         self.relay_lines(proc, winner)
         proc.wait()
-        (self.root / "results-relay.json").write_text(
-            (self.root / f"results-{winner}.json").read_text()
-            if (self.root / f"results-{winner}.json").exists()
-            else "[]"
-        )
 
 
 def _describe(ev: dict[str, Any], names: dict[str, str]) -> str:

@@ -42,7 +42,6 @@ from mob.robot_client.robot.executor import Frame
 from mob.robot_client.robot.process import DaemonProcess
 from mob.robot_client.tools.market_demo import fund_accounts
 from mob.simulation.emulation.netns import exec_argv
-from mob.simulation.emulation.positions import send_datagram
 from mob.simulation.emulation.scenario import ResolvedRun
 
 log = logging.getLogger(__name__)
@@ -91,6 +90,14 @@ class LanderServices:
         time.sleep(0.3)
         return AlgodClient(st.token, st.algod_server)
 
+    def deploy(self, algod: AlgodClient) -> tuple[TemplateClient, Signer]:
+        """A Template deployed by the localnet's dispenser (who also funds the accounts)."""
+        from mob.localnet.funding import dispenser_key
+
+        sk = dispenser_key(self.root / "localnet")
+        disp = Signer(str(account.address_from_private_key(sk)), sk)  # type: ignore[no-untyped-call]
+        return TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3)), disp
+
     def urls(self, ip: str) -> dict[str, Any]:
         """How a host reaches these services at the lander address `ip`."""
         return {
@@ -111,9 +118,6 @@ class LanderServices:
             self.ipfs.close()
         stop_ipfs(self.root / "ipfs")
         stop_localnet(self.root / "localnet")
-
-
-fund = fund_accounts  # the market demo's: new accounts funded in one group
 
 
 def start_robot(
@@ -191,16 +195,14 @@ def _journal_facts(state_dir: Path) -> dict[str, Any]:
 
 
 def run_link_loss(run: ResolvedRun, root: Path, cut_s: float = 15.0) -> dict[str, Any]:
-    from mob.localnet.funding import dispenser_key
+    from mob.simulation.emulation.emulator import Mesh
 
     services = LanderServices(root)
     robot: DaemonProcess | None = None
     try:
         algod = services.start()
-        sk = dispenser_key(root / "localnet")
-        disp = Signer(str(account.address_from_private_key(sk)), sk)  # type: ignore[no-untyped-call]
-        tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
-        owner, client = fund(algod, disp, [1_000_000_000, 5_000_000_000])
+        tc, disp = services.deploy(algod)
+        owner, client = fund_accounts(algod, disp, [1_000_000_000, 5_000_000_000])
         name = next(h.name for h in run.hosts if h.role == "robot")
         robot = start_robot(run, name, services, owner, tc.app_id, root)
         wait_ready(robot)
@@ -216,13 +218,14 @@ def run_link_loss(run: ResolvedRun, root: Path, cut_s: float = 15.0) -> dict[str
             algod, tc.app_id, client, ipfs=services.ipfs, mesh=mesh, orders_dir=root / "orders"
         )
         lander = next(h.name for h in run.hosts if h.role == "lander")
+        emulator = Mesh(run.run_dir)
         events: dict[str, float] = {}
         waited: list[str] = []
         t0 = time.monotonic()
 
         def restore() -> None:
             time.sleep(cut_s)
-            send_datagram(run.positions_socket, {"cut": [lander, name], "down": False})
+            emulator.cut(lander, name, down=False)
             events["restored"] = time.monotonic() - t0
 
         def watch() -> None:  # what the robot said while it was cut off
@@ -236,7 +239,7 @@ def run_link_loss(run: ResolvedRun, root: Path, cut_s: float = 15.0) -> dict[str
 
         def progress(step: str, r: OrderResult) -> None:
             if step == "bid" and "cut" not in events:
-                send_datagram(run.positions_socket, {"cut": [lander, name], "down": True})
+                emulator.cut(lander, name)  # returns once the emulator applied it
                 events["cut"] = time.monotonic() - t0
                 threading.Thread(target=restore, daemon=True).start()
                 threading.Thread(target=watch, daemon=True).start()

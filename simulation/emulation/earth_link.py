@@ -27,7 +27,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from . import netns
-from .scenario import EarthLinkSpec, ResolvedRun
+from .scenario import EarthLinkSpec, ResolvedRun, merge_intervals
 from .status import write_status
 
 log = logging.getLogger(__name__)
@@ -71,16 +71,8 @@ class EarthLink:
 
     def add_blackout(self, start_rel: float, duration_s: float) -> None:
         """A blackout ordered at run time (`mob mesh blackout`)."""
-        self.blackouts.append((start_rel, start_rel + duration_s))
-        self.blackouts.sort()
-        merged: list[tuple[float, float]] = []
-        for s, e in self.blackouts:
-            if merged and s <= merged[-1][1]:
-                merged[-1] = (merged[-1][0], max(merged[-1][1], e))
-            else:
-                merged.append((s, e))
-        self.blackouts[:] = merged
-        self._starts = [s for s, _ in merged]
+        self.blackouts[:] = merge_intervals([*self.blackouts, (start_rel, start_rel + duration_s)])
+        self._starts = [s for s, _ in self.blackouts]
 
     def dark(self, t: float) -> bool:
         """Is the link in a blackout at monotonic time t?"""
@@ -109,12 +101,9 @@ class EarthLink:
                 continue
             try:
                 os.write(d.dst_fd, frame)
-            except BlockingIOError:
-                d.dropped_queue += 1
-                continue
             except OSError:
-                # the tap is not up yet (not moved / configured): the frame is lost, as on a
-                # link whose far end is not listening
+                # a full tap queue, or a tap not up yet (not moved / configured): the frame is
+                # lost, as on a link whose far end is not listening
                 d.dropped_queue += 1
                 continue
             d.frames_out += 1
@@ -195,10 +184,16 @@ def main(argv: list[str]) -> int:
                     "lander_to_ground": down.counters(),
                 },
             )
-    data = {"pid": os.getpid(), "state": "stopped", "started_at": wall0}
-    data["ground_to_lander"] = up.counters()  # type: ignore[assignment]
-    data["lander_to_ground"] = down.counters()  # type: ignore[assignment]
-    write_status(status_path, data)
+    write_status(
+        status_path,
+        {
+            "pid": os.getpid(),
+            "state": "stopped",
+            "started_at": wall0,
+            "ground_to_lander": up.counters(),
+            "lander_to_ground": down.counters(),
+        },
+    )
     ctl.close()
     ctl_path.unlink(missing_ok=True)
     return 0

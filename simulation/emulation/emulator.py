@@ -16,7 +16,6 @@ import logging
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -224,10 +223,11 @@ class Mesh:
         present = set(netns.list_netns())
         for ns_name in spaces:
             if ns_name in present:
-                removed += [f"pid {p}" for p in _kill_all(netns.pids_in(ns_name), timeout_s)]
+                pids = _terminate(netns.pids_in(ns_name), min(timeout_s, 5.0))
+                removed += [f"pid {p}" for p in pids]
         for name, pid in self.pids().items():
             if pid_alive(pid):
-                _stop(pid, timeout_s)
+                _terminate([pid], timeout_s)
                 removed.append(f"{name} (pid {pid})")
         for ns_name in spaces:
             if ns_name in present:
@@ -252,15 +252,13 @@ class Mesh:
         run = self.resolved()
         run.host(host)
         send_position(run.positions_socket, host, x, y)
+
+        def moved(st: dict[str, Any]) -> bool:
+            got = st.get("positions", {}).get(host)
+            return bool(got) and abs(got[0] - x) < 1e-6 and abs(got[1] - y) < 1e-6
+
         if wait_s > 0:
-            end = time.monotonic() + wait_s
-            while time.monotonic() < end:
-                pos = read_status(self.run_dir / "ns3.status.json").get("positions", {})
-                got = pos.get(host)
-                if got and abs(got[0] - x) < 1e-6 and abs(got[1] - y) < 1e-6:
-                    return
-                time.sleep(0.05)
-            raise EmulationError(f"the emulator did not apply {host}'s move within {wait_s} s")
+            self._wait_applied(moved, wait_s, f"{host}'s move")
 
     def cut(self, a: str, b: str, down: bool = True, wait_s: float = 5.0) -> None:
         """Force the radio link a-b down (or give it back to the radio model)."""
@@ -271,29 +269,27 @@ class Mesh:
         if a == b:
             raise EmulationError("cut: two different hosts")
         send_datagram(run.positions_socket, {"cut": [a, b], "down": down})
+        self._wait_applied(
+            lambda st: (sorted([a, b]) in st.get("cuts", [])) == down, wait_s, f"the cut {a}-{b}"
+        )
+
+    def _wait_applied(
+        self, done: Callable[[dict[str, Any]], bool], wait_s: float, what: str
+    ) -> None:
+        """Until the emulator's status shows an order applied (it is written every 0.5 s)."""
         end = time.monotonic() + wait_s
         while time.monotonic() < end:
-            cuts = read_status(self.run_dir / "ns3.status.json").get("cuts", [])
-            if (sorted([a, b]) in cuts) == down:
+            if done(read_status(self.run_dir / "ns3.status.json")):
                 return
             time.sleep(0.05)
-        raise EmulationError(f"the emulator did not apply the cut {a}-{b} within {wait_s} s")
+        raise EmulationError(f"the emulator did not apply {what} within {wait_s} s")
 
     def blackout(self, duration_s: float, in_s: float = 0.0) -> None:
         """Cut the Earth link for `duration_s`, starting `in_s` from now."""
         run = self.resolved()
         if run.scenario.earth is None or not any(h.role == "ground" for h in run.hosts):
             raise EmulationError("this mesh has no Earth link (no ground station)")
-        s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-        try:
-            s.sendto(
-                json.dumps({"duration_s": duration_s, "in_s": in_s}).encode(),
-                str(self.run_dir / "earth.sock"),
-            )
-        except OSError as exc:
-            raise EmulationError(f"Earth link control socket: {exc} (is the mesh up?)") from exc
-        finally:
-            s.close()
+        send_datagram(self.run_dir / "earth.sock", {"duration_s": duration_s, "in_s": in_s})
 
     def stats(self) -> dict[str, Any]:
         """Per-flow statistics from the pcaps (`pcap_stats`) and the Earth link's counters."""
@@ -308,7 +304,7 @@ class Mesh:
         macs = json.loads(macs_path.read_text())
         ips = {h.name: h.mesh_ip for h in run.hosts if h.mesh_ip}
         out = mesh_stats(self.run_dir / "pcap", macs, ips)
-        out["complete"] = not self.is_up()  # ns-3 flushes its pcaps when it stops
+        out["complete"] = not self.is_up()  # the captures are flushed when the emulator stops
         out["earth"] = {
             k: v
             for k, v in read_status(self.run_dir / "earth.status.json").items()
@@ -347,36 +343,14 @@ class Mesh:
         }
 
 
-def _stop(pid: int, timeout_s: float) -> None:
-    try:
-        os.kill(pid, signal.SIGTERM)
-    except ProcessLookupError:
-        return
-    end = time.monotonic() + timeout_s
-    while pid_alive(pid) and time.monotonic() < end:
-        time.sleep(0.05)
-    if pid_alive(pid):
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    _reap(pid)
-
-
-def _reap(pid: int) -> None:
-    try:
-        os.waitpid(pid, os.WNOHANG)
-    except ChildProcessError:
-        pass
-
-
-def _kill_all(pids: list[int], timeout_s: float) -> list[int]:
+def _terminate(pids: list[int], timeout_s: float) -> list[int]:
+    """SIGTERM, up to `timeout_s` to exit, then SIGKILL; reaps our own children."""
     for p in pids:
         try:
             os.kill(p, signal.SIGTERM)
         except ProcessLookupError:
             pass
-    end = time.monotonic() + min(timeout_s, 5.0)
+    end = time.monotonic() + timeout_s
     while any(pid_alive(p) for p in pids) and time.monotonic() < end:
         time.sleep(0.05)
     for p in pids:
@@ -385,7 +359,10 @@ def _kill_all(pids: list[int], timeout_s: float) -> list[int]:
                 os.kill(p, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        _reap(p)
+        try:
+            os.waitpid(p, os.WNOHANG)
+        except ChildProcessError:
+            pass
     return pids
 
 
@@ -395,11 +372,10 @@ def sweep_all() -> list[str]:
     removed: list[str] = []
     for ns_name in netns.list_netns():
         if re.fullmatch(r"mob-[0-9a-f]{6}-[a-z][a-z0-9]{0,7}", ns_name):
-            removed += [f"pid {p}" for p in _kill_all(netns.pids_in(ns_name), 5.0)]
+            removed += [f"pid {p}" for p in _terminate(netns.pids_in(ns_name), 5.0)]
             netns.del_netns(ns_name)
             removed.append(f"netns {ns_name}")
-    for pid in _emulator_pids():
-        _stop(pid, 5.0)
+    for pid in _terminate(_emulator_pids(), 5.0):
         removed.append(f"emulator pid {pid}")
     for link in netns.links():
         if re.fullmatch(r"m[0-9a-f]{6}\d{3}|e[0-9a-f]{6}[gl]", link):

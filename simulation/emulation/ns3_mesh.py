@@ -184,6 +184,7 @@ class MeshRunner:
                 "position_updates": self.updates,
                 "position_rejected": self.rejected,
                 "positions": {h.name: list(self.positions[h.index]) for h in self.moon},
+                "cuts": sorted(sorted(c) for c in self.cuts),
                 "links": self.links,
             },
         )
@@ -222,21 +223,13 @@ class MeshRunner:
         while not stop.is_set():
             try:
                 data = sock.recv(4096)
-                if b'"cut"' in data:
-                    self._override(data)
-                    continue
-                try:
-                    u = PositionUpdate.model_validate_json(data)
-                    idx = self.by_name[u.host]
-                except (ValidationError, KeyError):
-                    self.rejected += 1
-                else:
-                    with self.lock:
-                        self.positions[idx] = self.model.clamp((u.x, u.y))
-                        self.dirty = True
-                    self.updates += 1
             except TimeoutError:
                 pass
+            else:
+                if b'"cut"' in data:
+                    self._override(data)
+                else:
+                    self._move(data)
             now = time.monotonic()
             if self.dirty and now - last >= period:
                 last = now
@@ -245,6 +238,18 @@ class MeshRunner:
                 except Exception as exc:  # a DEM query failing must not kill the mesh silently
                     log.exception("loss update failed")
                     self.error = f"loss update failed: {exc}"
+
+    def _move(self, data: bytes) -> None:
+        try:
+            u = PositionUpdate.model_validate_json(data)
+            idx = self.by_name[u.host]
+        except (ValidationError, KeyError):
+            self.rejected += 1
+            return
+        with self.lock:
+            self.positions[idx] = self.model.clamp((u.x, u.y))
+            self.dirty = True
+        self.updates += 1
 
     def _override(self, data: bytes) -> None:
         try:

@@ -45,7 +45,7 @@ def send_datagram(sock_path: Path, payload: dict[str, object]) -> None:
     try:
         s.sendto(json.dumps(payload).encode(), str(sock_path))
     except OSError as exc:
-        raise EmulationError(f"positions socket {sock_path}: {exc}") from exc
+        raise EmulationError(f"emulator socket {sock_path}: {exc} (is the mesh up?)") from exc
     finally:
         s.close()
 

@@ -65,6 +65,17 @@ class Blackout(BaseModel):
     duration_s: float = Field(gt=0, le=86400)
 
 
+def merge_intervals(spans: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """(start, end) spans sorted, overlapping ones merged."""
+    merged: list[tuple[float, float]] = []
+    for s, e in sorted(spans):
+        if merged and s <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], e))
+        else:
+            merged.append((s, e))
+    return merged
+
+
 class EarthLinkSpec(BaseModel):
     """The ground station <-> lander link (thesis 3.2.2: 2.5 s each way in the lab)."""
 
@@ -94,14 +105,7 @@ class EarthLinkSpec(BaseModel):
                 if t >= horizon_s:
                     break
                 out.append((t, t + rng.expovariate(1.0 / self.random_blackout_mean_s)))
-        out.sort()
-        merged: list[tuple[float, float]] = []
-        for s, e in out:
-            if merged and s <= merged[-1][1]:
-                merged[-1] = (merged[-1][0], max(merged[-1][1], e))
-            else:
-                merged.append((s, e))
-        return merged
+        return merge_intervals(out)
 
 
 class TerrainSpec(BaseModel):
