@@ -40,6 +40,7 @@ class DeclineReason(StrEnum):
     ABOVE_RESERVE = "price_above_reserve"
     AT_FLOOR = "price_at_floor"
     NOT_ACTIVE = "not_active"
+    OWN_JOB = "own_job"  # the robot is the job's client (a relay it hired itself)
 
 
 class Mode(StrEnum):

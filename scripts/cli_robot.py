@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import typer
@@ -37,15 +38,45 @@ def run(
     floor_margin: float = typer.Option(0.0, "--floor-margin", help="Re-bid floor over cost."),
     poll: float = typer.Option(0.5, "--poll", help="Chain poll interval, s."),
     terrain_seed: int = typer.Option(0, "--seed", help="Terrain seed of the simulation."),
+    scenario: Path | None = typer.Option(
+        None,
+        "--scenario",
+        help="Mesh scenario file (.toml/.json, `mob mesh up --scenario`): drive on its DEM, "
+        "around its ridges, instead of the procedural one.",
+    ),
+    relay_reserve: float | None = typer.Option(
+        None,
+        "--relay-reserve",
+        help="With --scenario: before driving to a won task, check with BackPropagation that "
+        "its goal stays in reach of the lander and, if not, hire a relay on the market (a "
+        "RELAY job) paying at most this, Algo.",
+    ),
+    relay_hold: float = typer.Option(
+        3600.0, "--relay-hold", help="How long the hired relay holds its point, simulated s."
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Run one robot: follow jobs (chain + Zenoh), bid, execute in the simulation, deliver."""
     from mob.robot_client.health.failure_policy import Unhealable
-    from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig, parse_latlon
+    from mob.robot_client.robot.config import (
+        DEFAULT_LANDER,
+        DaemonConfig,
+        RelayPolicy,
+        parse_latlon,
+    )
     from mob.robot_client.robot.daemon import RobotDaemon, exit_unhealable
     from mob.robot_client.robot.state import read_status
 
     with cli_errors():
+        relay = None
+        if relay_reserve is not None:
+            if not math.isfinite(relay_reserve) or relay_reserve <= 0:
+                fail(f"--relay-reserve: {relay_reserve} Algo is not a positive amount")
+            if not math.isfinite(relay_hold):
+                fail(f"--relay-hold: {relay_hold} s is not a finite time")
+            relay = RelayPolicy(
+                reserve_microalgo=round(relay_reserve * 1_000_000), hold_s=relay_hold
+            )
         cfg = DaemonConfig(
             datasheet=datasheet,
             key_file=key,
@@ -62,6 +93,8 @@ def run(
             floor_margin=floor_margin,
             poll_s=poll,
             terrain_seed=terrain_seed,
+            scenario=scenario,
+            relay=relay,
         )
         logging.getLogger("robot_client").setLevel(logging.INFO)
         if not logging.getLogger().handlers:

@@ -71,6 +71,9 @@ class DriveReport(BaseModel):
     energy_j: float
     waypoints_reached: int
     final_position: tuple[float, float]
+    #: (t s, x m, y m) every `track_dt_s` of the drive and at its end (empty unless asked):
+    #: where the robot is at each moment when its path bends around an obstacle
+    track: tuple[tuple[float, float, float], ...] = ()
 
 
 class Fleet:
@@ -254,26 +257,41 @@ def drive_waypoints(
     waypoints: ArrayLike,
     dt: float = 0.1,
     time_limit_s: float = math.inf,
+    track_dt_s: float | None = None,
 ) -> DriveReport:
     """Drive `waypoints` in order from `start` at the robot's speed; report the cost.
 
     Each leg is planned on the DEM (straight when clear, minimum-cost otherwise); the drive is
-    stepped at `dt` so odometry and energy are those the robot would log.
+    stepped at `dt` so odometry and energy are those the robot would log. With `track_dt_s`
+    the report also lists the position every `track_dt_s` simulated seconds.
     """
     if dt <= 0:
         raise SimulationParameterError(f"dt must be > 0, got {dt}")
+    if track_dt_s is not None and not track_dt_s > 0:
+        raise SimulationParameterError(f"track_dt_s must be > 0, got {track_dt_s}")
     wps = np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)
     fleet = Fleet(terrain, [spec], np.asarray(start, dtype=np.float64).reshape(1, 2))
     t = 0.0
     reached = 0
+    track: list[tuple[float, float, float]] = []
+    next_sample = 0.0
+
+    def sample() -> None:
+        track.append((round(t, 3), float(fleet.pos[0, 0]), float(fleet.pos[0, 1])))
+
     for wp in wps:
         fleet.set_goal(0, wp)
         while fleet.moving[0] and t < time_limit_s:
+            if track_dt_s is not None and t >= next_sample:
+                sample()
+                next_sample += track_dt_s
             fleet.step(dt)
             t += dt
         if fleet.moving[0]:
             break
         reached += 1
+    if track_dt_s is not None:
+        sample()
     return DriveReport(
         distance_m=float(fleet.odometer[0]),
         surface_distance_m=float(fleet.surface_odometer[0]),
@@ -281,6 +299,7 @@ def drive_waypoints(
         energy_j=float(fleet.energy[0]),
         waypoints_reached=reached,
         final_position=(float(fleet.pos[0, 0]), float(fleet.pos[0, 1])),
+        track=tuple(track),
     )
 
 

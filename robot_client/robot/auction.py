@@ -19,7 +19,7 @@ import h3
 from mob.contracts.clients.template_client import JobInfo, min_step
 from mob.contracts.constants import TaskKind as ChainKind
 from mob.engine.cost_model import CostModel, CostParams, PricingPolicy
-from mob.engine.make_or_buy import Bid, MakeOrBuyBidder, NoBid, RebidPolicy
+from mob.engine.make_or_buy import Bid, DeclineReason, MakeOrBuyBidder, NoBid, RebidPolicy
 from mob.engine.task import Task, TaskKind, TaskSpec
 from mob.robot_client.chain.market import KINDS, chain_now
 from mob.robot_client.robot.bookkeeping import Books
@@ -91,6 +91,10 @@ class Auction:
                 )
             return
         if rec.done_bidding or job.best_bidder == me:
+            return
+        if job.client == me:  # its own RELAY order: it would pay itself a collateral round trip
+            if rec.decision is Decision.UNPRICED:
+                rec.decline(DeclineReason.OWN_JOB)
             return
         if rec.decision is Decision.UNPRICED and self._price(job, rec) is not Decision.BID:
             return

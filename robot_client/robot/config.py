@@ -18,6 +18,27 @@ DEFAULT_LANDER = (-43.3, -11.2)
 Fault = Literal["none", "never-deliver", "crash-after-funded", "crash-after-buy"]
 
 
+CheckedKind = Literal["map", "image", "process"]
+
+
+class RelayPolicy(BaseModel):
+    """What a robot pays and asks for when it hires a relay (thesis future work: the relay
+    point BackPropagation finds becomes a RELAY job on the Template)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    reserve_microalgo: int = Field(gt=0, le=10**15, description="the RELAY job's reserve price")
+    hold_s: float = Field(gt=0, le=86_400 * 30, description="simulated s the relay holds its point")
+    bid_window_s: int = Field(default=10, ge=3, le=3600)
+    exec_window_s: int = Field(default=420, ge=30, le=86_400)
+    review_window_s: int = Field(default=240, ge=10, le=86_400)
+    kinds: list[CheckedKind] = Field(
+        default_factory=lambda: list[CheckedKind](["map", "image"]),
+        min_length=1,
+        description="won tasks whose goal is checked for reach",
+    )
+
+
 class DaemonConfig(BaseModel):
     """Everything a robot daemon needs; JSON-serialisable so it can be handed to a process."""
 
@@ -72,6 +93,36 @@ class DaemonConfig(BaseModel):
         pattern=r"^[a-z][a-z0-9]{0,7}$",
         description="this robot's host name in the emulated mesh (with position_socket)",
     )
+
+    scenario: Path | None = Field(
+        default=None,
+        description="mesh scenario file (.toml/.json): drive on its DEM (around its ridges) "
+        "and, with `relay`, plan relays with its radio",
+    )
+    relay: RelayPolicy | None = Field(
+        default=None,
+        description="hire a relay on the market when a won task's goal is out of reach "
+        "(needs `scenario`)",
+    )
+
+    @field_validator("scenario")
+    @classmethod
+    def _scenario(cls, v: Path | None) -> Path | None:
+        if v is not None:
+            from mob.simulation.emulation.scenario import load_scenario
+            from mob.simulation.errors import SimulationError
+
+            try:
+                load_scenario(v)
+            except SimulationError as exc:
+                raise ValueError(str(exc)) from None
+        return v
+
+    @model_validator(mode="after")
+    def _relay_needs_scenario(self) -> DaemonConfig:
+        if self.relay is not None and self.scenario is None:
+            raise ValueError("relay planning needs a scenario (its DEM and radio)")
+        return self
 
     @model_validator(mode="after")
     def _position_report(self) -> DaemonConfig:

@@ -10,6 +10,7 @@ live with the phase they belong to and `RobotDaemon` only wires them and loops:
     `delivery`      AWARDED .. final: follow the Job app; drive / buy, publish, deliver, claim
     `bookkeeping`   tracked jobs and their `record`s, capacity, refunds, `status.json`
     `facts`         every journal key; `failpoints` the fault tests' misbehaviour
+    `relay_hire`    before a drive, BackPropagation's reach check; a RELAY order when needed
 
 A kill -9 at any point is safe: on restart `settle()` finishes every recorded group with its
 identical bytes, the simulated drive result and the minted asset are journal facts, and the
@@ -53,6 +54,7 @@ from mob.robot_client.robot.context import RobotContext
 from mob.robot_client.robot.delivery import Delivery
 from mob.robot_client.robot.executor import Frame
 from mob.robot_client.robot.record import Decision, Outcome
+from mob.robot_client.robot.relay_hire import RelayHire
 from mob.robot_client.robot.state import RobotStatusFile
 
 log = logging.getLogger(__name__)
@@ -88,7 +90,8 @@ class RobotDaemon:
         self.books = Books(self.ctx)
         self.status: RobotStatusFile = self.books.status
         self.auction = Auction(self.ctx, self.books)
-        self.delivery = Delivery(self.ctx, self.books)
+        self.relays = RelayHire(self.ctx, self.status)
+        self.delivery = Delivery(self.ctx, self.books, self.relays)
         self.wake = threading.Event()
         self._reporter: Any = None
         self._swept = time.monotonic()
@@ -108,6 +111,7 @@ class RobotDaemon:
             if settled:
                 log.info("settled %d pending intents after restart", len(settled))
             self._open_mesh()
+            self.relays.resume_all()
             self._report_position()
             self.books.state("idle")
             log.info(
@@ -227,6 +231,7 @@ class RobotDaemon:
             JobAnnouncement,
             MeshConfig,
             MeshTransport,
+            RobotStatus,
             key_expr,
         )
         from mob.robot_client.robot.hints import AnnouncementCheck
@@ -258,6 +263,15 @@ class RobotDaemon:
                 self.wake.set()  # the chain is still the source of truth
 
         mesh.subscribe(key_expr(app_id, "job", "*"), "job", on_job)
+
+        def on_status(env: Any, body: RobotStatus) -> None:
+            # where the others are: BackPropagation's candidate relays (`relay_hire`)
+            if body.market != app_id:
+                raise MessageRejected(f"hint: status for market {body.market}, not {app_id}")
+            self.relays.peers.heard_at(env.sender, body.lat, body.lon)
+            self.status.peers_heard = self.relays.peers.heard
+
+        mesh.subscribe(key_expr(app_id, "status", "*"), "status", on_status)
         mesh.declare_alive(f"mob/v1/{app_id}/alive/{self.me.address}")
         self.status.mesh = True
 

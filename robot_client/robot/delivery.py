@@ -43,6 +43,7 @@ from mob.robot_client.robot.executor import build_artifact, execute_task
 from mob.robot_client.robot.facts import IntentKeys, Purpose
 from mob.robot_client.robot.failpoints import Failpoint
 from mob.robot_client.robot.record import JobRecord, Mode, Outcome
+from mob.robot_client.robot.relay_hire import RelayHire
 
 if TYPE_CHECKING:
     from mob.robot_client.maps.publish_journal import PublishJournal
@@ -73,9 +74,10 @@ MAX_DELIVER_ATTEMPTS = 3
 
 
 class Delivery:
-    def __init__(self, ctx: RobotContext, books: Books) -> None:
+    def __init__(self, ctx: RobotContext, books: Books, relays: RelayHire | None = None) -> None:
         self.ctx = ctx
         self.books = books
+        self.relays = relays  # the reach check before a drive (a robot with a mesh scenario)
         self._pub_journal: PublishJournal | None = None
         self._deliver_failures: dict[int, int] = {}
 
@@ -228,15 +230,21 @@ class Delivery:
         done = ctx.facts.drive(job_id)
         if done is None:
             ctx.faults.crash(Failpoint.CRASH_AFTER_FUNDED, f"with job {job_id} funded")
+            pos = (self.books.pos[0], self.books.pos[1])
+            terrain = None
+            if self.relays is not None and ctx.cfg.scenario is not None:
+                self.relays.before_drive(job_id, cell, kind, pos)
+                terrain = self.relays.terrain  # drive on the DEM the radio sees
             log.info("job %d funded: driving to %s (%s)", job_id, cell, kind.value)
             done = execute_task(
                 ctx.ds,
                 ctx.frame,
-                (self.books.pos[0], self.books.pos[1]),
+                pos,
                 cell,
                 kind,
                 time_scale=ctx.cfg.time_scale,
                 terrain_seed=ctx.cfg.terrain_seed,
+                terrain=terrain,
                 on_progress=lambda s, p: self.books.moving(s, p, job_id),
                 stop=ctx.stop_event.is_set,
                 spec=ctx.facts.spec(job_id),

@@ -2,17 +2,20 @@
 stand still for the picture / processing time), then build the map artefact.
 
 Positions are ENU metres in the lander's local tangent plane. The drive is stepped by
-`mob.simulation.kinematics.drive_waypoints` on the procedural terrain around the path; its simulated
+`mob.simulation.kinematics.drive_waypoints` on the procedural terrain around the path (or on a
+mesh scenario's DEM, around its ridges); its simulated
 duration is played out in wall time divided by `time_scale`, so a 10-minute traverse can take
 seconds in the demo while odometry and energy stay those of the full drive.
 """
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
@@ -27,11 +30,13 @@ from mob.goldberg.coverage import cell_coverage
 
 if TYPE_CHECKING:  # building the map (PIL, IPFS hashing) is only imported when a map is built
     from mob.robot_client.maps.artifact import MapArtifact
+    from mob.simulation.terrain import Terrain
 
 log = logging.getLogger(__name__)
 
 TERRAIN_MARGIN_M = 25.0
 DRIVE_DT_S = 0.5
+TRACK_DT_S = 2.0  # simulated s between the recorded positions the progress is drawn from
 
 
 class DriveResult(BaseModel):
@@ -82,36 +87,68 @@ class Frame:
         return wps
 
 
+@dataclass(frozen=True)
+class SimulatedDrive:
+    distance_m: float
+    time_s: float
+    energy_j: float
+    end: tuple[float, float]
+    simulated: bool  # False: the DEM refused the path and straight segments were assumed
+    track: tuple[tuple[float, float, float], ...]  # (t s, x, y) along the planned path
+
+    def position_at(self, t: float, start: tuple[float, float]) -> tuple[float, float]:
+        """Where the robot is `t` simulated seconds into the drive (on its path, which bends
+        around what the DEM makes impassable; a straight line when no track was recorded)."""
+        tr = self.track
+        if len(tr) < 2:
+            frac = min(1.0, t / self.time_s) if self.time_s > 0 else 1.0
+            return (
+                start[0] + (self.end[0] - start[0]) * frac,
+                start[1] + (self.end[1] - start[1]) * frac,
+            )
+        if t >= tr[-1][0]:
+            return (tr[-1][1], tr[-1][2])
+        k = max(0, bisect.bisect_right([p[0] for p in tr], t) - 1)
+        (t0, x0, y0), (t1, x1, y1) = tr[k], tr[min(k + 1, len(tr) - 1)]
+        f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return (x0 + (x1 - x0) * f, y0 + (y1 - y0) * f)
+
+
 def simulate_drive(
     ds: Datasheet,
     start: tuple[float, float],
     waypoints: list[tuple[float, float]],
     terrain_seed: int = 0,
-) -> tuple[float, float, float, tuple[float, float], bool]:
-    """(distance m, time s, energy J, end, simulated) of driving `waypoints` from `start`."""
+    terrain: Terrain | None = None,
+) -> SimulatedDrive:
+    """Drive `waypoints` from `start` on `terrain` (default: the procedural DEM of
+    `terrain_seed` around the path), each leg planned around what is too steep."""
     from mob.simulation.errors import SimulationError
     from mob.simulation.kinematics import RobotSpec, drive_waypoints
     from mob.simulation.terrain import ProceduralTerrain, TerrainParams
 
     pts = np.array([start, *waypoints], dtype=np.float64)
-    lo = pts.min(axis=0) - TERRAIN_MARGIN_M
-    hi = pts.max(axis=0) + TERRAIN_MARGIN_M
-    params = TerrainParams(seed=terrain_seed, resolution_m=2.0)
-    r = params.resolution_m
-    nx = max(math.ceil((hi[0] - lo[0]) / r) + 1, 2)
-    ny = max(math.ceil((hi[1] - lo[1]) / r) + 1, 2)
     try:
-        terrain = ProceduralTerrain(params).chunk(float(lo[0]), float(lo[1]), nx, ny)
+        if terrain is None:
+            lo = pts.min(axis=0) - TERRAIN_MARGIN_M
+            hi = pts.max(axis=0) + TERRAIN_MARGIN_M
+            params = TerrainParams(seed=terrain_seed, resolution_m=2.0)
+            r = params.resolution_m
+            nx = max(math.ceil((hi[0] - lo[0]) / r) + 1, 2)
+            ny = max(math.ceil((hi[1] - lo[1]) / r) + 1, 2)
+            terrain = ProceduralTerrain(params).chunk(float(lo[0]), float(lo[1]), nx, ny)
         spec = RobotSpec.from_datasheet(ds, max_slope_deg=35.0)
-        rep = drive_waypoints(terrain, spec, start, waypoints, dt=DRIVE_DT_S)
+        rep = drive_waypoints(terrain, spec, start, waypoints, dt=DRIVE_DT_S, track_dt_s=TRACK_DT_S)
         if rep.waypoints_reached == len(waypoints):
-            return rep.distance_m, rep.time_s, rep.energy_j, rep.final_position, True
+            return SimulatedDrive(
+                rep.distance_m, rep.time_s, rep.energy_j, rep.final_position, True, rep.track
+            )
         log.warning("DEM drive reached %d/%d waypoints", rep.waypoints_reached, len(waypoints))
     except SimulationError as exc:
         log.warning("DEM drive failed (%s); assuming straight segments", exc)
     dist = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
     end = (float(pts[-1, 0]), float(pts[-1, 1]))
-    return dist, dist / ds.speed_m_s, dist * ds.energy_per_m, end, False
+    return SimulatedDrive(dist, dist / ds.speed_m_s, dist * ds.energy_per_m, end, False, ())
 
 
 def execute_task(
@@ -123,38 +160,40 @@ def execute_task(
     *,
     time_scale: float,
     terrain_seed: int = 0,
+    terrain: Terrain | None = None,
     on_progress: Callable[[str, tuple[float, float]], None] | None = None,
     stop: Callable[[], bool] | None = None,
     spec: TaskSpec | None = None,
 ) -> DriveResult:
     """Drive and work in simulated time, played out at `time_scale` x real time; `spec`: the
-    client's job spec (its hold time overrides the datasheet's, as it did in the price)."""
+    client's job spec (its hold time overrides the datasheet's, as it did in the price);
+    `terrain`: the DEM to drive on (a mesh scenario's), default the procedural one."""
     wps = frame.task_waypoints(cell, kind)
-    dist, t_drive, energy, end, simulated = simulate_drive(ds, start, wps, terrain_seed)
+    drive = simulate_drive(ds, start, wps, terrain_seed, terrain)
+    t_drive = drive.time_s
     # the same stationary part (picture / processing time and power) the cost model priced
     p_stat, t_stat = stationary_profile(
         ds, Task(task_id="exec", kind=kind, cell=cell, spec=spec or TaskSpec())
     )
     total_wall = (t_drive + t_stat) / time_scale
     t0 = time.monotonic()
-    sx, sy = start
     while True:
         el = time.monotonic() - t0
         if el >= total_wall or (stop is not None and stop()):
             break
-        frac = min(1.0, el * time_scale / t_drive) if t_drive > 0 else 1.0
-        pos = (sx + (end[0] - sx) * frac, sy + (end[1] - sy) * frac)
+        t_sim = el * time_scale
+        pos = drive.position_at(t_sim, start)
         if on_progress is not None:
-            on_progress("driving" if frac < 1.0 else "mapping", pos)
+            on_progress("driving" if t_sim < t_drive else "mapping", pos)
         time.sleep(min(0.25, max(0.0, total_wall - el)))
     return DriveResult(
-        distance_m=dist,
+        distance_m=drive.distance_m,
         time_s=t_drive,
-        energy_j=energy + t_stat * p_stat,
+        energy_j=drive.energy_j + t_stat * p_stat,
         stationary_s=t_stat,
         start=start,
-        end=end,
-        simulated=simulated,
+        end=drive.end,
+        simulated=drive.simulated,
         ended_at=round(time.time(), 3),
     )
 

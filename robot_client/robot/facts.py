@@ -16,7 +16,7 @@ from typing import Any, Literal
 from mob.engine.task import TaskSpec
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.robot.executor import DriveResult
-from mob.robot_client.robot.record import JobRecord
+from mob.robot_client.robot.record import JobRecord, RelayHireState
 
 #: award / claim / liquidate keys carry a bucket of the clock this many seconds wide: the
 #: contract refuses them until the chain's clock (the previous block's timestamp) passes the
@@ -74,6 +74,7 @@ class Facts:
     BIDS_PLACED = "bids_placed"
     JOBS = "jobs"
     FOLLOW_ROUND = "follow_round"
+    RELAYS = "relays"  # the jobs with a relay decision
 
     def __init__(self, journal: TxnJournal) -> None:
         self.journal = journal
@@ -165,6 +166,25 @@ class Facts:
 
     def set_gave_up(self, job_id: int, reason: str) -> None:
         self._set(f"gave_up:{job_id}", reason)
+
+    def relay(self, job_id: int) -> RelayHireState | None:
+        """Whether the job's goal needed a relay, and the RELAY order hired for it."""
+        d = self._get(f"relay:{job_id}")
+        return None if d is None else RelayHireState.model_validate(d)
+
+    def set_relay(self, job_id: int, st: RelayHireState) -> None:
+        self._set(f"relay:{job_id}", st.model_dump(mode="json"))
+        known = set(self._get(self.RELAYS, []))
+        if job_id not in known:
+            self._set(self.RELAYS, sorted(known | {job_id}))
+
+    def relays(self) -> dict[int, RelayHireState]:
+        out = {}
+        for j in self._get(self.RELAYS, []):
+            st = self.relay(int(j))
+            if st is not None:
+                out[int(j)] = st
+        return out
 
     # -- fault injection ----------------------------------------------------------------------
     def failpoint_fired(self, once_key: str) -> bool:

@@ -117,3 +117,24 @@ class JobRecord(BaseModel):
     @field_serializer("decision")
     def _join_declined(self, decision: Decision) -> str:
         return self.decision_text
+
+
+class RelayHireState(BaseModel):
+    """What the robot decided for one won job, and how its RELAY order goes (status.json)."""
+
+    job_id: int
+    needed: bool
+    reason: str = ""
+    goal: tuple[float, float] = (0.0, 0.0)
+    point: tuple[float, float] | None = None  # BackPropagation's relay point, ENU m
+    cell: str = ""  # the RELAY job's cell
+    decided_after_s: float = 0.0  # simulated time Algorithm 3 took
+    peers: int = 0  # robots heard and counted on as candidate relays
+    order: str = ""  # the order's name (its journal under state_dir/orders)
+    step: str = ""  # the order's last step: requested, bid, awarded, delivered, settled ...
+    relay_job_id: int = 0
+    winner: str = ""
+    price_microalgo: int = 0
+    outcome: str = ""  # the order's end ('' while it runs)
+    verify_ok: bool | None = None  # the robot's check of the relay's delivery
+    error: str = ""

@@ -17,7 +17,7 @@ from pydantic import BaseModel, Field
 
 from mob.robot_client.errors import DaemonError
 from mob.robot_client.health.failure_policy import ServiceWait
-from mob.robot_client.robot.record import JobRecord
+from mob.robot_client.robot.record import JobRecord, RelayHireState
 
 STATUS_FILE = "status.json"
 
@@ -56,6 +56,9 @@ class RobotStatusFile(BaseModel):
     announcements_heard: int = 0  # of jobs that checked out on chain
     announcements_dropped: int = 0  # of jobs not on chain (or not as announced)
     mesh: bool = False
+    peers_heard: int = 0  # other robots' status messages (their positions) heard over Zenoh
+    #: won jobs whose reach was checked (`relay_hire`): the decision and the RELAY order
+    relays: dict[int, RelayHireState] = Field(default_factory=dict)
     waiting: list[ServiceWait] = Field(default_factory=list)  # services down right now
     started: float = Field(default_factory=time.time)
     updated: float = Field(default_factory=time.time)

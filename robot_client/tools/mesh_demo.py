@@ -6,19 +6,22 @@ IPFS, the Zenoh router), one robot daemon per host, the ground station on Earth 
 
 1. the client orders, from Earth, a map of a cell behind a crater ridge and a picture near the
    lander; an Earth blackout hits during the first auction;
-2. the robot that wins the far cell runs BackPropagation (Algorithm 3, the offline
-   experiment's code) on the scenario's DEM before driving: the goal needs a relay;
+2. the robot that wins the far cell checks, in its own daemon (`robot.relay_hire`), with
+   BackPropagation (Algorithm 3, the offline experiment's code) on the scenario's DEM and the
+   positions of the robots it hears over Zenoh, whether its goal stays in reach: it does not;
 3. it hires the relay on the market: it requests a RELAY job (the relay point, a hold time, its
-   own reserve) on the Template; the other robots price it with their cost model and bid; the
-   winner drives to the relay point and holds it, and is paid when its job ends;
-4. the far robot drives behind the ridge - cut off until the relay is in place - maps, and
-   delivers through the relay; the client verifies from Earth and pays.
+   own reserve) on the Template, as a client with its own key; the other robots price it with
+   their cost model and bid; the winner drives to the relay point and holds it, and is paid
+   when its job ends;
+4. the far robot drives around the ridge (its drive plans on the same DEM) - cut off until the
+   relay is in place - maps, and delivers through the relay; the client verifies from Earth
+   and pays.
 
 Processes: `run_mesh_demo` (root namespace) brings the mesh up and runs `inner` inside the
 lander's namespace; `inner` starts the services and the daemons, and runs the client on the
-ground host and the relay request on the far robot's host (`host-orders`), reporting what
-happens as it happens; afterwards the root process turns ns-3's captures into flow statistics
-and topology pictures.
+ground host (`host-orders`), reporting what happens as it happens (the robots' relay
+decisions from their `status.json`); afterwards the root process turns ns-3's captures into
+flow statistics and topology pictures.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field
 
 from mob.engine.task import TaskKind
-from mob.robot_client.robot.config import DEFAULT_LANDER
+from mob.robot_client.robot.config import DEFAULT_LANDER, RelayPolicy
 from mob.robot_client.robot.executor import Frame
 from mob.simulation.emulation.scenario import (
     EarthLinkSpec,
@@ -225,7 +228,8 @@ class Inner:
         self.stop = threading.Event()
         self.names: dict[str, str] = {}  # address -> host
         self.snapshots: list[dict[str, Any]] = []
-        self.relay_host = ""  # the robot that ordered a relay (its results-<host>.json)
+        self.relay_host = ""  # the robot whose planner hired a relay
+        self.relay_states: dict[str, Any] = {}  # host -> its RelayHireState
 
     def say(self, msg: str, **ev: Any) -> None:
         t = round(time.monotonic() - self.t0, 1)
@@ -298,6 +302,17 @@ class Inner:
             people = fund_accounts(algod, disp, [ROBOT_FUNDS] * len(hosts) + [5_000_000_000])
             owners, client = people[:-1], people[-1]
             sheets = table_4_7()
+            # every robot knows the scenario (its DEM: it drives around the ridge; its radio:
+            # its relay planner) and may hire a relay when a won task's goal is out of reach
+            scn_file = self.root / "scenario.json"
+            scn_file.write_text(run.scenario.model_dump_json(indent=1))
+            relay = RelayPolicy(
+                reserve_microalgo=RELAY_RESERVE,
+                hold_s=opts.relay_hold_s,
+                bid_window_s=max(8, opts.bid_window_s // 2),
+                exec_window_s=opts.exec_window_s,
+                review_window_s=opts.review_window_s,
+            )
             for h, owner, ds in zip(hosts, owners, sheets, strict=False):
                 robots[h.name] = start_robot(
                     run,
@@ -308,6 +323,8 @@ class Inner:
                     self.root,
                     datasheet=ds.name,
                     time_scale=opts.time_scale,
+                    scenario=scn_file,
+                    relay=relay,
                 )
                 self.names[owner.address] = h.name
             from mob.robot_client.tools.mesh_market import wait_ready
@@ -354,12 +371,7 @@ class Inner:
             gproc = self.spawn_orders("ground", ground)
             children.append(gproc)
             threading.Thread(target=self.relay_lines, args=(gproc, "ground"), daemon=True).start()
-            relay = threading.Thread(
-                target=self.hire_relay,
-                args=(tc, far_cell, services, robots, owners, hosts),
-                daemon=True,
-            )
-            relay.start()
+            threading.Thread(target=self.watch_relays, args=(robots,), daemon=True).start()
             threading.Thread(
                 target=self.blackout_during_first_auction, args=(tc,), daemon=True
             ).start()
@@ -368,12 +380,16 @@ class Inner:
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"the demo did not finish in {opts.timeout_s:g} s")
                 time.sleep(0.5)
-            relay.join(timeout=max(1.0, deadline - time.monotonic()))
+            # the RELAY order ends after the far job: the relay is paid when its hold is over
+            while not self.relays_done():
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"the relay order did not end in {opts.timeout_s:g} s")
+                time.sleep(0.5)
             for c in children:
                 c.wait(timeout=max(1.0, deadline - time.monotonic()))
             time.sleep(3.0)
             results = self.read_results("ground")
-            relay_results = self.read_results(self.relay_host) if self.relay_host else []
+            relay_results = self.relay_results()
             self.stop.set()
             audit = self.audit(algod, tc.app_id)
             status = {n: p.status().model_dump(mode="json") for n, p in robots.items()}
@@ -508,135 +524,85 @@ class Inner:
             job_id=job,
         )
 
-    def _relay_cell(
-        self, point: tuple[float, float], goal: tuple[float, float], terrain: Any
-    ) -> str:
-        """The cell a relay job names: the relay holds its cell's centre, up to a few metres
-        from BackPropagation's point, which sits on the edge of line of sight. Of the point's
-        cell and two rings around it, the centre nearest the point that links both to the
-        lander and to the goal (the radio model of the emulator)."""
-        from mob.simulation.emulation.radio_link import LinkModel
+    def watch_relays(self, robots: dict[str, Any]) -> None:
+        """Tell what the robots' own relay planners decide and how their RELAY orders go
+        (each daemon's `status.json`: `relays`)."""
+        seen: dict[tuple[str, int], tuple[Any, ...]] = {}
+        while not self.stop.wait(0.5):
+            for host, proc in robots.items():
+                try:
+                    relays = proc.status().relays
+                except Exception:  # being rewritten
+                    continue
+                for job_id, st in relays.items():
+                    key = (host, job_id)
+                    now = (st.needed, st.step, st.relay_job_id, st.winner, st.outcome)
+                    if seen.get(key) == now:
+                        continue
+                    self.relay_event(host, st, seen.get(key))
+                    seen[key] = now
+                    if st.needed:
+                        self.relay_host = host
+                        self.relay_states[host] = st
 
-        scn = self.run.scenario
-        trio = scn.model_copy(
-            update={
-                "hosts": [
-                    HostSpec(name="lander", role="lander"),
-                    HostSpec(name="g"),
-                    HostSpec(name="c"),
-                ]
-            }
-        )
-        model = LinkModel(trio, terrain=terrain)
-        home = self.frame.grid.cell(*self.frame.to_latlon(*point))
-        best, best_d = home, math.inf
-        for c in [home, *self.frame.grid.ring(home, 1), *self.frame.grid.ring(home, 2)]:
-            lat, lon = self.frame.grid.centre(c)
-            xy = self.frame.to_xy(lat, lon)
-            links = {(p.a, p.b): p.up for p in model.losses([(0.0, 0.0), goal, xy])}
-            d = math.hypot(xy[0] - point[0], xy[1] - point[1])
-            if links[(0, 2)] and links[(1, 2)] and d < best_d:
-                best, best_d = c, d
-        return best
-
-    def hire_relay(
-        self,
-        tc: Any,
-        far_cell: str,
-        services: Any,
-        robots: dict[str, Any],
-        owners: list[Any],
-        hosts: list[Any],
-    ) -> None:
-        """When the far job is awarded: its winner plans with BackPropagation before it drives
-        (once out of reach it could not hire anyone) and, when the goal needs a relay,
-        requests a RELAY job from its own host, while the client on Earth funds the job."""
-        import h3
-
-        from mob.contracts.constants import Status
-        from mob.simulation.emulation.radio_link import build_terrain
-        from mob.simulation.emulation.relay_plan import plan_relays
-
-        far_int = h3.str_to_int(far_cell)
-        job = None
-        while not self.stop.is_set():
-            try:
-                for j in range(1, tc.job_counter() + 1):
-                    info = tc.job(j)
-                    if (
-                        info.cell == far_int
-                        and info.status not in (Status.OPEN,)
-                        and info.best_bidder
-                    ):
-                        job = info
-                        break
-            except Exception:
-                pass
-            if job is not None:
-                break
-            time.sleep(0.5)
-        if job is None:
-            return
-        winner = self.names.get(job.best_bidder or "", "?")
-        others = [n for n in robots if n != winner]
-        me = robots[winner].status()
-        pos = {n: (robots[n].status().x_m, robots[n].status().y_m) for n in others}
-        # the robot publishes and delivers where its coverage path ends: keep that in reach
-        goal = self.frame.task_waypoints(far_cell, TaskKind.MAP)[-1]
-        terrain = build_terrain(self.run.scenario.terrain)
-        plan = plan_relays(
-            terrain,
-            self.run.scenario.radio,
-            (me.x_m, me.y_m),
-            goal,
-            [pos[n] for n in others],
-        )
-        if plan.reachable_alone or not plan.relays:
+    def relay_event(self, host: str, st: Any, before: tuple[Any, ...] | None) -> None:
+        if before is None:
+            if not st.needed:
+                self.say(
+                    f"[{host}] BackPropagation: job {st.job_id}'s goal is in reach, no relay "
+                    f"needed ({st.reason})",
+                    kind="bp",
+                    relay=False,
+                )
+                return
+            gx, gy = st.goal
+            px, py = st.point or (0.0, 0.0)
             self.say(
-                f"[{winner}] BackPropagation: cell {far_cell} is in reach, no relay needed"
-                + (f" ({plan.aborted})" if plan.aborted else ""),
+                f"[{host}] BackPropagation (Algorithm 3, in its daemon, {st.peers} robots heard "
+                f"over Zenoh) after {st.decided_after_s:.1f} s simulated: the goal "
+                f"({gx:.0f}, {gy:.0f}) m of job {st.job_id} is out of reach behind the ridge; "
+                f"a relay is needed at ({px:.0f}, {py:.0f}) m: it requests a RELAY job on cell "
+                f"{st.cell}",
                 kind="bp",
-                relay=False,
+                relay=True,
+                relay_xy=[px, py],
+                host=host,
             )
             return
-        rx, ry = plan.relays[0]
-        relay_cell = self._relay_cell((rx, ry), goal, terrain)
-        self.say(
-            f"[{winner}] BackPropagation (Algorithm 3) after {plan.decided_after_s:.1f} s simulated: "
-            f"the goal ({goal[0]:.0f}, {goal[1]:.0f}) m is out of reach behind the ridge; a relay "
-            f"is needed at ({rx:.0f}, {ry:.0f}) m, cell {relay_cell}: requesting a RELAY job",
-            kind="bp",
-            relay=True,
-            relay_xy=[rx, ry],
-        )
-        owner = next(o for o, h in zip(owners, hosts, strict=False) if h.name == winner)
-        from mob.core.keys import write_key
+        _, step, job, winner, outcome = before
+        if st.relay_job_id and st.relay_job_id != job:
+            self.say(f"[{host}] RELAY job {st.relay_job_id} requested", kind="relay_job")
+        if st.winner and st.winner != winner:
+            self.say(
+                f"[{host}] RELAY job {st.relay_job_id}: awarded to "
+                f"{self.names.get(st.winner, '?')} at {st.price_microalgo / 1e6:.3f} Algo",
+                kind="relay_award",
+            )
+        if st.step != step and st.step in ("delivered", "verified"):
+            self.say(f"[{host}] RELAY job {st.relay_job_id}: {st.step}", kind="relay_step")
+        if st.outcome and st.outcome != outcome:
+            self.say(f"[{host}] RELAY job {st.relay_job_id}: {st.outcome}", kind="relay_end")
 
-        lander_ip = next(h.mesh_ip for h in self.run.hosts if h.role == "lander")
-        assert lander_ip is not None
-        cfg = HostOrders(
-            who=winner,
-            key_file=write_key(self.root / f"{winner}-client.key", owner.private_key),
-            app_id=tc.app_id,
-            orders_dir=self.root / "orders" / winner,
-            orders=[
-                HostOrder(
-                    name="relay",
-                    kind="relay",
-                    cell=relay_cell,
-                    reserve_microalgo=RELAY_RESERVE,
-                    hold_s=self.opts.relay_hold_s,
-                )
-            ],
-            bid_window_s=max(8, self.opts.bid_window_s // 2),
-            exec_window_s=self.opts.exec_window_s,
-            review_window_s=self.opts.review_window_s,
-            **services.urls(lander_ip),
-        )
-        proc = self.spawn_orders(winner, cfg)
-        self.relay_host = winner
-        self.relay_lines(proc, winner)
-        proc.wait()
+    def relay_results(self) -> list[dict[str, Any]]:
+        """The RELAY orders, as rows of the same shape as the ground's orders."""
+        return [
+            {
+                "job_id": st.relay_job_id,
+                "for_job": st.job_id,
+                "ordered_by": host,
+                "kind": "relay",
+                "cell": st.cell,
+                "winner": st.winner or None,
+                "price_microalgo": st.price_microalgo,
+                "outcome": st.outcome or "open",
+                "verify_ok": st.verify_ok,
+                "point": st.point,
+            }
+            for host, st in self.relay_states.items()
+        ]
+
+    def relays_done(self) -> bool:
+        return all(st.outcome for st in self.relay_states.values())
 
 
 def _describe(ev: dict[str, Any], names: dict[str, str]) -> str:
