@@ -32,6 +32,12 @@ class RelayPolicy(BaseModel):
     bid_window_s: int = Field(default=10, ge=3, le=3600)
     exec_window_s: int = Field(default=420, ge=30, le=86_400)
     review_window_s: int = Field(default=240, ge=10, le=86_400)
+    max_wait_s: float = Field(
+        default=300.0,
+        gt=0,
+        le=86_400,
+        description="wall s the drive waits for its RELAY job to be funded before going alone",
+    )
     kinds: list[CheckedKind] = Field(
         default_factory=lambda: list[CheckedKind](["map", "image"]),
         min_length=1,

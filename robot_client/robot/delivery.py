@@ -225,7 +225,8 @@ class Delivery:
 
     def _drive(self, job_id: int, cell: str, kind: TaskKind, rec: JobRecord) -> bool:
         """Drive to the cell and cover it in the simulation, once (a journal fact); False when
-        interrupted by a stop (the drive is then redone from the start position)."""
+        interrupted by a stop (the drive is then redone from the start position) or while the
+        relay it hired is not funded yet (`relay_hire`)."""
         ctx = self.ctx
         done = ctx.facts.drive(job_id)
         if done is None:
@@ -234,6 +235,8 @@ class Delivery:
             terrain = None
             if self.relays is not None and ctx.cfg.scenario is not None:
                 self.relays.before_drive(job_id, cell, kind, pos)
+                if not self.relays.ready(job_id):
+                    return False  # its relay is not paid for yet: look again next tick
                 terrain = self.relays.terrain  # drive on the DEM the radio sees
             log.info("job %d funded: driving to %s (%s)", job_id, cell, kind.value)
             done = execute_task(

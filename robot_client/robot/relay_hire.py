@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 
 PEER_TTL_S = 30.0  # a robot not heard for this long is not counted on as a relay
 RELAY_RINGS = 2  # the relay job names a cell: its point's cell or one within two rings
+#: the RELAY order's steps from which the robot may drive (the relay is paid for)
+RELAY_IN_PLACE_STEPS = ("funded", "delivered", "verified")
 
 
 @dataclass
@@ -76,6 +78,8 @@ class RelayHire:
         self.status = status  # RobotStatusFile: `relays` shows the decisions and the orders
         self.peers = Peers(ctx.frame, ctx.me.address)
         self._threads: dict[int, threading.Thread] = {}
+        self._waiting: dict[int, float] = {}  # job -> when the drive first waited for its relay
+        self._said_waiting: set[int] = set()
 
     @property
     def enabled(self) -> bool:
@@ -153,6 +157,30 @@ class RelayHire:
             }
         )
 
+    def ready(self, job_id: int) -> bool:
+        """Whether the robot may drive to the job: no relay needed, or the RELAY job is funded
+        (from then on the relay needs nothing more from this robot until its hold ends), or
+        the order ended (hired or not), or the policy's `max_wait_s` is over. Driving into the
+        shadow sooner would cut the robot off before it has funded its own relay."""
+        st = self.status.relays.get(job_id)
+        if not self.enabled or st is None or not st.needed or st.outcome:
+            return True
+        if st.step in RELAY_IN_PLACE_STEPS:
+            return True
+        first = self._waiting.setdefault(job_id, time.monotonic())
+        if time.monotonic() - first > self.ctx.cfg.relay.max_wait_s:
+            log.warning(
+                "job %d: the RELAY order %s is not funded after %.0f s: driving without it",
+                job_id,
+                st.order,
+                self.ctx.cfg.relay.max_wait_s,
+            )
+            return True
+        if job_id not in self._said_waiting:
+            self._said_waiting.add(job_id)
+            log.info("job %d: waiting for the RELAY order %s to be funded", job_id, st.order)
+        return False
+
     # -- the order -------------------------------------------------------------------------------
     def resume_all(self) -> None:
         """After a restart: carry on every RELAY order that had not ended."""
@@ -193,7 +221,9 @@ class RelayHire:
             upd: dict[str, Any] = {"step": step, "relay_job_id": r.job_id}
             if r.winner:
                 upd.update(winner=r.winner, price_microalgo=r.price_microalgo)
-            self.status.relays[st.job_id] = cur.model_copy(update=upd)
+            new = cur.model_copy(update=upd)
+            self.status.relays[st.job_id] = new
+            ctx.facts.set_relay(st.job_id, new)  # a restart knows the relay is funded
 
         state_dir = self.orders_dir() / st.order
         delay = 2.0

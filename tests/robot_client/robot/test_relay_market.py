@@ -13,11 +13,13 @@ from typing import Any
 import pytest
 
 from mob.localnet.testing import LocalnetHandle
+from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.customer import Buyer, OrderRequest, Policy, read_order
 from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from mob.robot_client.mesh.transport import MeshConfig, MeshTransport
 from mob.robot_client.robot.config import RelayPolicy
+from mob.robot_client.robot.facts import Facts
 from mob.simulation.emulation.scenario import HostSpec, MeshScenario, Ridge, TerrainSpec
 from tests.robot_client.robot.daemon_helpers import (
     cell_near,
@@ -125,6 +127,15 @@ def test_the_robot_cut_off_by_the_ridge_hires_a_relay_on_the_market(
             assert (got.kind, got.cell, got.outcome) == ("relay", st.cell, "settled")
             assert got.winner == helper.address and got.job_id == st.relay_job_id
             assert got.resumes >= 1
+            # the scout drove into the ridge's shadow only once its relay was paid for
+            j = TxnJournal(scout.cfg.state_dir / "journal.sqlite")
+            try:
+                drive = Facts(j).drive(res.job_id)
+            finally:
+                j.close()
+            assert drive is not None and drive.simulated
+            started = drive.ended_at - (drive.time_s + drive.stationary_s) / 100.0
+            assert started >= relay.record.created + got.timeline_s["funded"] - 0.5
             # nobody bid on their own job; the helper drove to the relay cell and held it
             rec = scout.status().jobs.get(st.relay_job_id)
             assert rec is None or rec.decision_text == "declined:own_job"
