@@ -47,7 +47,7 @@ def register(app: typer.Typer) -> None:
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"
         if mesh:
-            _mesh_demo(base / "mesh", seed, min(robots, 6), time_scale, earth_delay, as_json)
+            _mesh_demo(base / "mesh", seed, robots, tasks, resale, time_scale, earth_delay, as_json)
             return
         if foundation:
             _foundation(base / "localnet", as_json)
@@ -64,7 +64,14 @@ def register(app: typer.Typer) -> None:
 
 
 def _mesh_demo(
-    run_dir: Path, seed: int, robots: int, time_scale: float, earth_delay: float, as_json: bool
+    run_dir: Path,
+    seed: int,
+    robots: int,
+    tasks: int,
+    resale: bool,
+    time_scale: float,
+    earth_delay: float,
+    as_json: bool,
 ) -> None:
     from mob.robot_client.tools.mesh_demo import MeshDemoOptions, run_mesh_demo
     from mob.simulation.emulation.emulator import check_machine
@@ -73,7 +80,12 @@ def _mesh_demo(
     with cli_errors():
         check_machine()
         opts = MeshDemoOptions(
-            seed=seed, robots=max(2, robots), time_scale=time_scale, earth_delay_s=earth_delay
+            seed=seed,
+            robots=robots,
+            tasks=tasks,
+            resale=resale,
+            time_scale=time_scale,
+            earth_delay_s=earth_delay,
         )
         out.print(
             f"[bold]mob mesh demo[/] (seed {seed}, time scale {time_scale:g}x, Earth link "
@@ -104,9 +116,12 @@ def _render_mesh(result: Any) -> None:
     ):
         t.add_column(col)
     audited = result.get("audit", {}).get("jobs", {})
+    resale = result.get("resale")
     for who, rows in (
         ("ground", result.get("orders", [])),
         ("robot", result.get("relay_orders", [])),
+        ("ground", result.get("market_orders", [])),
+        ("ground, client 2", [resale] if resale else []),
     ):
         for r in rows:
             # bids as the audit read them from every block; the client's own list is what its
@@ -124,6 +139,17 @@ def _render_mesh(result: Any) -> None:
                 str(r.get("verify_ok")),
             )
     console.print(t)
+    if resale:
+        same = resale.get("asset_id") == resale.get("resold_asset")
+        console.print(
+            f"resale: map NFT {resale.get('resold_asset')} of the far cell listed by the ground; "
+            f"job {resale['job_id']} {resale['outcome']}, "
+            + (
+                "the robot bought and delivered that NFT instead of driving behind the ridge"
+                if same
+                else f"delivered NFT {resale.get('asset_id')} (made, not bought)"
+            )
+        )
     kinds = [e.get("kind") for e in result.get("events", [])]
     console.print(
         f"cut-offs {kinds.count('cutoff')}, reconnections {kinds.count('reconnect')}, Earth "

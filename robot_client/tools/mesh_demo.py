@@ -64,6 +64,7 @@ RESERVE = 400_000_000  # a picture near the lander (the Table 4.7 robots ask ~27
 FAR_RESERVE = 1_500_000_000  # the map behind the ridge, ~110 m away (they ask ~520-800)
 RELAY_RESERVE = 4_000_000_000  # holding a relay point for 3600 s: they ask ~2300-12000
 ROBOT_FUNDS = 5_000_000_000
+CLIENT_FUNDS = 10_000_000_000  # the story's two orders, the plan's five; a fifth for client 2
 
 
 class MeshDemoOptions(BaseModel):
@@ -87,7 +88,19 @@ class MeshDemoOptions(BaseModel):
         "the map and its delivery)",
     )
     far_xy: tuple[float, float] = (105.0, 30.0)
-    timeout_s: float = Field(default=1200.0, gt=0)
+    tasks: int = Field(
+        default=5,
+        ge=0,
+        le=10,
+        description="then the market demo's orders (`mob demo`'s plan) from the ground",
+    )
+    resale: bool = Field(
+        default=True,
+        description="with them, the far map resold: the ground lists it and a second client "
+        "orders the same cell; a robot buys the map instead of driving behind the ridge again",
+    )
+    resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
+    timeout_s: float = Field(default=2400.0, gt=0)
 
 
 def demo_scenario(opts: MeshDemoOptions) -> MeshScenario:
@@ -124,6 +137,19 @@ class HostOrder(BaseModel):
     delay_s: float = 0.0  # wait this long before placing it
 
 
+class ResaleStep(BaseModel):
+    """List a map NFT the host's client holds, then order its cell as a second client."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    asset_id: int = Field(ge=1)
+    cell: str
+    price_microalgo: int = Field(gt=0)
+    buyer_key_file: Path  # the second client
+    reserve_microalgo: int = Field(gt=0)
+    delay_s: float = Field(default=0.0, ge=0)
+
+
 class HostOrders(BaseModel):
     """What `host-orders` runs inside a host: orders on a Template, over that host's links."""
 
@@ -138,6 +164,7 @@ class HostOrders(BaseModel):
     mesh_connect: list[str]
     orders_dir: Path
     orders: list[HostOrder]
+    resale: ResaleStep | None = None
     bid_window_s: int
     exec_window_s: int
     review_window_s: int
@@ -165,9 +192,12 @@ def run_host_orders(
     buyer = Buyer(algod, cfg.app_id, me, ipfs=ipfs, mesh=mesh, orders_dir=cfg.orders_dir)
     t0 = time.monotonic()
 
-    def progress(step: str, r: OrderResult) -> None:
+    def progress_of(who: str) -> Callable[[str, OrderResult], None]:
+        return lambda step, r: progress(step, r, who)
+
+    def progress(step: str, r: OrderResult, who: str = cfg.who) -> None:
         ev: dict[str, Any] = {
-            "who": cfg.who,
+            "who": who,
             "t": round(time.monotonic() - t0, 1),
             "step": step,
             "job_id": r.job_id,
@@ -184,9 +214,8 @@ def run_host_orders(
             ev.update(ok=r.verify_ok, failed=r.failed_checks)
         emit(ev)
 
-    def one(o: HostOrder) -> dict[str, Any]:
-        time.sleep(o.delay_s)
-        req = OrderRequest(
+    def request(o: HostOrder) -> OrderRequest:
+        return OrderRequest(
             kind=TaskKind.parse(o.kind),
             cell=o.cell,
             reserve_microalgo=o.reserve_microalgo,
@@ -195,22 +224,61 @@ def run_host_orders(
             review_window_s=cfg.review_window_s,
             hold_s=o.hold_s,
         )
-        emit(
-            {
-                "who": cfg.who,
-                "t": round(time.monotonic() - t0, 1),
-                "step": "ordering",
-                "kind": o.kind,
-                "cell": o.cell,
-                "name": o.name,
-            }
-        )
-        r = buyer.run(req, policy=Policy.VERIFY, progress=progress, name=o.name)
+
+    def say(step: str, **ev: Any) -> None:
+        emit({"who": cfg.who, "t": round(time.monotonic() - t0, 1), "step": step, **ev})
+
+    def one(o: HostOrder) -> dict[str, Any]:
+        time.sleep(o.delay_s)
+        say("ordering", kind=o.kind, cell=o.cell, name=o.name)
+        r = buyer.run(request(o), policy=Policy.VERIFY, progress=progress, name=o.name)
         return r.model_dump(mode="json")
 
+    def resell(rs: ResaleStep) -> dict[str, Any]:
+        """Make or buy over the mesh: the client lists the map it paid for; a second client
+        orders the same cell; the robots price buying it against driving there."""
+        import h3
+
+        time.sleep(rs.delay_s)
+        buyer.tc.list_nft(me, rs.asset_id, int(h3.str_to_int(rs.cell)), 0, rs.price_microalgo)
+        say("listed", asset_id=rs.asset_id, cell=rs.cell, price=rs.price_microalgo)
+        k2 = load_key(rs.buyer_key_file)
+        who2 = f"{cfg.who}, client 2"
+        with MeshTransport(MeshConfig(connect=cfg.mesh_connect), k2.private_key) as mesh2:
+            second = Buyer(
+                algod,
+                cfg.app_id,
+                Signer(k2.address, k2.private_key),
+                ipfs=ipfs,
+                mesh=mesh2,
+                orders_dir=cfg.orders_dir,
+            )
+            o = HostOrder(
+                name="resale", kind="map", cell=rs.cell, reserve_microalgo=rs.reserve_microalgo
+            )
+            emit(
+                {
+                    "who": who2,
+                    "t": round(time.monotonic() - t0, 1),
+                    "step": "ordering",
+                    "kind": "map",
+                    "cell": rs.cell,
+                    "name": "resale",
+                }
+            )
+            r = second.run(
+                request(o), policy=Policy.VERIFY, progress=progress_of(who2), name="resale"
+            )
+        out = r.model_dump(mode="json")
+        out["resold_asset"] = rs.asset_id
+        return out
+
     try:
-        with ThreadPoolExecutor(max_workers=max(1, len(cfg.orders))) as pool:
-            return list(pool.map(one, cfg.orders))
+        with ThreadPoolExecutor(max_workers=len(cfg.orders) + 1) as pool:
+            futures = [pool.submit(one, o) for o in cfg.orders]
+            if cfg.resale is not None:
+                futures.append(pool.submit(resell, cfg.resale))
+            return [f.result() for f in futures]
     finally:
         mesh.close()
         ipfs.close()
@@ -299,8 +367,10 @@ class Inner:
             tc, disp = services.deploy(algod)
             self.say(f"Template deployed: app {tc.app_id}")
             hosts = [h for h in run.hosts if h.role == "robot"]
-            people = fund_accounts(algod, disp, [ROBOT_FUNDS] * len(hosts) + [5_000_000_000])
-            owners, client = people[:-1], people[-1]
+            people = fund_accounts(
+                algod, disp, [ROBOT_FUNDS] * len(hosts) + [CLIENT_FUNDS, CLIENT_FUNDS // 5]
+            )
+            owners, client, client2 = people[:-2], people[-2], people[-1]
             sheets = table_4_7()
             # every robot knows the scenario (its DEM: it drives around the ridge; its radio:
             # its relay planner) and may hire a relay when a won task's goal is out of reach
@@ -387,8 +457,11 @@ class Inner:
                 time.sleep(0.5)
             for c in children:
                 c.wait(timeout=max(1.0, deadline - time.monotonic()))
-            time.sleep(3.0)
             results = self.read_results("ground")
+            market: list[dict[str, Any]] = []
+            if opts.tasks or opts.resale:
+                market = self.market_plan(ground, results, client2, deadline)
+            time.sleep(3.0)
             relay_results = self.relay_results()
             self.stop.set()
             audit = self.audit(algod, tc.app_id)
@@ -398,6 +471,8 @@ class Inner:
                 "far_cell": far_cell,
                 "near_cell": near_cell,
                 "orders": results,
+                "market_orders": [r for r in market if r.get("name") != "resale"],
+                "resale": next((r for r in market if r.get("name") == "resale"), None),
                 "relay_orders": relay_results,
                 "robots": {
                     n: {
@@ -421,6 +496,76 @@ class Inner:
             for p in robots.values():
                 p.stop()
             services.stop()
+
+    def market_plan(
+        self,
+        ground: HostOrders,
+        story: list[dict[str, Any]],
+        client2: Any,
+        deadline: float,
+    ) -> list[dict[str, Any]]:
+        """`mob demo`'s market over the mesh, from the ground: its orders on cells 3-5 rings
+        around the lander (`market_demo.task_plan`, same seed), and the far map resold - the
+        ground lists the NFT it paid for and a second client orders the same cell, so a robot
+        prices buying the map against driving behind the ridge again."""
+        from mob.core.keys import write_key
+        from mob.robot_client.tools.market_demo import DemoOptions, task_plan
+
+        opts = self.opts
+        plan = (
+            task_plan(DemoOptions(seed=opts.seed, tasks=opts.tasks, lander=DEFAULT_LANDER))
+            if opts.tasks
+            else []
+        )
+        far = next((r for r in story if r.get("name") == "far-map"), None)
+        resale = None
+        if opts.resale and far is not None and far.get("outcome") == "settled":
+            resale = ResaleStep(
+                asset_id=far["asset_id"],
+                cell=far["cell"],
+                price_microalgo=round(opts.resale_price_algo * 1e6),
+                buyer_key_file=write_key(self.root / "client2.key", client2.private_key),
+                reserve_microalgo=RESERVE,
+                # after the plan's auctions: a robot is free to buy it
+                delay_s=opts.bid_window_s + 10.0 if plan else 0.0,
+            )
+        elif opts.resale:
+            self.say("resale skipped: the far map did not settle")
+        if not plan and resale is None:
+            return []
+        self.say(
+            f"the market demo's plan over the mesh: {len(plan)} orders from the ground"
+            + (f", and the far map resold at {opts.resale_price_algo:g} Algo" if resale else "")
+        )
+        cfg = ground.model_copy(
+            update={
+                "who": "ground",
+                "orders": [
+                    HostOrder(
+                        name=f"order-{i + 1}",
+                        kind=kind.value,
+                        cell=cell,
+                        reserve_microalgo=RESERVE,
+                        delay_s=1.5 * i,
+                    )
+                    for i, (kind, cell) in enumerate(plan)
+                ],
+                "resale": resale,
+            }
+        )
+        proc = self.spawn_orders("market", cfg, host="ground")
+        lines = threading.Thread(target=self.relay_lines, args=(proc, "market"), daemon=True)
+        lines.start()
+        while proc.poll() is None:
+            if time.monotonic() > deadline:
+                proc.terminate()
+                raise TimeoutError(f"the demo did not finish in {opts.timeout_s:g} s")
+            time.sleep(0.5)
+        lines.join(timeout=5.0)
+        if proc.returncode != 0:
+            tail = (self.root / "orders-market.log").read_text(errors="replace")[-1500:]
+            raise RuntimeError(f"the market plan failed (exit {proc.returncode}):\n{tail}")
+        return self.read_results("market")
 
     def audit(self, algod: Any, app_id: int) -> dict[str, Any]:
         """Every job rebuilt from blocks by the audit (`mob audit job`): the relay job is a job
@@ -457,8 +602,11 @@ class Inner:
         finally:
             index.close()
 
-    def spawn_orders(self, who: str, cfg: HostOrders) -> subprocess.Popen[str]:
-        host = {"ground": next(h.name for h in self.run.hosts if h.role == "ground")}.get(who, who)
+    def spawn_orders(
+        self, who: str, cfg: HostOrders, host: str | None = None
+    ) -> subprocess.Popen[str]:
+        ground = next(h.name for h in self.run.hosts if h.role == "ground")
+        host = ground if (host or who) == "ground" else (host or who)
         path = self.root / f"orders-{who}.json"
         path.write_text(cfg.model_dump_json(indent=1))
         from mob.simulation.emulation.netns import exec_argv
@@ -578,7 +726,13 @@ class Inner:
                 f"{self.names.get(st.winner, '?')} at {st.price_microalgo / 1e6:.3f} Algo",
                 kind="relay_award",
             )
-        if st.step != step and st.step in ("delivered", "verified"):
+        if st.step != step and st.step == "funded":
+            self.say(
+                f"[{host}] RELAY job {st.relay_job_id}: funded - {host} drives to job "
+                f"{st.job_id} now",
+                kind="relay_step",
+            )
+        elif st.step != step and st.step in ("delivered", "verified"):
             self.say(f"[{host}] RELAY job {st.relay_job_id}: {st.step}", kind="relay_step")
         if st.outcome and st.outcome != outcome:
             self.say(f"[{host}] RELAY job {st.relay_job_id}: {st.outcome}", kind="relay_end")
@@ -616,6 +770,11 @@ def _describe(ev: dict[str, Any], names: dict[str, str]) -> str:
         return f"[{who}] {job}: awarded to {names.get(ev.get('winner') or '', '?')} at {ev.get('price', 0) / 1e6:.3f} Algo"
     if step == "delivered":
         return f"[{who}] {job}: delivered (asset {ev.get('asset_id')})"
+    if step == "listed":
+        return (
+            f"[{who}] lists map NFT {ev.get('asset_id')} of cell {ev.get('cell')} for "
+            f"{ev.get('price', 0) / 1e6:.3f} Algo on the Template's resale market"
+        )
     if step == "verified":
         return f"[{who}] {job}: verification {'passed' if ev.get('ok') else 'FAILED ' + str(ev.get('failed'))}"
     return f"[{who}] {job}: {step}"

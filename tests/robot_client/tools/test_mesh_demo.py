@@ -1,4 +1,4 @@
-"""`mob demo --mesh` end to end (about 4-5 minutes with a 0.5 s Earth link; 12 with the
+"""`mob demo --mesh` end to end (about 8 minutes with a 0.5 s Earth link; ~20 with the
 thesis's 2.5 s): slow, so outside the CI run - `MOB_RUN_SLOW=1 pytest -m slow ...`."""
 
 from __future__ import annotations
@@ -47,6 +47,14 @@ def test_mesh_demo_shows_the_cutoff_the_hired_relay_and_the_blackout(
     (relay,) = r["relay_orders"]
     assert relay["kind"] == "relay" and relay["outcome"] == "settled"
     assert r["names"][relay["winner"]] != r["names"][r["orders"][0]["winner"]]
+    # the decision was the far robot's own daemon's, with the others' positions from Zenoh
+    bp = next(e for e in r["events"] if e.get("kind") == "bp" and e.get("relay"))
+    assert bp["host"] == relay["ordered_by"] == r["names"][r["orders"][0]["winner"]]
+    assert relay["for_job"] == r["orders"][0]["job_id"]
+    # then the market demo's plan over the mesh, and the far map resold (bought, not made)
+    assert [o["outcome"] for o in r["market_orders"]] == ["settled"] * 5
+    assert r["resale"]["outcome"] == "settled"
+    assert r["resale"]["asset_id"] == r["resale"]["resold_asset"] == r["orders"][0]["asset_id"]
     reconnect = next(e for e in r["events"] if e.get("kind") == "reconnect")
     assert reconnect["hops"] >= 2
     assert all(Path(x).is_file() for x in r["pictures"]) and len(r["pictures"]) >= 3
