@@ -625,10 +625,17 @@ def bench_mesh(
         5.0, "--tcp-s", min=1.0, max=600.0, help="Seconds of TCP per path."
     ),
     seed: int = typer.Option(0, "--seed", min=0, help="ns-3's random seed."),
+    ridge: bool = typer.Option(
+        True,
+        "--ridge/--no-ridge",
+        help="Also thesis Table 5.1's rows on the demo's topology: 1 hop in line of sight, "
+        "and behind the ridge via a relay.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
 ) -> None:
-    """Emulated mesh: set-up time, ns-3 CPU and real-time lag for 4/8/16 hosts; delay and
-    throughput of one and three hops against loopback measured in the same run (as root)."""
+    """Emulated mesh: set-up time, ns-3 CPU and real-time lag for 4/8/16 hosts; delay, jitter,
+    throughput and Zenoh message delay of one and three hops (and of the demo's relay path)
+    against loopback measured in the same run (as root)."""
     from mob.scripts.common import cli_errors, console, err_console, fail, make_table, print_json
     from mob.simulation.emulation.bench import run_mesh_bench
 
@@ -640,7 +647,9 @@ def bench_mesh(
         fail("--sizes: each size must be between 2 and 200")
     err_console.print(f"mesh bench, seed {seed}")
     with cli_errors():
-        res = run_mesh_bench(ns, load_s, pings, tcp_s, seed, say=lambda s: err_console.print(s))
+        res = run_mesh_bench(
+            ns, load_s, pings, tcp_s, seed, say=lambda s: err_console.print(s), ridge=ridge
+        )
     if as_json:
         print_json(res)
         return
@@ -659,19 +668,35 @@ def bench_mesh(
     console.print(t)
     p = make_table(
         "paths vs loopback (same run)",
-        ("path", "UDP RTT p50 ms", "x loopback", "TCP Mbit/s", "vs loopback"),
+        (
+            "path",
+            "UDP RTT p50 ms",
+            "x loopback",
+            "jitter ms",
+            "TCP Mbit/s",
+            "vs loopback",
+            "Zenoh ms p50",
+            "Zenoh delivery",
+        ),
         left=("path",),
     )
+
+    def ms(v: float | None, fmt: str = ".3f") -> str:
+        return "-" if v is None else format(v, fmt)
+
     for r in res["paths"]:
         p.add_row(
             r["path"],
-            "-" if r["rtt_ms_p50"] is None else f"{r['rtt_ms_p50']:.3f}",
-            "-" if r["rtt_x_loopback"] is None else f"{r['rtt_x_loopback']:.1f}",
+            ms(r["rtt_ms_p50"]),
+            ms(r["rtt_x_loopback"], ".1f"),
+            ms(r.get("jitter_ms")),
             f"{r['tcp_mbit_s']:.2f}",
             f"{r['tcp_vs_loopback']:.4f}",
+            ms(r.get("zenoh_ms_p50")),
+            ms(r.get("zenoh_delivery"), ".3f"),
         )
     console.print(p)
     console.print(
         f"reproduce: mob bench mesh --sizes {sizes} --load-s {load_s:g} --pings {pings} "
-        f"--tcp-s {tcp_s:g} --seed {seed}"
+        f"--tcp-s {tcp_s:g} --seed {seed}" + ("" if ridge else " --no-ridge")
     )

@@ -537,18 +537,23 @@ class Inner:
             f"the market demo's plan over the mesh: {len(plan)} orders from the ground"
             + (f", and the far map resold at {opts.resale_price_algo:g} Algo" if resale else "")
         )
+        # the pictures first: four of the six robots carry the camera and a robot leads one
+        # auction at a time, so maps posted first can take every camera robot in reach (the
+        # robots that went behind the ridge and to the relay point price a picture near the
+        # lander above its reserve) and leave a picture with no bid
+        order = sorted(range(len(plan)), key=lambda i: plan[i][0] is not TaskKind.IMAGE)
         cfg = ground.model_copy(
             update={
                 "who": "ground",
                 "orders": [
                     HostOrder(
                         name=f"order-{i + 1}",
-                        kind=kind.value,
-                        cell=cell,
+                        kind=plan[i][0].value,
+                        cell=plan[i][1],
                         reserve_microalgo=RESERVE,
-                        delay_s=1.5 * i,
+                        delay_s=1.5 * k,
                     )
-                    for i, (kind, cell) in enumerate(plan)
+                    for k, i in enumerate(order)
                 ],
                 "resale": resale,
             }
