@@ -4,7 +4,8 @@
     ├── CoreError                 the core (settings, keys)
     │   ├── ConfigError           (ValueError) a setting or file a user gave is unusable
     │   │   ├── KeyFileError      a key file is missing, unreadable or not a mnemonic
-    │   │   └── KindError         a task kind that is not in the vocabulary
+    │   │   ├── KindError         a task kind that is not in the vocabulary
+    │   │   └── CorruptFileError  a database the project keeps is damaged
     │   └── InUseError            (RuntimeError) a state directory another process holds
     ├── NotFoundError             (LookupError) something looked up is not there; each
     │                             package's own NotFoundError derives from it
@@ -43,6 +44,11 @@ class KeyFileError(ConfigError):
 
 class NotFoundError(MobError, LookupError):
     """Something looked up (an app, a box, an account resource, a txid) is not there."""
+
+
+class CorruptFileError(ConfigError):
+    """A database the project keeps (a journal, an index, a ledger) is not a sound SQLite
+    file: named, never silently used (`mob.core.sqlite_check`)."""
 
 
 class KindError(ConfigError):

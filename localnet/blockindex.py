@@ -28,6 +28,7 @@ from algosdk import encoding
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
+from mob.core.sqlite_check import check_database
 from mob.localnet.errors import LocalnetError
 
 log = logging.getLogger(__name__)
@@ -174,6 +175,7 @@ class BlockIndex:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.decode_event = decode_event
         self.lock = threading.RLock()
+        check_database(self.path, "block index")  # named in one line, never half-used
         self.db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=not threadsafe)
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.executescript(_SCHEMA)

@@ -22,6 +22,7 @@ from typing import Any
 import msgpack
 from algosdk import encoding, transaction
 
+from mob.core.sqlite_check import database_problem
 from mob.localnet import convert
 from mob.localnet.accounts import GENESIS_ACCOUNTS, GenesisAccount, genesis_accounts
 from mob.localnet.errors import BadRequestError, NodeStateError, NotFoundError, RejectedError
@@ -112,6 +113,19 @@ class LocalnetNode:
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.config = NodeConfig.load_or_create(self.data_dir, seed)
         self.evaluator = Evaluator(self.data_dir)
+        # a damaged ledger would start "running" and fail on the first call with a bare Go
+        # stack line from the evaluator: refuse it here, naming the file
+        for db in (
+            self.evaluator.tracker_db,
+            self.evaluator.block_db,
+            self.data_dir / "index.sqlite",
+        ):
+            why = database_problem(db)
+            if why is not None:
+                raise NodeStateError(
+                    f"ledger file {db} {why}; restore a backup or start afresh with "
+                    f"`mob localnet reset`"
+                )
         self.index = LedgerIndex(self.data_dir / "index.sqlite")
         self.block_interval_s = block_interval_s
         self.max_timestamp_lag_s = max_timestamp_lag_s

@@ -26,6 +26,7 @@ from algosdk import encoding, transaction
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
+from mob.core.sqlite_check import database_problem
 from mob.robot_client.errors import JournalError
 
 log = logging.getLogger(__name__)
@@ -78,6 +79,9 @@ class TxnJournal:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._lock = threading.RLock()
+        why = database_problem(self.path)
+        if why is not None:  # never append to a damaged journal: it is what survives a crash
+            raise JournalError(f"journal {self.path} is unreadable: it {why}")
         try:
             self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
             self._db.execute("PRAGMA journal_mode=WAL")
