@@ -517,6 +517,10 @@ class Inner:
             if opts.tasks
             else []
         )
+        # one auction after the other: a robot leads one auction at a time, so five at once
+        # need five distinct leaders among the robots in reach (two are far off by now, behind
+        # the ridge and at the relay point) and a job can close with no bid
+        gap = opts.bid_window_s + 5.0
         far = next((r for r in story if r.get("name") == "far-map"), None)
         resale = None
         if opts.resale and far is not None and far.get("outcome") == "settled":
@@ -527,7 +531,7 @@ class Inner:
                 buyer_key_file=write_key(self.root / "client2.key", client2.private_key),
                 reserve_microalgo=RESERVE,
                 # after the plan's auctions: a robot is free to buy it
-                delay_s=opts.bid_window_s + 10.0 if plan else 0.0,
+                delay_s=gap * len(plan) + 10.0 if plan else 0.0,
             )
         elif opts.resale:
             self.say("resale skipped: the far map did not settle")
@@ -551,7 +555,7 @@ class Inner:
                         kind=plan[i][0].value,
                         cell=plan[i][1],
                         reserve_microalgo=RESERVE,
-                        delay_s=1.5 * k,
+                        delay_s=gap * k,
                     )
                     for k, i in enumerate(order)
                 ],
