@@ -62,6 +62,27 @@ def _address_of(sk: str) -> str:
     return str(account.address_from_private_key(sk))
 
 
+def check_can_fund(data_dir: Path, amount: int) -> None:
+    """Raise (naming the field) unless a localnet runs in `data_dir` and its dispenser holds
+    `amount` µAlgo beyond its own minimum balance and the fee: asked before anything is
+    created, so a refused top-up leaves nothing behind."""
+    if not 0 < amount < 2**64:
+        raise BadRequestError(f"fund: {amount} µAlgo is outside 1 .. 2^64 - 1")
+    st = read_status(data_dir)
+    if not st.running:
+        raise NodeStateError(
+            f"no localnet runs in {data_dir} (start one with `mob localnet start`)"
+        )
+    client = AlgodClient(st.token, st.algod_server)
+    disp = _address_of(dispenser_key(data_dir))
+    info = cast(dict[str, Any], client.account_info(disp))
+    spendable = int(info["amount"]) - int(info.get("min-balance", 100_000)) - 1_000
+    if amount > spendable:
+        raise BadRequestError(
+            f"fund: {amount:,} µAlgo is more than the dispenser can pay ({max(0, spendable):,})"
+        )
+
+
 def top_up(data_dir: Path, address: str, target: int) -> dict[str, Any]:
     """Pay `address` from the dispenser what it lacks to hold `target` µAlgo (nothing when it
     already does), so a set-up script can run again without paying twice."""

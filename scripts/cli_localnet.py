@@ -178,9 +178,11 @@ def account(
     from algosdk import account as sdk_account
 
     from mob.core.keys import load_key, write_key
-    from mob.localnet.funding import top_up
+    from mob.localnet.funding import check_can_fund, top_up
 
     with cli_errors():
+        if fund_amount:
+            check_can_fund(_dir(data_dir), fund_amount)  # before the key file is written
         created = not key_file.exists()
         if created:
             sk, _ = sdk_account.generate_account()  # type: ignore[no-untyped-call]

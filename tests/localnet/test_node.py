@@ -282,6 +282,19 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         # --fund tops up: the second run paid nothing
         assert (made[0]["funded"], made[1]["funded"]) == (250000, 0)
         assert made[1]["balance"] == 250000
+        # more than the dispenser holds, or beyond uint64: refused before the key is written
+        for huge in ("9" * 19, str(2**64), "9" * 30):
+            other = tmp_path / f"huge-{len(huge)}.key"
+            bad = subprocess.run(
+                [*mob, "localnet", "account", str(other), "--fund", huge],
+                env=env,
+                capture_output=True,
+                text=True,
+            )
+            assert bad.returncode == 2, bad.stderr
+            assert "fund" in bad.stderr and "Traceback" not in bad.stderr
+            assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+            assert not other.exists()
     finally:
         subprocess.run(
             [*mob, "localnet", "stop", "--json"], env=env, capture_output=True, check=True
