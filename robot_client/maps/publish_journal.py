@@ -86,18 +86,42 @@ class PublishJournal:
             return
         except OSError as exc:
             raise PublishError(f"journal: cannot read {self.path}: {exc}") from exc
-        for n, line in enumerate(text.splitlines(), 1):
+        lines = text.splitlines()
+        for n, line in enumerate(lines, 1):
             if not line.strip():
                 continue
             try:
                 rec = PublishRecord.model_validate_json(line)
             except ValidationError:
-                # A torn last line (crash mid-write) is skipped; anything else is corruption.
-                if n == len(text.splitlines()):
+                # A torn last line (a crash mid-write: a record begun, no newline yet) is
+                # skipped; anything else - another file given as the journal - is refused, so
+                # nothing is ever appended to it
+                torn = n == len(lines) and not text.endswith("\n") and line.startswith("{")
+                if torn:
                     log.warning("journal %s: ignoring torn last line", self.path)
                     continue
-                raise PublishError(f"journal: {self.path} line {n} is not a record") from None
+                raise PublishError(
+                    f"journal: {self.path} line {n} is not a publish record (not a journal?)"
+                ) from None
             self._latest[rec.key] = rec
+
+    def _drop_torn_tail(self) -> None:
+        """Cut a torn last line (a record a crash left half written, never durable) so the
+        next record starts a line of its own (`_load` refused the file if the tail was not
+        the start of a record)."""
+        try:
+            with self.path.open("rb") as f:
+                f.seek(0, os.SEEK_END)
+                if f.tell() == 0:
+                    return
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) == b"\n":
+                    return  # the usual case: one byte read
+                f.seek(0)
+                data = f.read()  # a crash left a tail: rare, read it all once
+        except FileNotFoundError:
+            return
+        os.truncate(self.path, data.rfind(b"\n") + 1)
 
     def get(self, key: str) -> PublishRecord | None:
         return self._latest.get(key)
@@ -109,6 +133,7 @@ class PublishJournal:
         """Append `rec` durably (fsync) and make it the key's current state."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         line = rec.model_dump_json() + "\n"
+        self._drop_torn_tail()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o600)
         try:
             os.write(fd, line.encode())

@@ -33,11 +33,27 @@ def test_torn_last_line_is_ignored_but_corruption_is_not(tmp_path: Path) -> None
     PublishJournal(p).write(_rec())
     with p.open("a") as f:
         f.write('{"key": "k", "stage": "min')  # crash mid-write
-    got = PublishJournal(p).get("k")
+    j = PublishJournal(p)
+    got = j.get("k")
     assert got is not None and got.stage == "intent"
+    # the next record gets a line of its own: the journal still reads after the torn line
+    j.write(_rec("after"))
+    again = PublishJournal(p)
+    assert again.get("after") is not None and again.get("k") is not None
     p.write_text("garbage\n" + _rec().model_dump_json() + "\n")
     with pytest.raises(PublishError, match="line 1"):
         PublishJournal(p)
+
+
+@pytest.mark.parametrize("text", ["hello\n", "hello", "a,b,c\n1,2,3\n", "{not json}\n"])
+def test_another_file_given_as_the_journal_is_refused_and_left_alone(
+    tmp_path: Path, text: str
+) -> None:
+    p = tmp_path / "notes.txt"
+    p.write_text(text)
+    with pytest.raises(PublishError, match="not a publish record"):
+        PublishJournal(p)
+    assert p.read_text() == text
 
 
 def test_intent_key_separates_networks_and_maps() -> None:
