@@ -72,6 +72,27 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def _flag_for(field: str) -> str | None:
+    """The running command's flag that sets the model field `field` (`time_scale` ->
+    `--time-scale`, `bid_window_s` -> `--bid-window`), so an error names what the user typed."""
+    # typer vendors its own click (the `click` package is another copy): its context stack
+    from typer._click.globals import get_current_context
+
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return None
+    params = {p.name: p for p in ctx.command.params}
+    for name in (field, *(field.removesuffix(s) for s in ("_s", "_microalgo", "_algo", "_m"))):
+        p = params.get(name)
+        if p is None:
+            continue
+        opts = [o for o in getattr(p, "opts", []) if o.startswith("--")]
+        if getattr(p, "param_type_name", "") == "option" and opts:
+            return max(opts, key=len)  # the long form
+        return str(getattr(p, "human_readable_name", name)).upper()
+    return None
+
+
 @contextmanager
 def cli_errors() -> Iterator[None]:
     """Turn the project's errors and validation errors into one clear line and exit code 2;
@@ -88,7 +109,8 @@ def cli_errors() -> Iterator[None]:
         parts = []
         for e in exc.errors():
             loc = ".".join(str(p) for p in e["loc"]) or "input"
-            parts.append(f"{loc}: {e['msg']}")
+            flag = _flag_for(str(e["loc"][0])) if e["loc"] else None
+            parts.append(f"{flag or loc}: {e['msg']}")
         fail("invalid input: " + "; ".join(parts))
     except MobError as exc:
         fault = classify(exc)

@@ -56,12 +56,12 @@ class DemoOptions(BaseModel):
     seed: int = Field(default=7, ge=0)
     robots: int = Field(default=6, ge=1, le=9)
     tasks: int = Field(default=5, ge=1, le=10)
-    time_scale: float = Field(default=40.0, gt=0)
+    time_scale: float = Field(default=40.0, gt=0, le=10_000)  # the daemons' own bound
     bid_window_s: int = Field(default=8, ge=3)
     exec_window_s: int = Field(default=120, ge=10)
     review_window_s: int = Field(default=15, ge=3)
     lander: tuple[float, float] = DEFAULT_LANDER
-    timeout_s: float = Field(default=170.0, gt=0)
+    timeout_s: float = Field(default=170.0, gt=0, le=86_400)
     resale: bool = Field(
         default=True,
         description="after the five orders, the client lists a map and a second client orders "

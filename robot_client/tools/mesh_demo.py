@@ -75,7 +75,7 @@ class MeshDemoOptions(BaseModel):
     earth_delay_s: float = Field(default=2.5, ge=0, le=10, description="one way (thesis 3.2.2)")
     earth_kbps: float = Field(default=2048.0, gt=0)
     blackout_s: float = Field(default=8.0, gt=0, le=120)
-    time_scale: float = Field(default=40.0, gt=0, le=1000)
+    time_scale: float = Field(default=40.0, gt=0, le=1000)  # ns-3 follows drives at 4 Hz
     bid_window_s: int = Field(default=20, ge=5, le=600)
     exec_window_s: int = Field(default=420, ge=60, le=7200)
     # the Earth client needs ~35 s to verify and ~60 s to land its confirmation: a shorter
@@ -100,7 +100,7 @@ class MeshDemoOptions(BaseModel):
         "orders the same cell; a robot buys the map instead of driving behind the ridge again",
     )
     resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
-    timeout_s: float = Field(default=2400.0, gt=0)
+    timeout_s: float = Field(default=2400.0, gt=0, le=86_400)
 
 
 def demo_scenario(opts: MeshDemoOptions) -> MeshScenario:

@@ -1,0 +1,77 @@
+"""Bad input at the CLI (issue 14): one line naming the flag the user typed, exit 2, and nothing
+created, started or deleted - checked for the options whose model validation runs after the
+flags are parsed (NaN, infinity, out of range)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from mob.scripts.cli import app
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.fixture
+def home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    h = tmp_path / "home"
+    (h / "demo" / "market").mkdir(parents=True)
+    (h / "demo" / "market" / "previous-run.json").write_text('{"kept": true}')
+    monkeypatch.setenv("MOB_HOME", str(h))
+    return h
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"),
+    [
+        (["demo", "--time-scale", "inf"], "--time-scale"),
+        (["demo", "--time-scale", "nan"], "--time-scale"),
+        (["demo", "--time-scale", "0"], "--time-scale"),
+        (["demo", "--robots", "0"], "--robots"),
+        (["demo", "--tasks", "11"], "--tasks"),
+        (["demo", "--mesh", "--robots", "9"], "--robots"),
+        (["demo", "--mesh", "--tasks", "-1"], "--tasks"),
+        (["demo", "--mesh", "--time-scale", "inf"], "--time-scale"),
+    ],
+)
+def test_a_demo_with_a_bad_option_names_the_flag_and_changes_nothing(
+    home: Path, args: list[str], flag: str
+) -> None:
+    if "--mesh" in args and (os.geteuid() != 0 or not Path("/dev/net/tun").exists()):
+        pytest.skip("the mesh demo checks the machine first: needs root and /dev/net/tun")
+    before = _tree(home)
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and flag in lines[0], r.output
+    assert "Traceback" not in r.output
+    assert _tree(home) == before  # the previous demo's data is still there
+
+
+@pytest.mark.parametrize(
+    ("extra", "flag"),
+    [
+        (["--relay-reserve", "nan"], "--relay-reserve"),
+        (["--relay-reserve", "-3"], "--relay-reserve"),
+        (["--relay-reserve", "10", "--relay-hold", "inf"], "--relay-hold"),
+        (["--relay-reserve", "10"], "scenario"),  # relay planning needs the scenario
+        (["--scenario", "/nonexistent/scenario.toml"], "--scenario"),
+    ],
+)
+def test_robot_run_relay_options_are_checked_before_the_daemon_starts(
+    home: Path, tmp_path: Path, extra: list[str], flag: str
+) -> None:
+    before = _tree(home)
+    args = ["robot", "run", "--datasheet", "j100_0003", "--key", str(tmp_path / "k"), *extra]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and flag in lines[0], r.output
+    assert _tree(home) == before
