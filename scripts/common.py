@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import logging
 import os
 import sys
@@ -27,17 +28,21 @@ JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON instea
 
 def _jsonable(data: Any) -> Any:
     if isinstance(data, BaseModel):
-        return data.model_dump(mode="json")
+        return _jsonable(data.model_dump(mode="json"))
     if isinstance(data, dict):
         return {str(k): _jsonable(v) for k, v in data.items()}
     if isinstance(data, list | tuple):
         return [_jsonable(v) for v in data]
+    if isinstance(data, float) and not math.isfinite(data):
+        return None  # JSON has no NaN or Infinity (a never-reconnected robot's time: null)
     return data
 
 
 def print_json(data: Any) -> None:
-    """Print `data` as JSON on stdout (pydantic models are dumped in JSON mode)."""
-    sys.stdout.write(json.dumps(_jsonable(data), indent=2, sort_keys=False, default=str) + "\n")
+    """Print `data` as valid JSON on stdout (pydantic models dumped in JSON mode; NaN and
+    infinities as null)."""
+    text = json.dumps(_jsonable(data), indent=2, sort_keys=False, default=str, allow_nan=False)
+    sys.stdout.write(text + "\n")
 
 
 def print_kv(title: str, data: dict[str, Any]) -> None:

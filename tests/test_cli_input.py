@@ -8,6 +8,8 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from mob.scripts.cli import app
@@ -75,3 +77,42 @@ def test_robot_run_relay_options_are_checked_before_the_daemon_starts(
     lines = [ln for ln in r.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and flag in lines[0], r.output
     assert _tree(home) == before
+
+
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+        lambda kids: (
+            st.lists(kids, max_size=4) | st.dictionaries(st.text(max_size=4), kids, max_size=4)
+        ),
+        max_leaves=20,
+    )
+)
+def test_json_output_is_always_valid_json(data: object) -> None:
+    """`--json` output parses as strict JSON: NaN and infinities become null."""
+    import io
+    import json
+    import math
+    from contextlib import redirect_stdout
+
+    from mob.scripts.common import print_json
+
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        print_json(data)
+
+    def strict(c: str) -> None:
+        raise ValueError(f"non-standard JSON constant {c}")
+
+    back = json.loads(buf.getvalue(), parse_constant=strict)
+
+    def same(a: object, b: object) -> bool:
+        if isinstance(a, float) and not math.isfinite(a):
+            return b is None
+        if isinstance(a, dict):
+            return isinstance(b, dict) and all(same(v, b[str(k)]) for k, v in a.items())
+        if isinstance(a, list):
+            return isinstance(b, list) and len(a) == len(b) and all(map(same, a, b))
+        return a == b
+
+    assert same(data, back)
