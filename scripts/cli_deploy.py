@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, emit
+from mob.scripts.common import JsonOpt, cli_errors, client_signer, emit
 
 
 def register(app: typer.Typer) -> None:
@@ -40,6 +40,7 @@ def register(app: typer.Typer) -> None:
                 max_duration=max_duration,
                 commission_bps=commission_bps,
             )
+            client_signer(key)  # a bad --key fails here; the dispenser paying is said
             dep = do_deploy(key, params)
         out = dep.model_dump(mode="json")
         out["record"] = str(deployment_path())

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import math
 import logging
+import math
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -150,11 +150,19 @@ def client_signer(key: Path | None) -> Any:
     """--key FILE, else $MOB_KEY_FILE, else (embedded localnet only) its dispenser."""
     from mob.contracts.clients.deploy import signer_from_key
     from mob.contracts.errors import ConfigError
+    from mob.core.keys import KEY_FILE_ENV
 
     try:
-        return signer_from_key(key)
+        signer = signer_from_key(key)
     except ConfigError as exc:
         fail(f"--key: {str(exc).removeprefix('key: ')}")
+    if key is None and not os.environ.get(KEY_FILE_ENV):
+        # never spend from an account the user did not name without saying so
+        err_console.print(
+            f"no --key: the embedded localnet's dispenser {signer.address} pays "
+            f"(pass --key FILE or set {KEY_FILE_ENV} to pay from your own account)"
+        )
+    return signer
 
 
 def deployed_market(app_id: int | None) -> tuple[Any, int]:

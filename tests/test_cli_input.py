@@ -116,3 +116,21 @@ def test_json_output_is_always_valid_json(data: object) -> None:
         return a == b
 
     assert same(data, back)
+
+
+def test_the_dispenser_paying_is_said_and_a_named_key_is_not(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """No --key on the embedded localnet: its dispenser pays, and the CLI says so (a unit
+    double for the chain lookup; `signer_from_key` itself is tested with the localnet)."""
+    import mob.contracts.clients.deploy as dep
+    from mob.core.keys import KEY_FILE_ENV, Signer
+    from mob.scripts.common import client_signer
+
+    monkeypatch.delenv(KEY_FILE_ENV, raising=False)
+    monkeypatch.setattr(dep, "signer_from_key", lambda key: Signer("DISPENSERADDR", "sk"))
+    assert client_signer(None).address == "DISPENSERADDR"
+    err = capsys.readouterr().err
+    assert "dispenser DISPENSERADDR pays" in err and "--key" in err
+    client_signer(tmp_path / "mine.key")
+    assert capsys.readouterr().err == ""

@@ -47,4 +47,4 @@ def test_deploy_bad_input_names_field(localnet: LocalnetHandle, tmp_path, monkey
     key = tmp_path / "k"
     key.write_text(mnemonic.from_private_key(sk))
     res = CliRunner().invoke(app, ["deploy", "--key", str(key), "--collateral-bps", "20000"])
-    assert res.exit_code == 2 and "collateral_bps" in res.output
+    assert res.exit_code == 2 and "--collateral-bps" in res.output
