@@ -21,9 +21,10 @@ from mob.scripts import (
     cli_robot,
     cli_sim,
 )
-from mob.scripts.common import setup_logging
+from mob.scripts.common import OneLineErrors, setup_logging
 
 app = typer.Typer(
+    cls=OneLineErrors,
     name="mob",
     help="mob: a decentralised make-or-buy market for lunar robot teams.",
     no_args_is_help=True,

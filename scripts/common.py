@@ -7,15 +7,18 @@ import logging
 import math
 import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import typer
 from pydantic import BaseModel, ValidationError
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+from typer.core import TyperGroup
 
 # Piped or logged output (CI, `make demo | tee`) gets no terminal width; rich would then wrap
 # every table at 80 columns and elide the H3 cells and addresses that matter. COLUMNS wins.
@@ -69,6 +72,39 @@ def emit(
             print_kv(title, plain)
         else:
             console.print(plain)
+
+
+class OneLineErrors(TyperGroup):
+    """The root command: a usage error (an unknown option, a value out of its range, a
+    missing argument) is one line on stderr with exit code 2, like every other bad input,
+    instead of the framework's boxed usage text."""
+
+    def main(  # type: ignore[override]
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        from typer._click.exceptions import ClickException
+
+        run = partial(super().main, args, prog_name, complete_var, **extra)
+        if not standalone_mode:
+            return run(standalone_mode=False)
+        try:
+            rv = run(standalone_mode=False)
+        except ClickException as exc:
+            if not exc.format_message():  # bare `mob` / `mob grid`: the help was the answer
+                sys.exit(exc.exit_code)
+            ctx = getattr(exc, "ctx", None)
+            where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+            err_console.print(f"[bold red]error:[/] {escape(exc.format_message())}{where}")
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            err_console.print("aborted")
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
 
 def fail(message: str, code: int = 2) -> None:

@@ -134,3 +134,80 @@ def test_the_dispenser_paying_is_said_and_a_named_key_is_not(
     assert "dispenser DISPENSERADDR pays" in err and "--key" in err
     client_signer(tmp_path / "mine.key")
     assert capsys.readouterr().err == ""
+
+
+def _leaves() -> list[tuple[list[str], object]]:
+    from typer.main import get_command
+
+    out: list[tuple[list[str], object]] = []
+
+    def walk(cmd: object, path: list[str]) -> None:
+        subs = getattr(cmd, "commands", None)
+        if subs:
+            for name, sub in subs.items():
+                walk(sub, [*path, name])
+        else:
+            out.append((path, cmd))
+
+    walk(get_command(app), [])
+    return out
+
+
+LEAVES = _leaves()
+
+
+def _one_line_refusal(args: list[str], home: Path) -> str:
+    before = _tree(home)
+    r = CliRunner().invoke(app, args)
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2, (args, r.output)
+    assert len(lines) == 1 and "Traceback" not in r.output, (args, r.output)
+    assert _tree(home) == before, args
+    return lines[0]
+
+
+@pytest.mark.parametrize(("path", "cmd"), LEAVES, ids=[" ".join(p) for p, _ in LEAVES])
+def test_every_command_refuses_an_unknown_option_in_one_line(
+    home: Path, path: list[str], cmd: object
+) -> None:
+    line = _one_line_refusal([*path, "--no-such-option-xyz"], home)
+    if getattr(cmd, "context_settings", {}).get("ignore_unknown_options"):
+        return  # passes its arguments on (`mesh exec ... -- CMD`): its own one-line refusal
+    assert "--no-such-option-xyz" in line and f"mob {' '.join(path)} --help" in line
+
+
+def _ranged_options() -> list[tuple[list[str], str, str]]:
+    """(command, option, a value just outside its declared range) for every ranged option."""
+    cases = []
+    for path, cmd in LEAVES:
+        for p in getattr(cmd, "params", []):
+            opts = [o for o in getattr(p, "opts", []) if o.startswith("--")]
+            if p.param_type_name != "option" or not opts:
+                continue
+            lo, hi = getattr(p, "min", None), getattr(p, "max", None)
+            if lo is not None:
+                cases.append((path, max(opts, key=len), str(lo - 1)))
+            if hi is not None:
+                cases.append((path, max(opts, key=len), str(hi + 1)))
+    return cases
+
+
+@pytest.mark.parametrize(
+    ("path", "option", "value"),
+    _ranged_options(),
+    ids=lambda v: " ".join(v) if isinstance(v, list) else str(v),
+)
+def test_every_ranged_option_refuses_a_value_outside_it_in_one_line(
+    home: Path, path: list[str], option: str, value: str
+) -> None:
+    line = _one_line_refusal([*path, option, value], home)
+    assert option in line
+
+
+def test_usage_errors_are_one_line(home: Path) -> None:
+    for args, needle in (
+        (["nosuch"], "nosuch"),
+        (["robot", "run"], "--datasheet"),
+        (["grid", "cell", "--lat", "x", "--lon", "1"], "--lat"),
+    ):
+        assert needle in _one_line_refusal(args, home)
