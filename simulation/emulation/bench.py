@@ -149,6 +149,15 @@ def _servers(prefix: list[str], ip: str, tmp: Path) -> list[subprocess.Popen[byt
     return procs
 
 
+def _every_host_serves(mesh: Mesh, tmp: Path) -> list[subprocess.Popen[bytes]]:
+    """The UDP echo and TCP sink on every host's mesh address."""
+    procs: list[subprocess.Popen[bytes]] = []
+    for h in mesh.resolved().hosts:
+        assert h.mesh_ip is not None
+        procs += _servers(mesh.exec_argv(h.name, []), h.mesh_ip, tmp)
+    return procs
+
+
 def _path_row(
     name: str,
     prefix: list[str],
@@ -216,10 +225,7 @@ def run_mesh_bench(
             setup_s = time.monotonic() - t0
             try:
                 run = mesh.resolved()
-                servers: list[subprocess.Popen[bytes]] = []
-                for h in run.hosts:
-                    assert h.mesh_ip is not None
-                    servers += _servers(mesh.exec_argv(h.name, []), h.mesh_ip, tmp)
+                servers = _every_host_serves(mesh, tmp)
                 if n == min(sizes):
                     for hops in (1, 3):
                         if hops < n:
@@ -305,10 +311,7 @@ def _ridge_rows(
     rows = []
     try:
         run = mesh.resolved()
-        servers: list[subprocess.Popen[bytes]] = []
-        for h in run.hosts:
-            assert h.mesh_ip is not None
-            servers += _servers(mesh.exec_argv(h.name, []), h.mesh_ip, tmp)
+        servers = _every_host_serves(mesh, tmp)
         lander = mesh.exec_argv("lander", [])
         for name, host in (("ridge: 1 hop LOS", "relay"), ("ridge: via relay, NLOS", "far")):
             ip = run.host(host).mesh_ip
