@@ -18,7 +18,9 @@ app = typer.Typer(
 IndexOpt = typer.Option(
     None, "--index", help="Audit index file (default $MOB_HOME/audit/<network>.sqlite)."
 )
-AppOpt = typer.Option(None, "--app", help="Template app id (default: the recorded `mob deploy`).")
+AppOpt = typer.Option(
+    None, "--app-id", "--app", help="Template app id (default: the recorded `mob deploy`)."
+)
 NoSyncOpt = typer.Option(
     False, "--no-sync", help="Answer from the index as it is, without following new blocks."
 )

@@ -20,7 +20,11 @@ DataDirOpt = typer.Option(
     help="Node directory (default: ~/.local/share/mob/ipfs, or $MOB_HOME/ipfs).",
 )
 ApiOpt = typer.Option(
-    None, "--api", envvar="IPFS_API", help="Kubo RPC URL (default: the embedded node)."
+    None,
+    "--ipfs-api",
+    "--api",
+    envvar="IPFS_API",
+    help="Kubo RPC URL (default: the embedded node).",
 )
 
 

@@ -211,7 +211,8 @@ def exec_(
     os.execvp(full[0], full)
 
 
-@app.command()
+# negative coordinates as plain arguments (`move r1 -5 3`), not mistaken for options
+@app.command(context_settings={"ignore_unknown_options": True})
 def move(
     host: str = typer.Argument(..., help="Host name from the scenario."),
     x: float = typer.Argument(..., help="Metres east of the lander."),

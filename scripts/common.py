@@ -24,7 +24,10 @@ from typer.core import TyperGroup
 # every table at 80 columns and elide the H3 cells and addresses that matter. COLUMNS wins.
 _WIDTH = None if os.environ.get("COLUMNS") else 160
 console = Console(width=_WIDTH if not sys.stdout.isatty() else None)
-err_console = Console(stderr=True, width=_WIDTH if not sys.stderr.isatty() else None)
+# soft wrap: an error stays one line however long (a script reads it with `head -1`)
+err_console = Console(
+    stderr=True, width=_WIDTH if not sys.stderr.isatty() else None, soft_wrap=True
+)
 
 JsonOpt = typer.Option(False, "--json", help="Print machine-readable JSON instead of tables.")
 

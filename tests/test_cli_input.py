@@ -211,3 +211,21 @@ def test_usage_errors_are_one_line(home: Path) -> None:
         (["grid", "cell", "--lat", "x", "--lon", "1"], "--lat"),
     ):
         assert needle in _one_line_refusal(args, home)
+
+
+def test_negative_coordinates_need_no_tricks_and_long_errors_stay_one_line(
+    home: Path, tmp_path: Path
+) -> None:
+    line = _one_line_refusal(["mesh", "move", "h1", "-5", "-3.5", "--run-dir", str(tmp_path)], home)
+    assert "no mesh" in line  # -5 and -3.5 were read as the coordinates
+    line = _one_line_refusal(["robot", "run", "--datasheet", "nope", "--key", "k"], home)
+    assert "unknown datasheet 'nope'" in line and "jackal_r3" in line  # the whole list, one line
+
+
+def test_the_canonical_flag_names_work_beside_the_old_ones() -> None:
+    for cmd, new, old in (
+        (["audit", "job"], "--app-id", "--app"),
+        (["ipfs", "cat"], "--ipfs-api", "--api"),
+    ):
+        out = CliRunner().invoke(app, [*cmd, "--help"]).output
+        assert new in out and old in out, (cmd, out)
