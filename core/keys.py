@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import stat
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ from algosdk.atomic_transaction_composer import AccountTransactionSigner, Transa
 
 from mob.core.errors import KeyFileError
 
+log = logging.getLogger(__name__)
 KEY_FILE_ENV = "MOB_KEY_FILE"
 
 
@@ -38,10 +40,16 @@ def load_key(path: Path | str | None) -> Signer:
     p = Path(path).expanduser()
     try:
         words = " ".join(p.read_text().split())
+        mode = p.stat().st_mode
     except FileNotFoundError:
         raise KeyFileError(f"key file {p} does not exist") from None
+    except UnicodeDecodeError:
+        raise KeyFileError(f"key file {p}: not text (expected a 25-word mnemonic)") from None
     except OSError as exc:
         raise KeyFileError(f"key file {p}: {exc.strerror}") from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        # it spends the account's money: say so, once per load (`write_key` makes 0600 files)
+        log.warning("key file %s is readable by others (mode %o): chmod 600 %s", p, mode & 0o777, p)
     if len(words.split()) != 25:
         raise KeyFileError(f"key file {p}: expected a 25-word Algorand mnemonic")
     try:

@@ -79,6 +79,27 @@ def test_bad_key_file_is_a_config_error(tmp_path: Path) -> None:
     assert isinstance(exc.value, ValueError) and isinstance(exc.value, errors.MobError)
 
 
+def test_a_binary_or_directory_key_file_is_named_and_an_open_one_is_warned(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from algosdk import account
+
+    (tmp_path / "bin.key").write_bytes(b"\x00\xff\xfe\x80 not text")
+    with pytest.raises(errors.KeyFileError, match="not text"):
+        load_key(tmp_path / "bin.key")
+    (tmp_path / "dir.key").mkdir()
+    with pytest.raises(errors.KeyFileError, match="dir.key"):
+        load_key(tmp_path / "dir.key")
+    sk, _ = account.generate_account()  # type: ignore[no-untyped-call]
+    path = write_key(tmp_path / "open.key", sk)
+    with caplog.at_level("WARNING", logger="mob.core.keys"):
+        load_key(path)  # 0600: nothing to say
+        assert not caplog.records
+        path.chmod(0o644)
+        load_key(path)
+    assert "readable by others (mode 644)" in caplog.text and "chmod 600" in caplog.text
+
+
 def test_every_package_error_tree_hangs_from_mob_error() -> None:
     from mob.contracts.errors import ContractsError
     from mob.contracts.errors import NotFoundError as ContractsNotFound
