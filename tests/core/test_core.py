@@ -88,7 +88,7 @@ def test_a_binary_or_directory_key_file_is_named_and_an_open_one_is_warned(
     with pytest.raises(errors.KeyFileError, match="not text"):
         load_key(tmp_path / "bin.key")
     (tmp_path / "dir.key").mkdir()
-    with pytest.raises(errors.KeyFileError, match="dir.key"):
+    with pytest.raises(errors.KeyFileError, match=r"dir\.key"):
         load_key(tmp_path / "dir.key")
     sk, _ = account.generate_account()  # type: ignore[no-untyped-call]
     path = write_key(tmp_path / "open.key", sk)
