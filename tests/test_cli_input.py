@@ -229,3 +229,8 @@ def test_the_canonical_flag_names_work_beside_the_old_ones() -> None:
     ):
         out = CliRunner().invoke(app, [*cmd, "--help"]).output
         assert new in out and old in out, (cmd, out)
+
+
+def test_an_order_for_a_coarse_cell_is_refused_before_anything(home: Path) -> None:
+    line = _one_line_refusal(["order", "run", "--cell", "8001fffffffffff", "--reserve", "1"], home)
+    assert "--cell" in line and "resolution-0" in line

@@ -12,11 +12,13 @@ import json
 from typing import Any
 
 import h3
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from mob.contracts.clients.template_client import JobRequest
 from mob.engine.task import H3Cell, Kind, TaskKind
 from mob.robot_client.chain.market import CHAIN_KIND
+
+TASK_RESOLUTION = 12  # `MoonGrid`'s default: the cells robots cover and map
 
 
 class OrderRequest(BaseModel):
@@ -45,6 +47,19 @@ class OrderRequest(BaseModel):
         description="relay / image / process: how long to stay (simulated s); default the "
         "robot's datasheet",
     )
+
+    @field_validator("cell")
+    @classmethod
+    def _task_resolution(cls, v: str) -> str:
+        # robots plan, cover and map cells of the task grid; a coarser one (resolution 0 is
+        # 1/122 of the Moon) would post a job nobody can do
+        res = h3.get_resolution(v)
+        if res != TASK_RESOLUTION:
+            raise ValueError(
+                f"{v} is a resolution-{res} cell; tasks are resolution-{TASK_RESOLUTION} "
+                "cells (~3 m edge): `mob grid cell --lat LAT --lon LON` gives one"
+            )
+        return v
 
     @model_validator(mode="after")
     def _hold(self) -> OrderRequest:
