@@ -303,6 +303,7 @@ class RobotDaemon:
         if not books.committed():
             books.state("idle")
             books.collect_credits(now)
+            self.relays.return_if_done(books)  # back into reach after a job behind a ridge
         books.publish_status()
 
     def handle(self, job_id: int, now: float) -> None:

@@ -151,6 +151,46 @@ def simulate_drive(
     return SimulatedDrive(dist, dist / ds.speed_m_s, dist * ds.energy_per_m, end, False, ())
 
 
+def _play(
+    drive: SimulatedDrive,
+    start: tuple[float, float],
+    t_stat: float,
+    time_scale: float,
+    on_progress: Callable[[str, tuple[float, float]], None] | None,
+    stop: Callable[[], bool] | None,
+) -> None:
+    """Play the drive and the stationary part out in wall time (`time_scale` x faster),
+    reporting where the robot is along its path."""
+    total_wall = (drive.time_s + t_stat) / time_scale
+    t0 = time.monotonic()
+    while True:
+        el = time.monotonic() - t0
+        if el >= total_wall or (stop is not None and stop()):
+            break
+        t_sim = el * time_scale
+        pos = drive.position_at(t_sim, start)
+        if on_progress is not None:
+            on_progress("driving" if t_sim < drive.time_s else "mapping", pos)
+        time.sleep(min(0.25, max(0.0, total_wall - el)))
+
+
+def drive_to(
+    ds: Datasheet,
+    start: tuple[float, float],
+    goal: tuple[float, float],
+    *,
+    time_scale: float,
+    terrain: Terrain | None = None,
+    terrain_seed: int = 0,
+    on_progress: Callable[[str, tuple[float, float]], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> SimulatedDrive:
+    """Drive from `start` to `goal` (no task there), played out in wall time like a task's."""
+    drive = simulate_drive(ds, start, [goal], terrain_seed, terrain)
+    _play(drive, start, 0.0, time_scale, on_progress, stop)
+    return drive
+
+
 def execute_task(
     ds: Datasheet,
     frame: Frame,
@@ -175,17 +215,7 @@ def execute_task(
     p_stat, t_stat = stationary_profile(
         ds, Task(task_id="exec", kind=kind, cell=cell, spec=spec or TaskSpec())
     )
-    total_wall = (t_drive + t_stat) / time_scale
-    t0 = time.monotonic()
-    while True:
-        el = time.monotonic() - t0
-        if el >= total_wall or (stop is not None and stop()):
-            break
-        t_sim = el * time_scale
-        pos = drive.position_at(t_sim, start)
-        if on_progress is not None:
-            on_progress("driving" if t_sim < t_drive else "mapping", pos)
-        time.sleep(min(0.25, max(0.0, total_wall - el)))
+    _play(drive, start, t_stat, time_scale, on_progress, stop)
     return DriveResult(
         distance_m=drive.distance_m,
         time_s=t_drive,

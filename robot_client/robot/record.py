@@ -126,6 +126,8 @@ class RelayHireState(BaseModel):
     needed: bool
     reason: str = ""
     goal: tuple[float, float] = (0.0, 0.0)
+    start: tuple[float, float] | None = None  # where it was, in reach, before the drive
+    returned: bool = False  # drove back into reach once the job was over
     point: tuple[float, float] | None = None  # BackPropagation's relay point, ENU m
     cell: str = ""  # the RELAY job's cell
     decided_after_s: float = 0.0  # simulated time Algorithm 3 took

@@ -24,7 +24,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +128,7 @@ class RelayHire:
             job_id=job_id,
             needed=False,
             goal=(round(goal[0], 2), round(goal[1], 2)),
+            start=(round(pos[0], 2), round(pos[1], 2)),
             decided_after_s=round(plan.decided_after_s, 2),
             peers=len(helpers),
         )
@@ -180,6 +181,47 @@ class RelayHire:
             self._said_waiting.add(job_id)
             log.info("job %d: waiting for the RELAY order %s to be funded", job_id, st.order)
         return False
+
+    def return_if_done(self, books: Any) -> None:
+        """Once a job that needed a relay is over, drive back to where the robot started, in
+        reach of the lander: the relay is paid to hold its point only for its hold time and
+        is free to leave after it, and a robot left behind the ridge is off the market (it
+        could still win a job it hears through the relay, then lose the relay and the job).
+        Once per job (a journal fact); a stop mid-drive drives back again after a restart."""
+        if not self.enabled:
+            return
+        for job_id, st in list(self.status.relays.items()):
+            if not st.needed or st.returned or st.start is None:
+                continue
+            rec = self.status.jobs.get(job_id)
+            if rec is None or not rec.outcome:  # still working on it
+                continue
+            here = (books.pos[0], books.pos[1])
+            log.info(
+                "job %d over (%s): driving back into reach, to (%.0f, %.0f) m",
+                job_id,
+                rec.outcome,
+                st.start[0],
+                st.start[1],
+            )
+            from mob.robot_client.robot.executor import drive_to
+
+            drive = drive_to(
+                self.ctx.ds,
+                here,
+                st.start,
+                time_scale=self.ctx.cfg.time_scale,
+                terrain=self.terrain,
+                on_progress=partial(_moving, books, job_id),
+                stop=self.ctx.stop_event.is_set,
+            )
+            if self.ctx.stop_event.is_set():
+                return
+            books.moved_to(drive.end, drive.distance_m)
+            done = st.model_copy(update={"returned": True})
+            self.status.relays[job_id] = done
+            self.ctx.facts.set_relay(job_id, done)
+            books.state("idle")
 
     # -- the order -------------------------------------------------------------------------------
     def resume_all(self) -> None:
@@ -265,6 +307,10 @@ class RelayHire:
             ctx.facts.set_relay(st.job_id, done)
             log.info("relay order %s ended: %s", st.order, res.outcome)
             return
+
+
+def _moving(books: Any, job_id: int, state: str, pos: tuple[float, float]) -> None:
+    books.moving(state, pos, job_id)
 
 
 def relay_cell(

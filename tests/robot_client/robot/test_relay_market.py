@@ -6,6 +6,7 @@ bids on their own job and a restart of the hiring robot mid-order places no seco
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -147,6 +148,11 @@ def test_the_robot_cut_off_by_the_ridge_hires_a_relay_on_the_market(
             assert abs(hx - cx) < 3.0 and abs(hy - cy) < 3.0
             rep = tc.reputation(helper.address)
             assert rep is not None and rep.completed == 1 and rep.earned == st.price_microalgo
+            # its job over, the scout drove back into reach, to where it decided (30, 5) m
+            wait_until(lambda: relay_state().returned, 30, "the scout back in reach")
+            s = scout.status()
+            assert st.start is not None and math.dist((s.x_m, s.y_m), st.start) < 1.0
+            assert math.dist(st.start, (30.0, 5.0)) < 1.0
         finally:
             for r in robots:
                 r.stop()
