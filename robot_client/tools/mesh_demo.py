@@ -693,7 +693,14 @@ class Inner:
                     continue
                 for job_id, st in relays.items():
                     key = (host, job_id)
-                    now = (st.needed, st.step, st.relay_job_id, st.winner, st.outcome)
+                    now = (
+                        st.needed,
+                        st.step,
+                        st.relay_job_id,
+                        st.winner,
+                        st.outcome,
+                        st.returned,
+                    )
                     if seen.get(key) == now:
                         continue
                     self.relay_event(host, st, seen.get(key))
@@ -726,7 +733,14 @@ class Inner:
                 host=host,
             )
             return
-        _, step, job, winner, outcome = before
+        _, step, job, winner, outcome, returned = before
+        if st.returned and not returned and st.start is not None:
+            self.say(
+                f"[{host}] job {st.job_id} over: drove back into reach, to "
+                f"({st.start[0]:.0f}, {st.start[1]:.0f}) m (the relay is free to leave)",
+                kind="returned",
+                host=host,
+            )
         if st.relay_job_id and st.relay_job_id != job:
             self.say(f"[{host}] RELAY job {st.relay_job_id} requested", kind="relay_job")
         if st.winner and st.winner != winner:

@@ -51,6 +51,8 @@ def test_mesh_demo_shows_the_cutoff_the_hired_relay_and_the_blackout(
     bp = next(e for e in r["events"] if e.get("kind") == "bp" and e.get("relay"))
     assert bp["host"] == relay["ordered_by"] == r["names"][r["orders"][0]["winner"]]
     assert relay["for_job"] == r["orders"][0]["job_id"]
+    # its job over, the far robot drove back into reach (the relay is free to leave)
+    assert any(e.get("kind") == "returned" and e["host"] == bp["host"] for e in r["events"])
     # then the market demo's plan over the mesh, and the far map resold (bought, not made)
     assert [o["outcome"] for o in r["market_orders"]] == ["settled"] * 5
     assert r["resale"]["outcome"] == "settled"
