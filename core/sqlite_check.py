@@ -41,7 +41,12 @@ def database_problem(path: Path | str) -> str | None:
         conn = sqlite3.connect(p, timeout=30)
         try:
             if size <= QUICK_CHECK_MAX_BYTES:
-                rows = [str(r[0]) for r in conn.execute("PRAGMA quick_check(3)").fetchall()]
+                # SQLite's report spans lines ("*** in database main ***\nPage 3: ..."): one
+                # line, the way every error is shown
+                rows = [
+                    " ".join(str(r[0]).split())
+                    for r in conn.execute("PRAGMA quick_check(3)").fetchall()
+                ]
                 if rows != ["ok"]:
                     return "is damaged (" + "; ".join(rows) + ")"
             else:
@@ -49,7 +54,7 @@ def database_problem(path: Path | str) -> str | None:
         finally:
             conn.close()
     except sqlite3.DatabaseError as exc:
-        return f"is damaged ({exc})"
+        return f"is damaged ({' '.join(str(exc).split())})"
     return None
 
 

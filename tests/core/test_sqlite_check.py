@@ -50,7 +50,8 @@ def test_garbage_a_directory_and_damaged_pages_are_named(tmp_path: Path) -> None
     assert "directory" in str(database_problem(tmp_path / "dir.sqlite"))
     bad = _db(tmp_path / "bad.sqlite")
     _damage(bad)
-    assert str(database_problem(bad)).startswith("is damaged")
+    why = str(database_problem(bad))
+    assert why.startswith("is damaged") and "\n" not in why  # one line, like every error
     with pytest.raises(CorruptFileError, match=r"^audit index .*bad\.sqlite is damaged"):
         check_database(bad, "audit index")
 
@@ -102,3 +103,6 @@ def test_the_localnet_refuses_a_ledger_the_evaluator_cannot_read(tmp_path: Path)
         NodeStateError, match=r"ledger file .*tracker.* is damaged.*mob localnet reset"
     ):
         LocalnetNode(tmp_path / "ln")
+    with pytest.raises(NodeStateError) as err:
+        LocalnetNode(tmp_path / "ln")
+    assert "\n" not in str(err.value)
