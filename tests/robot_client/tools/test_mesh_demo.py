@@ -1,4 +1,4 @@
-"""`mob demo --mesh` end to end (about 8 minutes with a 0.5 s Earth link; ~20 with the
+"""`mob demo --mesh` end to end (about 10 minutes with a 0.5 s Earth link; ~30 with the
 thesis's 2.5 s): slow, so outside the CI run - `MOB_RUN_SLOW=1 pytest -m slow ...`."""
 
 from __future__ import annotations
