@@ -83,7 +83,7 @@ class RelayHire:
 
     @property
     def enabled(self) -> bool:
-        return self.ctx.cfg.relay is not None and self.ctx.cfg.scenario is not None
+        return self.ctx.cfg.relay is not None  # the config refuses a relay without a scenario
 
     @cached_property
     def scenario(self) -> Any:

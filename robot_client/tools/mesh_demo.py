@@ -296,7 +296,6 @@ class Inner:
         self.stop = threading.Event()
         self.names: dict[str, str] = {}  # address -> host
         self.snapshots: list[dict[str, Any]] = []
-        self.relay_host = ""  # the robot whose planner hired a relay
         self.relay_states: dict[str, Any] = {}  # host -> its RelayHireState
 
     def say(self, msg: str, **ev: Any) -> None:
@@ -706,7 +705,6 @@ class Inner:
                     self.relay_event(host, st, seen.get(key))
                     seen[key] = now
                     if st.needed:
-                        self.relay_host = host
                         self.relay_states[host] = st
 
     def relay_event(self, host: str, st: Any, before: tuple[Any, ...] | None) -> None:
