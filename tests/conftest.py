@@ -33,11 +33,27 @@ def algod(localnet: LocalnetHandle):  # type: ignore[no-untyped-def]
 #: uses one, directly or through another fixture, is an integration test.
 SERVICE_FIXTURES = frozenset({"localnet", "algod", "ipfs", "ipfs_node", "ipfs_peer"})
 
+#: Under `make test` (pytest-xdist, two workers) these run one after another on one worker:
+#: each emulated mesh runs ns-3 in real time on a core and the fault matrix runs three market
+#: cells side by side, so two of them at once would starve each other's clocks.
+SERIAL_MODULES = frozenset(
+    {
+        "tests/simulation/emulation/test_mesh_emulation.py",
+        "tests/simulation/emulation/test_mesh_market.py",
+        "tests/robot_client/tools/test_mesh_demo.py",
+        "tests/robot_client/tools/test_fault_matrix.py",
+    }
+)
 
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the groups into the node ids
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Mark every test that needs a service `integration`, so that `pytest -m "not
     integration"` is the fast lane (modules that open Zenoh sessions or run daemons and CLIs
-    as subprocesses mark themselves)."""
+    as subprocesses mark themselves); group the SERIAL_MODULES onto one xdist worker."""
+    root = config.rootpath
     for item in items:
+        if item.path.relative_to(root).as_posix() in SERIAL_MODULES:
+            item.add_marker(pytest.mark.xdist_group("serial"))
         if SERVICE_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.integration)

@@ -115,7 +115,9 @@ class MatrixOptions(BaseModel):
     phases: tuple[Phase, ...] = PHASES
     outage_s: float = Field(default=3.0, ge=0.0, le=120.0)
     time_scale: float = Field(default=40.0, gt=0)
-    bid_window_s: int = Field(default=4, ge=2)
+    # 8 s: a loaded CI machine (three cells side by side beside another test) once took over
+    # 3 s from pricing a job to its bid landing, and a 4 s window closed first
+    bid_window_s: int = Field(default=8, ge=2)
     exec_window_s: int = Field(default=120, ge=10)
     review_window_s: int = Field(default=30, ge=3)
     workers: int = Field(default=3, ge=1, le=8, description="cells (all but localnet) side by side")
