@@ -46,7 +46,13 @@ def main(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
-    verbose: int = typer.Option(0, "--verbose", "-v", count=True, help="More logging (-v, -vv)."),
+    verbose: int = typer.Option(
+        0,
+        "--verbose",
+        "-v",
+        count=True,
+        help="More logging (-v, -vv); -v also prints a bug's traceback.",
+    ),
 ) -> None:
     """mob: a decentralised make-or-buy market for lunar robot teams."""
     setup_logging(verbose)

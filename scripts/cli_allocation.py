@@ -379,7 +379,9 @@ def allocation(
     mb_queue: bool = typer.Option(
         False, "--mb-queue", help="Heterogeneous variant: busy MB robots bid from their queue end."
     ),
-    out: Path = typer.Option(Path("out/allocation"), "--out", help="Directory for CSV/PNG."),
+    out: Path = typer.Option(
+        Path("out/allocation"), "--out", file_okay=False, help="Directory for CSV/PNG."
+    ),
     executor: str = ExecutorOpt,
     workers: int | None = WorkersOpt,
     scheduler: str | None = SchedulerOpt,

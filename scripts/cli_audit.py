@@ -16,7 +16,10 @@ app = typer.Typer(
 )
 
 IndexOpt = typer.Option(
-    None, "--index", help="Audit index file (default $MOB_HOME/audit/<network>.sqlite)."
+    None,
+    "--index",
+    dir_okay=False,
+    help="Audit index file (default $MOB_HOME/audit/<network>.sqlite).",
 )
 AppOpt = typer.Option(
     None, "--app-id", "--app", help="Template app id (default: the recorded `mob deploy`)."

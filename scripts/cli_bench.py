@@ -470,7 +470,10 @@ def bench_faults(
         False, "--quick", help="Only the bidding, funded and publishing phases."
     ),
     keep: Path | None = typer.Option(
-        None, "--keep", help="Run in this directory and keep its logs (default: a temp dir)."
+        None,
+        "--keep",
+        file_okay=False,
+        help="Run in this directory and keep its logs (default: a temp dir).",
     ),
     extras: bool = typer.Option(
         True, "--extras/--no-extras", help="Also a repeat order on a mapped cell, a full disk."

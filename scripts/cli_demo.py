@@ -14,7 +14,10 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def demo(
         data_dir: Path | None = typer.Option(
-            None, "--data-dir", help="Where the demo's state lives (default $MOB_HOME/demo)."
+            None,
+            "--data-dir",
+            file_okay=False,
+            help="Where the demo's state lives (default $MOB_HOME/demo).",
         ),
         foundation: bool = typer.Option(
             False, "--foundation", help="Run the foundation demo (localnet, payment, app) only."

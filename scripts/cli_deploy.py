@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, client_signer, emit
+from mob.scripts.common import JsonOpt, algo_amount, cli_errors, client_signer, emit
 
 
 def register(app: typer.Typer) -> None:
@@ -15,11 +15,12 @@ def register(app: typer.Typer) -> None:
         key: Path | None = typer.Option(
             None,
             "--key",
+            dir_okay=False,
             help="File holding the creator's 25-word mnemonic (default: "
             "$MOB_KEY_FILE, or the embedded localnet's dispenser).",
         ),
         step_bps: int = typer.Option(100, help="Minimum bid decrement, basis points of best."),
-        step_floor: int = typer.Option(1_000, help="Minimum bid decrement, µAlgo."),
+        step_floor: float = typer.Option(0.001, help="Minimum bid decrement, Algo."),
         collateral_bps: int = typer.Option(2_000, help="Collateral ratio, basis points."),
         min_duration: int = typer.Option(10, help="Shortest bid/review window, s."),
         max_duration: int = typer.Option(30 * 86_400, help="Longest window, s."),
@@ -34,7 +35,7 @@ def register(app: typer.Typer) -> None:
         with cli_errors():
             params = TemplateParams(
                 step_bps=step_bps,
-                step_floor=step_floor,
+                step_floor=algo_amount(step_floor, "--step-floor"),
                 collateral_bps=collateral_bps,
                 min_duration=min_duration,
                 max_duration=max_duration,

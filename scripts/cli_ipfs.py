@@ -17,6 +17,7 @@ DataDirOpt = typer.Option(
     None,
     "--data-dir",
     envvar="MOB_IPFS_DIR",
+    file_okay=False,
     help="Node directory (default: ~/.local/share/mob/ipfs, or $MOB_HOME/ipfs).",
 )
 ApiOpt = typer.Option(
@@ -113,11 +114,19 @@ def cid(
 @app.command()
 def cat(
     cid: str = typer.Argument(...),
-    out: Path | None = typer.Option(None, "--out", "-o", help="Write here instead of stdout."),
+    out: Path | None = typer.Option(
+        None, "--out", "-o", dir_okay=False, help="Write here instead of stdout."
+    ),
     api: str | None = ApiOpt,
     timeout: float = typer.Option(10.0, "--timeout", min=0.1, help="Bounded wait, seconds."),
+    as_json: bool = typer.Option(
+        False,
+        "--json",
+        help="Print {cid, size, out} (with --out) or {cid, size, base64} instead of the bytes.",
+    ),
 ) -> None:
     """Fetch a file by CID (through the swarm if needed), bounded by --timeout."""
+    import base64
     import sys
 
     from mob.robot_client.ipfs import IpfsClient
@@ -126,7 +135,10 @@ def cat(
         data = c.cat(cid, timeout=timeout)
     if out:
         out.write_bytes(data)
-    else:
+    if as_json:
+        body = {"out": str(out)} if out else {"base64": base64.b64encode(data).decode()}
+        emit({"cid": cid, "size": len(data), **body}, True)
+    elif not out:
         sys.stdout.buffer.write(data)
 
 

@@ -9,7 +9,7 @@ import typer
 from mob.localnet import process
 from mob.localnet.server import DEFAULT_INDEXER_PORT, DEFAULT_KMD_PORT
 from mob.localnet.settings import DEFAULT_PORT, default_localnet_dir
-from mob.scripts.common import JsonOpt, cli_errors, emit, fail
+from mob.scripts.common import JsonOpt, algo_amount, cli_errors, emit, fail
 
 app = typer.Typer(
     help="Embedded Algorand localnet: algod v2 REST over the real go-algorand evaluator.",
@@ -20,6 +20,7 @@ DataDirOpt = typer.Option(
     None,
     "--data-dir",
     envvar="MOB_LOCALNET_DIR",
+    file_okay=False,
     help="Ledger directory (default: ~/.local/share/mob/localnet, or $MOB_HOME/localnet).",
 )
 
@@ -143,32 +144,36 @@ def reset(
 @app.command()
 def fund(
     address: str = typer.Argument(..., help="Algorand address to pay."),
-    amount: int = typer.Argument(..., help="Amount in µAlgo."),
+    amount: float = typer.Argument(..., help="Amount in Algo (decimals: 0.25 = 250000 µAlgo)."),
     data_dir: Path | None = DataDirOpt,
     key: Path | None = typer.Option(
         None,
         "--key",
         envvar="MOB_KEY_FILE",
+        dir_okay=False,
         help="Pay from this account (mnemonic file) instead of the localnet's dispenser.",
     ),
     as_json: bool = JsonOpt,
 ) -> None:
-    """Pay AMOUNT µAlgo to ADDRESS from the localnet dispenser and wait for confirmation."""
+    """Pay AMOUNT Algo to ADDRESS from the localnet dispenser and wait for confirmation."""
     from mob.localnet.funding import fund_address
 
+    micro = algo_amount(amount, "AMOUNT")
     with cli_errors():
-        result = fund_address(_dir(data_dir), address, amount, key)
+        result = fund_address(_dir(data_dir), address, micro, key)
     emit(result, as_json, title="funded")
 
 
 @app.command()
 def account(
-    key_file: Path = typer.Argument(..., help="Where to write the account's 25-word mnemonic."),
-    fund_amount: int = typer.Option(
+    key_file: Path = typer.Argument(
+        ..., dir_okay=False, help="Where to write the account's 25-word mnemonic."
+    ),
+    fund_amount: float = typer.Option(
         0,
         "--fund",
         min=0,
-        help="Top it up from the dispenser to hold at least this many µAlgo (0: don't).",
+        help="Top it up from the dispenser to hold at least this many Algo (0: don't).",
     ),
     data_dir: Path | None = DataDirOpt,
     as_json: bool = JsonOpt,
@@ -180,16 +185,17 @@ def account(
     from mob.core.keys import load_key, write_key
     from mob.localnet.funding import check_can_fund, top_up
 
+    fund_micro = algo_amount(fund_amount, "--fund", zero_ok=True)
     with cli_errors():
-        if fund_amount:
-            check_can_fund(_dir(data_dir), fund_amount)  # before the key file is written
+        if fund_micro:
+            check_can_fund(_dir(data_dir), fund_micro)  # before the key file is written
         created = not key_file.exists()
         if created:
             sk, _ = sdk_account.generate_account()  # type: ignore[no-untyped-call]
             write_key(key_file, str(sk))
         address = load_key(key_file).address
         out: dict[str, object] = {"key_file": str(key_file), "address": address, "created": created}
-        if fund_amount:
-            paid = top_up(_dir(data_dir), address, fund_amount)
+        if fund_micro:
+            paid = top_up(_dir(data_dir), address, fund_micro)
             out["funded"], out["balance"] = paid["amount"], paid["balance"]
     emit(out, as_json, title="account")

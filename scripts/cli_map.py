@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, emit, err_console, fail
+from mob.scripts.common import JsonOpt, algo_amount, cli_errors, emit, err_console, fail
 
 app = typer.Typer(
     help="Map artefacts of Moon cells: build, publish (pin + mint).", no_args_is_help=True
@@ -61,7 +61,9 @@ def build(
     lander: str | None = LanderOpt,
     seed: int = SeedOpt,
     sensors: str = SensorsOpt,
-    out: Path = typer.Option(Path("."), "--out", "-o", help="Directory for the three files."),
+    out: Path = typer.Option(
+        Path("."), "--out", "-o", file_okay=False, help="Directory for the three files."
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Build the map artefact (raster PNG, JSON sidecar, preview PNG) and write it to --out."""
@@ -132,13 +134,19 @@ def publish(
     seed: int = SeedOpt,
     sensors: str = SensorsOpt,
     key: Path | None = typer.Option(
-        None, "--key", help="25-word mnemonic file (else $MOB_KEY_FILE; never a secret here)."
+        None,
+        "--key",
+        dir_okay=False,
+        help="25-word mnemonic file (else $MOB_KEY_FILE; never a secret here).",
     ),
     job_app_id: int = typer.Option(0, "--job-app-id", min=0, help="Job contract app id."),
-    price: int = typer.Option(0, "--price", min=0, help="Price paid for the map, µAlgo."),
+    price: float = typer.Option(0, "--price", min=0, help="Price paid for the map, Algo."),
     pioneer: bool = typer.Option(False, "--pioneer", help="First map of this cell by anyone."),
     journal: Path | None = typer.Option(
-        None, "--journal", help="Publishing journal (default $MOB_HOME/publish-journal.jsonl)."
+        None,
+        "--journal",
+        dir_okay=False,
+        help="Publishing journal (default $MOB_HOME/publish-journal.jsonl).",
     ),
     as_json: bool = JsonOpt,
 ) -> None:
@@ -151,6 +159,7 @@ def publish(
     from mob.robot_client.maps.publish import publish_map
     from mob.robot_client.maps.publish_journal import PublishJournal
 
+    price_micro = algo_amount(price, "--price", zero_ok=True)
     with cli_errors(), Progress(console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("building map", total=3)
         art = build_map(_request(cell, kind, layer, mpp, lander, seed, sensors))
@@ -165,7 +174,7 @@ def publish(
                 private_key=sk,
                 journal=PublishJournal(journal),
                 job_app_id=job_app_id,
-                price_microalgos=price,
+                price_microalgos=price_micro,
                 pioneer=pioneer,
             )
         bar.update(task, advance=1)

@@ -9,7 +9,16 @@ from typing import Any
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail, make_table
+from mob.scripts.common import (
+    JsonOpt,
+    cli_errors,
+    console,
+    emit,
+    err_console,
+    fail,
+    make_table,
+    print_json,
+)
 
 app = typer.Typer(
     help="The mesh: an emulated 802.11s lunar mesh (ns-3, network namespaces, the Earth "
@@ -22,6 +31,9 @@ app = typer.Typer(
 def router(
     listen: list[str] = typer.Option(
         ["tcp/127.0.0.1:7447"], "--listen", help="Endpoint to listen on (repeatable)."
+    ),
+    as_json: bool = typer.Option(
+        False, "--json", help='Say {"listening": [...]} as one JSON line once it listens.'
     ),
 ) -> None:
     """Run a Zenoh router (a Python session in router mode) until interrupted."""
@@ -36,9 +48,15 @@ def router(
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    console.print(f"zenoh router listening on {', '.join(listen)} (Ctrl-C to stop)")
     with cli_errors():
-        run_router(listen, stop)
+        run_router(listen, stop, on_listening=lambda: _say_listening(listen, as_json))
+
+
+def _say_listening(listen: list[str], as_json: bool) -> None:
+    if as_json:
+        print_json({"listening": listen})
+    else:
+        console.print(f"zenoh router listening on {', '.join(listen)} (Ctrl-C to stop)")
 
 
 # -- the emulated lunar mesh (mob.simulation.emulation) -------------------------------------
@@ -51,6 +69,7 @@ def _default_run_dir() -> Path:
 RunDirOpt = typer.Option(
     None,
     "--run-dir",
+    file_okay=False,
     help="The mesh's run directory (state, logs, pcaps); default $MOB_HOME/mesh/default.",
 )
 
@@ -64,7 +83,10 @@ def _mesh(run_dir: Path | None) -> Any:
 @app.command()
 def up(
     scenario: Path | None = typer.Option(
-        None, "--scenario", help="Scenario file (.toml or .json; docs/mesh-emulation.md)."
+        None,
+        "--scenario",
+        dir_okay=False,
+        help="Scenario file (.toml or .json; docs/mesh-emulation.md).",
     ),
     line: int = typer.Option(
         0, "--line", min=0, max=200, help="No file: N hosts on a line (the first is the lander)."
@@ -218,6 +240,7 @@ def move(
     x: float = typer.Argument(..., help="Metres east of the lander."),
     y: float = typer.Argument(..., help="Metres north of the lander."),
     run_dir: Path | None = RunDirOpt,
+    as_json: bool = JsonOpt,
 ) -> None:
     """Put a host somewhere else (what a robot daemon's drive reports at >= 2 Hz)."""
     import math
@@ -226,7 +249,15 @@ def move(
         fail("x, y: must be finite")
     with cli_errors():
         _mesh(run_dir).move(host, x, y, wait_s=5.0)
-    console.print(f"{host} at ({x:.1f}, {y:.1f})")
+    _said({"host": host, "x": x, "y": y}, as_json, f"{host} at ({x:.1f}, {y:.1f})")
+
+
+def _said(data: dict[str, Any], as_json: bool, line: str) -> None:
+    """A control command's outcome: one line, or its JSON."""
+    if as_json:
+        print_json(data)
+    else:
+        console.print(line)
 
 
 @app.command()
@@ -235,11 +266,13 @@ def cut(
     b: str = typer.Argument(..., help="Another one."),
     restore: bool = typer.Option(False, "--restore", help="Give the link back to the model."),
     run_dir: Path | None = RunDirOpt,
+    as_json: bool = JsonOpt,
 ) -> None:
     """Force the radio link between two hosts down (jamming, a failed radio), or --restore it."""
     with cli_errors():
         _mesh(run_dir).cut(a, b, down=not restore)
-    console.print(f"link {a}-{b} {'restored' if restore else 'cut'}")
+    state = "restored" if restore else "cut"
+    _said({"a": a, "b": b, "link": state}, as_json, f"link {a}-{b} {state}")
 
 
 @app.command()
@@ -249,11 +282,16 @@ def blackout(
         0.0, "--in", min=0.0, max=86400.0, help="Start this many s from now."
     ),
     run_dir: Path | None = RunDirOpt,
+    as_json: bool = JsonOpt,
 ) -> None:
     """Cut the Earth-Moon link for a while (on top of the scenario's scheduled blackouts)."""
     with cli_errors():
         _mesh(run_dir).blackout(seconds, in_s)
-    console.print(f"Earth link blackout: {seconds:g} s, starting in {in_s:g} s")
+    _said(
+        {"blackout_s": seconds, "starts_in_s": in_s},
+        as_json,
+        f"Earth link blackout: {seconds:g} s, starting in {in_s:g} s",
+    )
 
 
 @app.command()

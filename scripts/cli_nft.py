@@ -7,7 +7,15 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, print_json
+from mob.scripts.common import (
+    JsonOpt,
+    algo_amount,
+    cli_errors,
+    console,
+    emit,
+    err_console,
+    print_json,
+)
 
 if TYPE_CHECKING:
     from mob.contracts.clients.template_client import TemplateClient
@@ -92,20 +100,11 @@ def verify(
 KeyOpt = typer.Option(
     None,
     "--key",
+    dir_okay=False,
     help="Mnemonic file of the account (or $MOB_KEY_FILE; on the embedded localnet with neither, "
     "its dispenser).",
 )
 AppOpt = typer.Option(None, "--app-id", help="Template (default: deployed).")
-
-
-def _microalgo(algo: float, flag: str) -> int:
-    import math
-
-    from mob.scripts.common import fail
-
-    if not math.isfinite(algo) or algo <= 0:
-        fail(f"{flag}: must be a positive number of Algo, got {algo}")
-    return round(algo * 1e6)
 
 
 def _tc(app_id: int | None) -> TemplateClient:
@@ -129,7 +128,7 @@ def sell(
     from mob.scripts.common import client_signer
 
     with cli_errors():
-        out = resale.sell(_tc(app_id), client_signer(key), asset_id, _microalgo(price, "--price"))
+        out = resale.sell(_tc(app_id), client_signer(key), asset_id, algo_amount(price, "--price"))
     emit(out, as_json, title="listed")
 
 
@@ -148,7 +147,7 @@ def buy(
     from mob.scripts.common import client_signer
 
     with cli_errors():
-        limit = None if max_price is None else _microalgo(max_price, "--max-price")
+        limit = None if max_price is None else algo_amount(max_price, "--max-price")
         out = resale.buy(_tc(app_id), client_signer(key), asset_id, limit)
     emit(out, as_json, title="bought")
 

@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from mob.scripts.common import (
     JsonOpt,
+    algo_amount,
     cli_errors,
     client_signer,
     deployed_market,
@@ -160,7 +161,7 @@ def run_order(
     hold: float | None = typer.Option(
         None, "--hold", help="relay / image / process: how long to stay there, simulated s."
     ),
-    key: Path | None = typer.Option(None, "--key", help="Client's mnemonic file."),
+    key: Path | None = typer.Option(None, "--key", dir_okay=False, help="Client's mnemonic file."),
     app_id: int | None = typer.Option(None, "--app-id", help="Template (default: deployed)."),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
     connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
@@ -177,6 +178,7 @@ def run_order(
     state_dir: Path | None = typer.Option(
         None,
         "--state-dir",
+        file_okay=False,
         help="Journal directory of this order (default $MOB_HOME/orders/NAME); must not hold "
         "another order.",
     ),
@@ -210,8 +212,8 @@ def run_order(
             order = OrderRequest(
                 kind=TaskKind.parse(kind),
                 cell=target,
-                reserve_microalgo=round(reserve * 1_000_000),
-                min_price_microalgo=round(min_price * 1_000_000),
+                reserve_microalgo=algo_amount(reserve, "--reserve"),
+                min_price_microalgo=algo_amount(min_price, "--min-price", zero_ok=True),
                 bid_window_s=bid_window,
                 exec_window_s=exec_window,
                 review_window_s=review_window,
@@ -274,9 +276,14 @@ def resume_order(
         None, help="Order name: its journal is in $MOB_HOME/orders/NAME (`mob order list`)."
     ),
     state_dir: Path | None = typer.Option(
-        None, "--state-dir", help="Journal directory of the order (instead of NAME)."
+        None,
+        "--state-dir",
+        file_okay=False,
+        help="Journal directory of the order (instead of NAME).",
     ),
-    key: Path | None = typer.Option(None, "--key", help="Client's mnemonic file (the same)."),
+    key: Path | None = typer.Option(
+        None, "--key", dir_okay=False, help="Client's mnemonic file (the same)."
+    ),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
     connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
     auto: bool = typer.Option(
@@ -330,7 +337,10 @@ def resume_order(
 @app.command("list")
 def list_cmd(
     root: Path | None = typer.Option(
-        None, "--root", help="Directory of the order journals (default $MOB_HOME/orders)."
+        None,
+        "--root",
+        file_okay=False,
+        help="Directory of the order journals (default $MOB_HOME/orders).",
     ),
     as_json: bool = JsonOpt,
 ) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, console, emit, fail
+from mob.scripts.common import JsonOpt, algo_amount, cli_errors, console, emit, fail
 
 app = typer.Typer(help="Robot bidder daemons (one robot per process).", no_args_is_help=True)
 
@@ -22,11 +22,16 @@ def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
 @app.command()
 def run(
     datasheet: str = typer.Option(..., "--datasheet", help="Datasheet name, e.g. j100_0003."),
-    key: Path = typer.Option(..., "--key", help="File with the owner's 25-word mnemonic."),
+    key: Path = typer.Option(
+        ..., "--key", dir_okay=False, help="File with the owner's 25-word mnemonic."
+    ),
     start: str | None = typer.Option(None, "--start", help="Start position LAT,LON (deg)."),
     lander: str | None = typer.Option(None, "--lander", help="Lander LAT,LON (local frame)."),
     state_dir: Path | None = typer.Option(
-        None, "--state-dir", help="Journal + status dir (default $MOB_HOME/robots/NAME)."
+        None,
+        "--state-dir",
+        file_okay=False,
+        help="Journal + status dir (default $MOB_HOME/robots/NAME).",
     ),
     app_id: int | None = typer.Option(None, "--app-id", help="Template app (default: deployed)."),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
@@ -41,6 +46,7 @@ def run(
     scenario: Path | None = typer.Option(
         None,
         "--scenario",
+        dir_okay=False,
         help="Mesh scenario file (.toml/.json, `mob mesh up --scenario`): drive on its DEM, "
         "around its ridges, instead of the procedural one.",
     ),
@@ -70,13 +76,10 @@ def run(
     with cli_errors():
         relay = None
         if relay_reserve is not None:
-            if not math.isfinite(relay_reserve) or relay_reserve <= 0:
-                fail(f"--relay-reserve: {relay_reserve} Algo is not a positive amount")
+            reserve_micro = algo_amount(relay_reserve, "--relay-reserve")
             if not math.isfinite(relay_hold):
                 fail(f"--relay-hold: {relay_hold} s is not a finite time")
-            relay = RelayPolicy(
-                reserve_microalgo=round(relay_reserve * 1_000_000), hold_s=relay_hold
-            )
+            relay = RelayPolicy(reserve_microalgo=reserve_micro, hold_s=relay_hold)
         cfg = DaemonConfig(
             datasheet=datasheet,
             key_file=key,
@@ -115,7 +118,9 @@ def run(
 @app.command()
 def status(
     datasheet: str | None = typer.Option(None, "--datasheet", help="Robot (default: all)."),
-    state_dir: Path | None = typer.Option(None, "--state-dir", help="One robot's state dir."),
+    state_dir: Path | None = typer.Option(
+        None, "--state-dir", file_okay=False, help="One robot's state dir."
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Show robots' state: position, job, bids, distance driven, per-job outcomes."""

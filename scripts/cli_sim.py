@@ -172,7 +172,10 @@ def connectivity(
         help="Procedural terrain levels (radio-shadow density), comma-separated: low, high.",
     ),
     dem: Path | None = typer.Option(
-        None, "--dem", help="Real DEM (.npy, GeoTIFF .tif, PDS3 .img/.lbl) instead of --shadows."
+        None,
+        "--dem",
+        dir_okay=False,
+        help="Real DEM (.npy, GeoTIFF .tif, PDS3 .img/.lbl) instead of --shadows.",
     ),
     dem_resolution: float = typer.Option(
         5.0, "--dem-resolution", min=0.01, help="DEM metres per pixel (Table 6.1)."
@@ -185,7 +188,9 @@ def connectivity(
         "--measured-latency",
         help="Delay BP messages by each call's real wall time (not bit-reproducible).",
     ),
-    out: Path = typer.Option(Path("out/connectivity"), "--out", help="Directory for CSV/PNG."),
+    out: Path = typer.Option(
+        Path("out/connectivity"), "--out", file_okay=False, help="Directory for CSV/PNG."
+    ),
     executor: str = ExecutorOpt,
     workers: int | None = WorkersOpt,
     scheduler: str | None = SchedulerOpt,

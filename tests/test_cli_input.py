@@ -4,11 +4,12 @@ flags are parsed (NaN, infinity, out of range)."""
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
 import pytest
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -234,3 +235,238 @@ def test_the_canonical_flag_names_work_beside_the_old_ones() -> None:
 def test_an_order_for_a_coarse_cell_is_refused_before_anything(home: Path) -> None:
     line = _one_line_refusal(["order", "run", "--cell", "8001fffffffffff", "--reserve", "1"], home)
     assert "--cell" in line and "resolution-0" in line
+
+
+# -- the generative sweep: every command, every option, hostile values of its type -------------
+HOSTILE_FLOATS = ("nan", "inf", "-inf", "1e400", "", "x\u00e9")
+HOSTILE_INTS = (str(2**64), str(-(2**64)), str(2**63), "", "1.5", "\u221e")
+
+
+def _annotation(p: object) -> object:
+    return p.type_descriptor.annotation  # type: ignore[attr-defined]
+
+
+def _kind(p: object) -> tuple[bool, bool]:
+    info = p.type_descriptor.parameter_info  # type: ignore[attr-defined]
+    return bool(info.file_okay), bool(info.dir_okay)
+
+
+def _placeholder(p: object, scratch: Path) -> str:
+    """A value of the parameter's type that click accepts, for the required ones."""
+    ann = _annotation(p)
+    if ann is float or ann is int:
+        return "1"
+    if ann is Path or "Path" in str(ann):
+        file_ok, _dir_ok = _kind(p)
+        return str(scratch / ("a-file" if file_ok else "a-dir"))
+    return "x"
+
+
+def _invocation(
+    path: list[str], cmd: object, target: object, value: str, scratch: Path
+) -> list[str]:
+    """`path` with `target` set to `value` and every other required parameter a placeholder
+    (arguments in their order)."""
+    args: list[str] = list(path)
+    for p in cmd.params:  # type: ignore[attr-defined]
+        v = value if p is target else (_placeholder(p, scratch) if p.required else None)
+        if v is None:
+            continue
+        if p.param_type_name == "argument":
+            args.append(v)
+        else:
+            args += [max(p.opts, key=len), v]
+    return args
+
+
+def _hostile_cases() -> list[tuple[list[str], str, str]]:
+    cases = []
+    for path, cmd in LEAVES:
+        for p in getattr(cmd, "params", []):
+            if getattr(p, "is_flag", False) or getattr(p, "count", False):
+                continue
+            ann = _annotation(p)
+            name = p.name
+            if ann is float:
+                cases += [(path, name, v) for v in HOSTILE_FLOATS]
+            elif ann is int:
+                cases += [(path, name, v) for v in HOSTILE_INTS]
+            elif ann is Path or "Path" in str(ann):
+                _file_ok, dir_ok = _kind(p)
+                cases.append((path, name, "<a-dir>" if not dir_ok else "<a-file>"))
+    return cases
+
+
+HOSTILE = _hostile_cases()
+
+
+@pytest.fixture
+def scratch(tmp_path: Path) -> Path:
+    s = tmp_path / "scratch"
+    (s / "a-dir").mkdir(parents=True)
+    (s / "a-file").write_text("not a key, not a journal\n")
+    return s
+
+
+def _named(line: str, p: object) -> bool:
+    names = [o for o in getattr(p, "opts", []) if o.startswith("--")] or [p.name]  # type: ignore[attr-defined]
+    return any(n.lower() in line.lower() for n in names)
+
+
+def _refused(
+    path: list[str], name: str, value: str, home: Path, scratch: Path
+) -> tuple[str, list[str]]:
+    cmd = dict((tuple(p), c) for p, c in LEAVES)[tuple(path)]
+    target = next(p for p in cmd.params if p.name == name)  # type: ignore[attr-defined]
+    value = {"<a-dir>": str(scratch / "a-dir"), "<a-file>": str(scratch / "a-file")}.get(
+        value, value
+    )
+    args = _invocation(path, cmd, target, value, scratch)
+    before = (_tree(home), _tree(scratch))
+    r = CliRunner().invoke(app, args)
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2, (args, r.output)
+    assert len(lines) == 1 and "Traceback" not in r.output, (args, r.output)
+    assert (_tree(home), _tree(scratch)) == before, args
+    assert _named(lines[0], target), (args, lines[0])
+    return lines[0], args
+
+
+@pytest.mark.parametrize(
+    ("path", "name", "value"), HOSTILE, ids=lambda v: " ".join(v) if isinstance(v, list) else v
+)
+def test_every_option_refuses_a_hostile_value_of_its_type_in_one_line_changing_nothing(
+    home: Path, scratch: Path, path: list[str], name: str, value: str
+) -> None:
+    """NaN, infinities, numbers beyond 64 bits, empty and non-numeric text for every number; a
+    directory for every file and a file for every directory: one line naming the option,
+    exit 2, $MOB_HOME and the named paths untouched. New commands and options are swept too."""
+    _refused(path, name, value, home, scratch)
+
+
+def test_the_sweep_reaches_every_command_and_every_path_option_declares_its_kind() -> None:
+    swept = {tuple(p) for p, _n, _v in HOSTILE}
+    with_values = {
+        tuple(p)
+        for p, c in LEAVES
+        if any(_annotation(q) in (int, float) or "Path" in str(_annotation(q)) for q in c.params)  # type: ignore[attr-defined]
+    }
+    assert swept == with_values and len(swept) > 40
+    for path, cmd in LEAVES:
+        for p in cmd.params:  # type: ignore[attr-defined]
+            if "Path" in str(_annotation(p)):
+                # a file or a directory, said in the option itself (click checks it on parse)
+                assert _kind(p) != (True, True), (path, p.name)
+
+
+NUMERIC = [(p, n) for p, n, v in HOSTILE if v == "nan" or v == str(2**64)]
+
+
+@given(
+    st.sampled_from(NUMERIC),
+    st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: x != x or abs(x) == math.inf)
+    | st.integers(min_value=2**63).map(float),
+    st.integers(min_value=2**63) | st.integers(max_value=-(2**63) - 1),
+)
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+def test_any_non_finite_or_oversized_number_is_refused_anywhere(
+    home: Path, scratch: Path, where: tuple[list[str], str], f: float, n: int
+) -> None:
+    path, name = where
+    cmd = dict((tuple(p), c) for p, c in LEAVES)[tuple(path)]
+    target = next(p for p in cmd.params if p.name == name)  # type: ignore[attr-defined]
+    value = repr(f) if _annotation(target) is float else str(n)
+    if _annotation(target) is float and math.isfinite(f):
+        return  # a huge but finite float is a legal float; the option's own range decides
+    _refused(path, name, value, home, scratch)
+
+
+def test_under_json_an_error_is_one_json_object_on_stdout(home: Path) -> None:
+    import json
+
+    for args, field in (
+        (["grid", "cell", "--lat", "nan", "--lon", "1", "--json"], "--lat"),
+        (["grid", "cell", "--lat", "100", "--lon", "1", "--json"], None),
+        (["grid", "cell", "--lat", "1", "--lon", "1", "--json", "--nosuch"], None),
+    ):
+        r = CliRunner().invoke(app, args)
+        assert r.exit_code == 2, r.output
+        assert r.stderr == "", r.stderr  # the object is the whole answer
+        obj = json.loads(r.stdout)
+        assert obj["ok"] is False and obj["exit_code"] == 2 and obj["error"], obj
+        assert obj["field"] == field, obj
+
+
+def test_a_bug_is_one_line_with_its_traceback_in_a_file_and_exit_1(
+    home: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mob.goldberg.moon_grid import MoonGrid
+
+    def boom(*_a: object, **_k: object) -> None:
+        raise ZeroDivisionError("an unforeseen case")
+
+    monkeypatch.setattr(MoonGrid, "info", boom)  # a unit double: a bug inside a command
+    r = CliRunner().invoke(app, ["grid", "cell", "--lat", "1", "--lon", "1"])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) == 1, r.output
+    assert "internal error" in lines[0] and "ZeroDivisionError" in lines[0]
+    crash = Path(lines[0].split("the traceback is in ")[1].split()[0])
+    assert crash.is_file() and "an unforeseen case" in crash.read_text()
+    assert "Traceback" in crash.read_text() and "Traceback" not in r.output
+
+
+def test_every_command_speaks_json_but_the_pass_through_one() -> None:
+    """`--json` everywhere; `mesh exec` replaces itself with the user's command, whose output
+    is the answer."""
+    without = {
+        " ".join(p)
+        for p, c in LEAVES
+        if not any("--json" in getattr(q, "opts", []) for q in c.params)
+    }  # type: ignore[attr-defined]
+    assert without == {"mesh exec"}
+
+
+def test_every_amount_is_typed_in_algo() -> None:
+    """One unit on input: no option or argument asks for µAlgo (they are for output)."""
+    for path, cmd in LEAVES:
+        for p in cmd.params:  # type: ignore[attr-defined]
+            text = f"{getattr(p, 'help', '') or ''} {p.name}"
+            assert "µAlgo" not in text.replace("= 250000 µAlgo", ""), (path, p.name, text)
+            assert "microalgo" not in text.lower(), (path, p.name)
+
+
+@given(st.integers(min_value=1, max_value=10**15), st.integers(min_value=0, max_value=6))
+def test_an_algo_amount_with_up_to_six_decimals_is_exact_micro_algo(
+    micro: int, places: int
+) -> None:
+    from mob.scripts.common import algo_amount
+
+    micro -= micro % 10 ** (6 - places)  # a number with at most `places` decimals in Algo
+    if micro == 0:
+        return
+    text = f"{micro // 10**6}.{micro % 10**6:06d}"
+    assert algo_amount(float(text), "--x") == micro
+
+
+@pytest.mark.parametrize("algo", [-1.0, 0.0, 1e-7, 0.1234567, 1e14, math.nan])
+def test_an_algo_amount_finer_than_a_micro_algo_or_out_of_range_is_one_line(
+    algo: float, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import typer
+
+    from mob.scripts.common import algo_amount
+
+    with pytest.raises(typer.Exit) as e:
+        algo_amount(algo, "--reserve")
+    assert e.value.exit_code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--reserve" in err, err
+
+
+def test_a_negative_amount_argument_is_refused_as_one_not_as_an_option(home: Path) -> None:
+    line = _one_line_refusal(["localnet", "fund", "X" * 58, "-1"], home)
+    assert "AMOUNT" in line and "positive number of Algo" in line, line
+    line = _one_line_refusal(["localnet", "fund", "X" * 58, "1", "--jsn"], home)
+    assert "No such option: --jsn" in line and "--json" in line, line

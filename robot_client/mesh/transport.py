@@ -25,6 +25,7 @@ import base64
 import json
 import logging
 import os
+import re
 import threading
 import time
 from collections import OrderedDict
@@ -263,7 +264,9 @@ class MeshTransport:
         try:
             self.session = zenoh.open(config.zenoh_config())
         except Exception as exc:
-            raise TransportError(f"cannot open Zenoh session: {exc}") from exc
+            # zenoh's text ends each cause with its Rust source path: the reason is enough
+            reason = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
+            raise TransportError(f"cannot open Zenoh session: {reason}") from exc
         self._subs: list[Any] = []
         self._tokens: list[Any] = []
 
@@ -328,9 +331,16 @@ class MeshTransport:
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
 
-def run_router(listen: list[str], stop: threading.Event | None = None) -> None:
-    """Run a Zenoh router session until `stop` is set (or forever)."""
+def run_router(
+    listen: list[str],
+    stop: threading.Event | None = None,
+    on_listening: Callable[[], None] | None = None,
+) -> None:
+    """Run a Zenoh router session until `stop` is set (or forever); `on_listening` once the
+    session is open (a port in use fails before it)."""
     cfg = MeshConfig(mode="router", listen=listen)
     with MeshTransport(cfg) as _t:
         log.info("zenoh router listening on %s", ", ".join(listen))
+        if on_listening is not None:
+            on_listening()
         (stop or threading.Event()).wait()

@@ -234,7 +234,7 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         assert st["data_dir"] == str(tmp_path / "localnet")
         _, addr = account.generate_account()
         out = subprocess.run(
-            [*mob, "localnet", "fund", addr, "123456", "--json"],
+            [*mob, "localnet", "fund", addr, "0.123456", "--json"],
             env=env,
             capture_output=True,
             text=True,
@@ -251,7 +251,7 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         after = json.loads(out.stdout)
         assert after["running"] is True and after["round"] == 1  # a fresh ledger, restarted
         out = subprocess.run(
-            [*mob, "localnet", "fund", addr, "1000000", "--json"],
+            [*mob, "localnet", "fund", addr, "1", "--json"],
             env=env,
             capture_output=True,
             text=True,
@@ -267,7 +267,7 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         made = [
             json.loads(
                 subprocess.run(
-                    [*mob, "localnet", "account", str(key), "--fund", "250000", "--json"],
+                    [*mob, "localnet", "account", str(key), "--fund", "0.25", "--json"],  # Algo
                     env=env,
                     capture_output=True,
                     text=True,
@@ -283,7 +283,7 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
         assert (made[0]["funded"], made[1]["funded"]) == (250000, 0)
         assert made[1]["balance"] == 250000
         # more than the dispenser holds, or beyond uint64: refused before the key is written
-        for huge in ("9" * 19, str(2**64), "9" * 30):
+        for huge in ("9" * 13, "9" * 19, str(2**64), "9" * 30, "1e400", "0.0000001"):
             other = tmp_path / f"huge-{len(huge)}.key"
             bad = subprocess.run(
                 [*mob, "localnet", "account", str(other), "--fund", huge],
@@ -292,7 +292,7 @@ def test_cli_start_status_stop(tmp_path: Path) -> None:
                 text=True,
             )
             assert bad.returncode == 2, bad.stderr
-            assert "fund" in bad.stderr and "Traceback" not in bad.stderr
+            assert "--fund" in bad.stderr and "Traceback" not in bad.stderr
             assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr
             assert not other.exists()
     finally:
