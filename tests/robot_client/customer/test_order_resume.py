@@ -320,9 +320,10 @@ def test_concurrent_clients_get_distinct_jobs(
     # a journalled request whose ids all went to other clients while it was down: the
     # refused group never commits, so the resumed order requests again - still one job
     c = OrderCli(localnet, api, home, kb, tc.app_id)
-    # a 10 s window: the six requests below and the restart must land before the recorded
+    # a 30 s window: the six requests below and the restart must land before the recorded
     # request's deadline, or it is refused for its deadline (`bid_window`), not for its ids
-    code, _ = c.finish(c.run("c", cell, crash_at="request:recorded", **{"bid-window": 10}))
+    # (10 s was too short on a loaded CI machine: two test workers beside the localnet)
+    code, _ = c.finish(c.run("c", cell, crash_at="request:recorded", **{"bid-window": 30}))
     assert code == -signal.SIGKILL
     for i in range(6):
         tc.request_job(clients[i], _request(tc, cell, 100 + i))
