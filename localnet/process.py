@@ -14,6 +14,7 @@ import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
+from mob.core.net import port_in_use
 from mob.core.process import pid_alive
 from mob.localnet.errors import NodeStateError
 from mob.localnet.node import CONFIG_FILE
@@ -160,6 +161,10 @@ def start(
                 f"a localnet already runs in {data_dir} on port {current.port}, not {port}"
             )
         return current
+    # a port in use fails here, in one line, before a ledger is created or a child started
+    for flag, p in (("--port", port), ("--kmd-port", kmd_port), ("--indexer-port", indexer_port)):
+        if p and port_in_use(p, host):
+            raise NodeStateError(f"{flag}: {host}:{p} is already in use (pick another, or 0)")
     data_dir.mkdir(parents=True, exist_ok=True)
     for stale in (PID_FILE, PORT_FILE, KMD_PORT_FILE, INDEXER_PORT_FILE):
         (data_dir / stale).unlink(missing_ok=True)

@@ -470,3 +470,31 @@ def test_a_negative_amount_argument_is_refused_as_one_not_as_an_option(home: Pat
     assert "AMOUNT" in line and "positive number of Algo" in line, line
     line = _one_line_refusal(["localnet", "fund", "X" * 58, "1", "--jsn"], home)
     assert "No such option: --jsn" in line and "--json" in line, line
+
+
+def test_a_port_in_use_is_one_line_naming_the_flag_and_nothing_is_created(home: Path) -> None:
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = str(taken.getsockname()[1])
+        for args, flag in (
+            (["localnet", "start", "--port", port], "--port"),
+            (["localnet", "start", "--port", "0", "--indexer-port", port], "--indexer-port"),
+            (["ipfs", "start", "--api-port", port, "--swarm-port", "0"], "--api-port"),
+        ):
+            line = _one_line_refusal(args, home)
+            assert flag in line and "in use" in line and "Traceback" not in line, line
+        # the router in its own process (it installs signal handlers)
+        r = subprocess.run(
+            [sys.executable, "-m", "mob", "mesh", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 2 and r.stdout == "", (r.stdout, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and "in use" in lines[0] and ".rs:" not in lines[0], r.stderr

@@ -154,8 +154,8 @@ def start(
     api_p = api_port or free_port()
     swarm_p = swarm_port or free_port()
     if api_p == swarm_p:
-        raise IpfsNodeError(f"api_port and swarm_port must differ (both {api_p})")
-    for name, port in (("api_port", api_p), ("swarm_port", swarm_p)):
+        raise IpfsNodeError(f"--api-port and --swarm-port must differ (both {api_p})")
+    for name, port in (("--api-port", api_p), ("--swarm-port", swarm_p)):  # the CLI flags
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 raise IpfsNodeError(f"{name}: 127.0.0.1:{port} is already in use")

@@ -52,7 +52,7 @@ def test_stale_state_reads_as_stopped(tmp_path: Path) -> None:
 def test_port_in_use_is_refused(tmp_path: Path, ipfs_node: NodeStatus) -> None:
     from mob.robot_client.ipfs.errors import IpfsNodeError
 
-    with pytest.raises(IpfsNodeError, match="api_port"):
+    with pytest.raises(IpfsNodeError, match="--api-port"):
         node.start(tmp_path, api_port=ipfs_node.api_port, swarm_port=None)
 
 
