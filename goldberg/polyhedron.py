@@ -296,6 +296,11 @@ class GoldbergPolyhedron:
         )
 
 
+#: The largest triangulation number solve_for_edge searches (10^15 cells; ~12 cm cells on
+#: the Moon): its candidate arrays stay under a few hundred MB.
+MAX_T = 1e14
+
+
 def solve_for_edge(
     edge_m: float,
     radius_m: float = MOON_RADIUS_M,
@@ -315,6 +320,12 @@ def solve_for_edge(
     # Invert mean_edge_from_area for the ideal (real-valued) T.
     area = 3 * math.sqrt(3) / 2 * edge_m**2
     t_ideal = max(1.0, (4 * math.pi * radius_m**2 / area - 2) / 10)
+    if t_ideal > MAX_T:
+        # the candidate search holds ~sqrt(T) numbers: refuse before asking for the memory
+        raise GoldbergParameterError(
+            f"edge_m {edge_m:g} m on a {radius_m:g} m body needs T = {t_ideal:.3g} "
+            f"(more than {MAX_T:.0e}: about {10 * t_ideal:.3g} cells); ask for a larger edge"
+        )
     if polyhedron == "I":
         cand_l = np.array([math.floor(math.sqrt(t_ideal)), math.ceil(math.sqrt(t_ideal))])
         cands = np.column_stack([np.maximum(cand_l, 1), np.zeros(2, dtype=np.int64)])

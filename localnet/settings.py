@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from mob.core.settings import mob_home
@@ -25,6 +25,17 @@ class AlgodSettings(BaseSettings):
     algod_port: int | None = Field(default=None, alias="ALGOD_PORT")
     algod_token: str | None = Field(default=None, alias="ALGOD_TOKEN")
     localnet_dir: Path = Field(default_factory=default_localnet_dir, alias="MOB_LOCALNET_DIR")
+
+    @field_validator("algod_server")
+    @classmethod
+    def _an_http_url(cls, v: str | None) -> str | None:
+        from urllib.parse import urlparse
+
+        if v:
+            u = urlparse(v)
+            if u.scheme not in ("http", "https") or not u.hostname:
+                raise ValueError(f"{v!r} is not an http(s)://HOST[:PORT] URL")
+        return v
 
     def resolve(self) -> tuple[str, str]:
         """(server URL, token): ALGOD_SERVER (with ALGOD_PORT, as AlgoKit combines them) and

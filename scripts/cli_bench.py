@@ -299,7 +299,9 @@ def bench_ipfs(
 @app.command("contracts")
 def bench_contracts(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of prices and cells."),
-    bids: int = typer.Option(10, "--bids", min=1, max=200, help="Bids in the full lifecycle."),
+    bids: int = typer.Option(
+        10, "--bids", min=2, max=200, help="Bids in the full lifecycle (2+: one is outbid)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
 ) -> None:
     """Per market flow: txns, fees, MBR locked, wall time (goal: lifecycle with 10 bids < 5 s)."""

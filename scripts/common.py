@@ -332,6 +332,17 @@ def _flag_for(field: str) -> str | None:
     return None
 
 
+def _with_flag(message: str) -> str:
+    """A package error that starts with a field name (`edge_m must be ...`, `lat: ...`) says
+    the flag the user typed instead (`--edge-m must be ...`)."""
+    head, sep, rest = message.partition(" ")
+    field = head.rstrip(":")
+    flag = _flag_for(field) if field.isidentifier() else None
+    if flag is None or not flag.startswith("--"):
+        return message
+    return flag + head[len(field) :] + sep + rest
+
+
 @contextmanager
 def cli_errors() -> Iterator[None]:
     """Turn the project's errors and validation errors into one clear line and exit code 2;
@@ -353,7 +364,7 @@ def cli_errors() -> Iterator[None]:
         fail("invalid input: " + "; ".join(parts))
     except MobError as exc:
         fault = classify(exc)
-        fail(str(exc), 2 if fault is None else EXIT_UNHEALABLE)
+        fail(_with_flag(str(exc)), 2 if fault is None else EXIT_UNHEALABLE)
     except Exception as exc:
         fault = classify(exc)
         if fault is None:

@@ -498,3 +498,20 @@ def test_a_port_in_use_is_one_line_naming_the_flag_and_nothing_is_created(home: 
         assert r.returncode == 2 and r.stdout == "", (r.stdout, r.stderr)
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and "in use" in lines[0] and ".rs:" not in lines[0], r.stderr
+
+
+def test_a_goldberg_grid_too_fine_to_hold_is_refused_before_the_memory_is_asked(
+    home: Path,
+) -> None:
+    line = _one_line_refusal(["grid", "goldberg", "--edge-m", "1e-9"], home)
+    assert line.startswith("error: --edge-m") and "ask for a larger edge" in line, line
+    assert "MemoryError" not in line
+
+
+@pytest.mark.parametrize("server", ["garbage", "ftp://host:4001", "http://", "localhost:4001"])
+def test_a_malformed_algod_server_is_one_line_naming_it(
+    home: Path, monkeypatch: pytest.MonkeyPatch, server: str
+) -> None:
+    monkeypatch.setenv("ALGOD_SERVER", server)
+    line = _one_line_refusal(["audit", "job", "1", "--app-id", "1"], home)
+    assert "ALGOD_SERVER" in line and "http(s)://" in line, line

@@ -116,6 +116,8 @@ def _measure(
 def run(env: _Env, seed: int, bids: int = 10) -> BenchReport:
     """Every flow once, then the full lifecycle (request, `bids` bids, award, fund, deliver,
     confirm) timed end to end."""
+    if bids < 2:  # the withdraw flow needs an outbid bidder's collateral to pull
+        raise ValueError(f"bids must be at least 2 (got {bids})")
     rng = random.Random(seed)
     people = env.accounts(bids + 3)
     admin, client, outsider = people[0], people[1], people[2]
