@@ -321,6 +321,9 @@ def _flag_for(field: str) -> str | None:
     if ctx is None:
         return None
     params = {p.name: p for p in ctx.command.params}
+    by_env = [p for p in ctx.command.params if getattr(p, "envvar", None) == field]
+    if by_env:  # IPFS_API -> --ipfs-api (the flag reads that variable too)
+        return max((o for o in by_env[0].opts if o.startswith("--")), key=len, default=field)
     for name in (field, *(field.removesuffix(s) for s in ("_s", "_microalgo", "_algo", "_m"))):
         p = params.get(name)
         if p is None:

@@ -515,3 +515,8 @@ def test_a_malformed_algod_server_is_one_line_naming_it(
     monkeypatch.setenv("ALGOD_SERVER", server)
     line = _one_line_refusal(["audit", "job", "1", "--app-id", "1"], home)
     assert "ALGOD_SERVER" in line and "http(s)://" in line, line
+
+
+def test_an_ipfs_endpoint_that_cannot_be_dialled_names_the_flag(home: Path) -> None:
+    line = _one_line_refusal(["ipfs", "cat", "x", "--ipfs-api", "\u00e9\u221e" * 20], home)
+    assert "--ipfs-api" in line and "internal error" not in line, line

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -97,7 +98,23 @@ def normalise_api(api: str) -> str:
         raise IpfsParamError(f"IPFS_API: cannot read multiaddr {api!r}")
     if not api.startswith(("http://", "https://")):
         api = "http://" + api
-    return api.removesuffix("/api/v0")
+    api = api.removesuffix("/api/v0")
+    _check_endpoint(api)
+    return api
+
+
+def _check_endpoint(api: str) -> None:
+    """host[:port] that an HTTP client can dial: an ASCII host name or an IP, a number port."""
+    from urllib.parse import urlparse
+
+    try:
+        u = urlparse(api)
+        port = u.port  # raises on a port that is not a number in 0-65535
+        host = u.hostname or ""
+    except ValueError as exc:
+        raise IpfsParamError(f"IPFS_API: {api!r} is not host:port ({exc})") from None
+    if not host or not re.fullmatch(r"[A-Za-z0-9._:\-\[\]]+", host) or port == 0:
+        raise IpfsParamError(f"IPFS_API: {api!r} is not an http://HOST:PORT endpoint")
 
 
 class IpfsClient:

@@ -105,3 +105,15 @@ def test_api_address_forms(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("IPFS_API", "http://10.0.0.1:5001")
     assert resolve_api() == "http://10.0.0.1:5001"
     assert canonical_cid("zb2rhfwkfq7UWMBcsjPymkLAsTkzNCEfZMctVq1GoTqh1yZ4S").startswith("bafkrei")
+
+
+@pytest.mark.parametrize(
+    "api", ["\u00e9\u221e", "localhost:99999", "http://:5001", "localhost:0", "http://a b:1"]
+)
+def test_an_endpoint_no_http_client_can_dial_is_refused_naming_it(api: str) -> None:
+    from mob.robot_client.ipfs.errors import IpfsParamError
+
+    with pytest.raises(IpfsParamError, match="IPFS_API"):
+        normalise_api(api)
+    assert normalise_api("localhost:5001") == "http://localhost:5001"
+    assert normalise_api("https://[::1]:5001/api/v0") == "https://[::1]:5001"
