@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
 from mob.scripts.common import JsonOpt, cli_errors, emit, fail
@@ -38,23 +40,29 @@ def build(
 
 @app.command()
 def audit(
-    build_dir: str = typer.Option(
-        "", "--build-dir", help="Audit this build directory instead of contracts/build/."
+    build_dir: Path | None = typer.Option(
+        None,
+        "--build-dir",
+        exists=True,
+        file_okay=False,
+        help="Audit this build directory instead of contracts/build/.",
     ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Every ABI method argument of both apps (ARC-4 specs in contracts/build) with its type,
     the on-chain rule enforcing its encoded size (`<arg>_len`, read from the TEAL) and the
     rules bounding its value; exit 1 when an argument has no size check."""
-    from pathlib import Path
-
     from rich.table import Table
 
     from mob.contracts.tools import arg_audit
     from mob.scripts.common import console
 
+    where = build_dir or arg_audit.BUILD_DIR
+    missing = [a for a in ("MobTemplate", "MobJob") if not (where / a / "contract.json").is_file()]
+    if missing:
+        fail(f"--build-dir: no {missing[0]}/contract.json in {where} (a build of both apps)")
     with cli_errors():
-        checks = arg_audit.audit(Path(build_dir) if build_dir else arg_audit.BUILD_DIR)
+        checks = arg_audit.audit(where)
     rep = arg_audit.report(checks)
 
     def render(_: object) -> None:

@@ -520,3 +520,51 @@ def test_a_malformed_algod_server_is_one_line_naming_it(
 def test_an_ipfs_endpoint_that_cannot_be_dialled_names_the_flag(home: Path) -> None:
     line = _one_line_refusal(["ipfs", "cat", "x", "--ipfs-api", "\u00e9\u221e" * 20], home)
     assert "--ipfs-api" in line and "internal error" not in line, line
+
+
+#: Commands that start a service or a long run when their input is legal: the sweep below gives
+#: them only the number and path cases above (which are refused before the command starts).
+LONG_RUNNING = (
+    "demo", "bench", "sim", "mesh up", "mesh router", "mesh exec", "localnet start",
+    "localnet reset", "ipfs start", "robot run",
+)  # fmt: skip
+ODD_TEXT = ("\u00e9\u221e" * 50, "-", " ")
+
+
+def _text_cases() -> list[tuple[list[str], str, str]]:
+    cases = []
+    for path, cmd in LEAVES:
+        if any(" ".join(path).startswith(s) for s in LONG_RUNNING):
+            continue
+        for p in cmd.params:  # type: ignore[attr-defined]
+            if _annotation(p) is str and not getattr(p, "is_flag", False):
+                cases += [(path, p.name, v) for v in ODD_TEXT]
+    return cases
+
+
+@pytest.mark.parametrize(
+    ("path", "name", "value"),
+    _text_cases(),
+    ids=lambda v: " ".join(v) if isinstance(v, list) else repr(v)[:12],
+)
+def test_odd_text_in_any_option_is_never_a_bug(
+    home: Path,
+    scratch: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    path: list[str],
+    name: str,
+    value: str,
+) -> None:
+    """Unicode, a lone dash, a blank: refused in one line or taken - never exit 1 (a bug) or a
+    traceback. The services are dead endpoints, so a command that gets that far fails fast."""
+    monkeypatch.setenv("ALGOD_SERVER", "http://127.0.0.1:9")
+    monkeypatch.setenv("IPFS_API", "http://127.0.0.1:9")
+    cmd = dict((tuple(p), c) for p, c in LEAVES)[tuple(path)]
+    target = next(p for p in cmd.params if p.name == name)  # type: ignore[attr-defined]
+    args = _invocation(path, cmd, target, value, scratch)
+    before = _tree(scratch)
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code != 1 and "Traceback" not in r.output, (args, r.output)
+    if r.exit_code != 0:
+        assert len([ln for ln in r.output.splitlines() if ln.strip()]) == 1, (args, r.output)
+        assert _tree(scratch) == before, args
