@@ -322,8 +322,9 @@ def _flag_for(field: str) -> str | None:
         return None
     params = {p.name: p for p in ctx.command.params}
     by_env = [p for p in ctx.command.params if getattr(p, "envvar", None) == field]
-    if by_env:  # IPFS_API -> --ipfs-api (the flag reads that variable too)
-        return max((o for o in by_env[0].opts if o.startswith("--")), key=len, default=field)
+    if by_env:  # IPFS_API -> "--ipfs-api ($IPFS_API)": the flag, or the variable it reads
+        flag = max((o for o in by_env[0].opts if o.startswith("--")), key=len, default=None)
+        return f"{flag} (${field})" if flag else None
     for name in (field, *(field.removesuffix(s) for s in ("_s", "_microalgo", "_algo", "_m"))):
         p = params.get(name)
         if p is None:

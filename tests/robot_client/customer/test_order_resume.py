@@ -396,13 +396,14 @@ def test_an_order_the_chain_would_refuse_leaves_nothing_behind(
         (["--review-window", "900"], "--review-window", 2),  # longer than max_duration
         (["--exec-window", "601"], "--exec-window", 2),
         (["--app-id", "999999"], "--app-id", 2),
-        (["--ipfs-api", dead_ipfs], "IPFS_API: no IPFS RPC", 3),  # an outage: exit 3
+        (["--ipfs-api", dead_ipfs], "--ipfs-api ($IPFS_API): no IPFS RPC", 3),  # outage: 3
     ):
         args = ["run", "--cell", cell, "--reserve", "1", "--app-id", str(tc.app_id), "--auto"]
         proc = cli.start([*args, "--name", "refused", *extra])
-        rc, err = proc.wait(timeout=60), proc.stderr.read() if proc.stderr else ""
-        lines = [ln for ln in err.splitlines() if ln.strip() and "journal in" not in ln]
-        assert rc == code, (extra, err)
-        assert any(flag in ln for ln in lines) and "Traceback" not in err, (extra, err)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == code, (extra, out, err)
+        refusal = json.loads(out)  # under --json the error is one JSON object on stdout
+        assert refusal["ok"] is False and refusal["exit_code"] == code, refusal
+        assert flag in refusal["error"] and "Traceback" not in err, (extra, refusal, err)
         assert not (home / "orders" / "refused").exists(), (extra, "an order dir was created")
     assert tc.job_counter() == 0  # nothing was posted
