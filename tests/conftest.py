@@ -33,9 +33,11 @@ def algod(localnet: LocalnetHandle):  # type: ignore[no-untyped-def]
 #: uses one, directly or through another fixture, is an integration test.
 SERVICE_FIXTURES = frozenset({"localnet", "algod", "ipfs", "ipfs_node", "ipfs_peer"})
 
-#: Under `make test` (pytest-xdist, two workers) these run one after another on one worker:
-#: each emulated mesh runs ns-3 in real time on a core and the fault matrix runs three market
-#: cells side by side, so two of them at once would starve each other's clocks.
+#: Under `make test` (pytest-xdist, two workers, `--dist loadgroup`) every module's tests run
+#: on one worker, in order (some build on their module fixture's market: a map made, then
+#: bought), and these modules all on the same one, one after another: each emulated mesh runs
+#: ns-3 in real time on a core and the fault matrix runs three market cells side by side, so
+#: two of them at once would starve each other's clocks.
 SERIAL_MODULES = frozenset(
     {
         "tests/simulation/emulation/test_mesh_emulation.py",
@@ -50,10 +52,10 @@ SERIAL_MODULES = frozenset(
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Mark every test that needs a service `integration`, so that `pytest -m "not
     integration"` is the fast lane (modules that open Zenoh sessions or run daemons and CLIs
-    as subprocesses mark themselves); group the SERIAL_MODULES onto one xdist worker."""
+    as subprocesses mark themselves); one xdist group per module, the SERIAL_MODULES in one."""
     root = config.rootpath
     for item in items:
-        if item.path.relative_to(root).as_posix() in SERIAL_MODULES:
-            item.add_marker(pytest.mark.xdist_group("serial"))
+        module = item.path.relative_to(root).as_posix()
+        item.add_marker(pytest.mark.xdist_group("serial" if module in SERIAL_MODULES else module))
         if SERVICE_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.integration)
