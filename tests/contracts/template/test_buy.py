@@ -123,7 +123,9 @@ def test_cli_sell_listings_buy_delist(market: Market, settled: Job, tmp_path) ->
     assert row["active"] and row["pioneer"] == settled.provider.address  # type: ignore[union-attr]
     code, err = mob("nft", "buy", str(settled.nft), "--max-price", "2.5", "--key", str(buyer_key))
     assert (
-        code == 2 and "--max-price" in err and market.asset_amount(buyer.address, settled.nft) is None
+        code == 2
+        and "--max-price" in err
+        and market.asset_amount(buyer.address, settled.nft) is None
     )
     code, err = mob("nft", "sell", str(settled.nft), "--price", "nan", "--key", str(seller_key))
     assert code == 2 and "--price" in err
