@@ -56,6 +56,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     root = config.rootpath
     for item in items:
         module = item.path.relative_to(root).as_posix()
-        item.add_marker(pytest.mark.xdist_group("serial" if module in SERIAL_MODULES else module))
+        if module in SERIAL_MODULES:
+            group = "serial"
+        elif module.startswith("tests/contracts/"):
+            group = "contracts"  # one solvency watcher follows their markets block by block
+        else:
+            group = module
+        item.add_marker(pytest.mark.xdist_group(group))
         if SERVICE_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.integration)

@@ -8,6 +8,7 @@ import itertools
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import h3
@@ -303,6 +304,27 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "solvency_known(*rules): solvency findings a test provokes on purpose"
     )
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _solvency_from_here(request: pytest.FixtureRequest) -> None:
+    """Watch from the first contract test on: under pytest-xdist, tests of other packages
+    (robot daemons, demos) may have run on this worker's localnet before, and their markets
+    are not this invariant's to rebuild (it follows a market from its creation, or not at all).
+    Set up before the session's `market`, so that its creation is seen; tests/conftest.py keeps
+    every contract module on one worker, one after another."""
+    here = Path(__file__).parent
+    if os.environ.get("MOB_SOLVENCY") == "0" or not any(
+        "localnet" in it.fixturenames and here in it.path.parents for it in request.session.items
+    ):
+        return  # no contract test on the chain in this run (the fast lane): start nothing
+    from tests.contracts.solvency import SolvencyWatcher
+
+    ln: LocalnetHandle = request.getfixturevalue("localnet")
+    if ln.algod_server not in _WATCHERS:
+        watcher = _WATCHERS[ln.algod_server] = SolvencyWatcher(ln.algod())
+        status: Any = watcher.algod.status()
+        watcher.last_round = int(status["last-round"])
 
 
 @pytest.fixture(autouse=True)
