@@ -17,7 +17,6 @@ from mob.scripts.common import (
     err_console,
     fail,
     make_table,
-    print_json,
 )
 
 app = typer.Typer(
@@ -49,14 +48,8 @@ def router(
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     with cli_errors():
-        run_router(listen, stop, on_listening=lambda: _say_listening(listen, as_json))
-
-
-def _say_listening(listen: list[str], as_json: bool) -> None:
-    if as_json:
-        print_json({"listening": listen})
-    else:
-        console.print(f"zenoh router listening on {', '.join(listen)} (Ctrl-C to stop)")
+        line = f"zenoh router listening on {', '.join(listen)} (Ctrl-C to stop)"
+        run_router(listen, stop, on_listening=lambda: _said({"listening": listen}, as_json, line))
 
 
 # -- the emulated lunar mesh (mob.simulation.emulation) -------------------------------------
@@ -243,21 +236,14 @@ def move(
     as_json: bool = JsonOpt,
 ) -> None:
     """Put a host somewhere else (what a robot daemon's drive reports at >= 2 Hz)."""
-    import math
-
-    if not (math.isfinite(x) and math.isfinite(y)):
-        fail("x, y: must be finite")
-    with cli_errors():
+    with cli_errors():  # x, y are finite: the root command refuses nan/inf before this
         _mesh(run_dir).move(host, x, y, wait_s=5.0)
     _said({"host": host, "x": x, "y": y}, as_json, f"{host} at ({x:.1f}, {y:.1f})")
 
 
 def _said(data: dict[str, Any], as_json: bool, line: str) -> None:
-    """A control command's outcome: one line, or its JSON."""
-    if as_json:
-        print_json(data)
-    else:
-        console.print(line)
+    """A control command's outcome: its JSON, or one line."""
+    emit(data, as_json, render=lambda _: console.print(line))
 
 
 @app.command()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 
 import typer
@@ -77,8 +76,6 @@ def run(
         relay = None
         if relay_reserve is not None:
             reserve_micro = algo_amount(relay_reserve, "--relay-reserve")
-            if not math.isfinite(relay_hold):
-                fail(f"--relay-hold: {relay_hold} s is not a finite time")
             relay = RelayPolicy(reserve_microalgo=reserve_micro, hold_s=relay_hold)
         cfg = DaemonConfig(
             datasheet=datasheet,

@@ -15,14 +15,13 @@ import logging
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import time
 from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict
 
-from mob.core.net import free_port
+from mob.core.net import free_port, port_in_use
 from mob.core.process import pid_alive
 from mob.robot_client.ipfs.errors import IpfsError, IpfsNodeError
 from mob.robot_client.ipfs.paths import API_FILE, default_data_dir
@@ -156,9 +155,8 @@ def start(
     if api_p == swarm_p:
         raise IpfsNodeError(f"--api-port and --swarm-port must differ (both {api_p})")
     for name, port in (("--api-port", api_p), ("--swarm-port", swarm_p)):  # the CLI flags
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                raise IpfsNodeError(f"{name}: 127.0.0.1:{port} is already in use")
+        if port_in_use(port):
+            raise IpfsNodeError(f"{name}: 127.0.0.1:{port} is already in use")
     cmd = [
         node_binary(),
         str(SCRIPT),
