@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -9,6 +10,8 @@ from typing import Any
 import typer
 
 from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console
+
+log = logging.getLogger(__name__)
 
 app = typer.Typer(
     help="Audit the market from blocks alone (any algod: ALGOD_SERVER/ALGOD_TOKEN or the localnet).",
@@ -72,11 +75,41 @@ def _market_report(
     """Open (and sync) the index, run `report(index, template, arg)`, print it."""
     with cli_errors():
         _, idx, template = _open_market(index, app_id, no_sync, as_json)
-        emit(report(idx, template, arg), as_json, title=title, render=render)
+        rep = report(idx, template, arg)
+        if render is not None and not as_json:
+            _BOOK["book"] = _book(idx, template)  # the renderer's names, from the same index
+        emit(rep, as_json, title=title, render=render)
 
 
-def _short(addr: str | None) -> str:
-    return f"{addr[:10]}…" if addr else "-"
+#: The address book of the report being rendered (`_market_report` fills it for `render`).
+_BOOK: dict[str, Any] = {}
+
+
+def _book(idx: Any = None, template: int | None = None) -> Any:
+    """Names for the tables' addresses: this machine's keys and robots (`core.labels`), the
+    Template, and from the index every Job app and escrow of its jobs (`Job app 1124`,
+    `escrow of job 2`)."""
+    import json
+
+    from mob.scripts.common import address_book
+
+    book = address_book()
+    if template:
+        book.add_app(template, "Template")
+    if idx is None:
+        return book
+    try:
+        for r in idx.rows(
+            "SELECT app_id, name, args FROM events WHERE name IN ('JobAwarded', 'Funded')"
+        ):
+            args = json.loads(r["args"])
+            if r["name"] == "JobAwarded" and (template is None or r["app_id"] == template):
+                book.add_app(int(args["job_app"]), "Job app")
+            elif r["name"] == "Funded" and "escrow" in args:
+                book.add(str(args["escrow"]), f"escrow of job {args.get('job_id')}")
+    except Exception as exc:  # labels are a courtesy: an odd row never fails the report
+        log.debug("address labels from the index: %s", exc)
+    return book
 
 
 def _render_cell(rep: dict[str, Any]) -> None:
@@ -85,9 +118,14 @@ def _render_cell(rep: dict[str, Any]) -> None:
     from rich.table import Table
 
     p = rep["pioneer"]
+    _short = _BOOK.get("book", _book()).label
     console.print(
         f"cell {rep['cell']:x}: jobs {rep['jobs']}; pioneer "
-        + (f"{p['provider']} with asset {p['asset']} (round {p['round']})" if p else "none yet")
+        + (
+            f"{_short(p['provider'])} with asset {p['asset']} (round {p['round']})"
+            if p
+            else "none yet"
+        )
     )
     for nft in rep["nfts"]:
         t = Table(title=f"asset {nft['asset']}: commissions {nft['commissions_microalgo']:,} µAlgo")
@@ -156,14 +194,27 @@ def job(
         return
     from rich.table import Table
 
+    from mob.core.labels import is_epoch, utc
+
+    book = _book(idx, tl.template)
+
+    def shown(k: str, v: Any) -> str:
+        if isinstance(v, dict):  # the rekey proof: its txid, round and both accounts
+            return "(" + ", ".join(f"{k2} {shown(k2, v2)}" for k2, v2 in v.items()) + ")"
+        if isinstance(v, str):
+            return f"{v[:8]}…" if k == "txid" else book.label(v)
+        return utc(v) if is_epoch(k, v) else str(v)
+
     t = Table(title=f"job {job_id} (Template {tl.template}, Job app {tl.job_app}): {tl.status}")
-    for col in ("round", "event", "details"):
+    for col in ("round", "time", "event", "details"):
         t.add_column(col)
     for s in tl.steps:
         details = ", ".join(
-            f"{k}={v}" for k, v in s.items() if k not in ("round", "ts", "event", "txid", "job_id")
+            f"{k}={shown(k, v)}"
+            for k, v in s.items()
+            if k not in ("round", "ts", "event", "txid", "job_id")
         )
-        t.add_row(str(s["round"]), s["event"], details)
+        t.add_row(str(s["round"]), utc(s.get("ts")), s["event"], details)
     console.print(t)
     if tl.payments:
         p = Table(title="money and NFT moves by the Job contract")
@@ -177,7 +228,7 @@ def job(
                 or f"{m.get('asset_amount', 0)} x asset {m.get('asset_id')}"
             )
             p.add_row(
-                str(m["round"]), m["type"], m["sender"][:10] + "…", to[:10] + "…", str(amount)
+                str(m["round"]), m["type"], book.label(m["sender"]), book.label(to), str(amount)
             )
         console.print(p)
 
@@ -243,8 +294,9 @@ def balance(
     )
     for col in ("party", "received", "sent", "fees", "net"):
         t.add_column(col, justify="left" if col == "party" else "right")
+    book = _book(idx)
     for a, p in sorted(rep.parties.items(), key=lambda kv: -abs(kv[1].net))[:25]:
-        t.add_row(a, f"{p.received:,}", f"{p.sent:,}", f"{p.fees:,}", f"{p.net:,}")
+        t.add_row(book.label(a), f"{p.received:,}", f"{p.sent:,}", f"{p.fees:,}", f"{p.net:,}")
     console.print(t)
     if not rep.balanced:
         raise typer.Exit(1)

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import typer
 
-from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console
+from mob.scripts.common import JsonOpt, cli_errors, console, emit, err_console, fail
+
+if TYPE_CHECKING:
+    from mob.robot_client.robot.config import Bidding
+    from mob.robot_client.tools.market_demo import Orders
 
 
 def register(app: typer.Typer) -> None:
@@ -41,6 +45,21 @@ def register(app: typer.Typer) -> None:
         earth_delay: float = typer.Option(
             2.5, "--earth-delay", min=0.0, max=10.0, help="--mesh: Earth link one way, s."
         ),
+        auction: str = typer.Option(
+            "once",
+            "--auction",
+            help="How the robots bid. once: one bid each at its price (Algorithm 1), so a seed "
+            "gives the same tables every run; descending: re-bid one step under the best rival "
+            "down to the floor (thesis 4.3, the daemons' default), whose final prices and bid "
+            "counts depend on which bid reaches the chain first.",
+        ),
+        orders: str = typer.Option(
+            "sequential",
+            "--orders",
+            help="sequential: each order waits for the previous job to settle (repeatable); "
+            "concurrent: orders 1.5 s apart while earlier jobs run (robots price from "
+            "mid-drive, ids follow the interleaving).",
+        ),
         as_json: bool = JsonOpt,
     ) -> None:
         """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
@@ -49,6 +68,8 @@ def register(app: typer.Typer) -> None:
 
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"
+        if (mesh or foundation) and (auction, orders) != ("once", "sequential"):
+            fail("--auction and --orders apply to the market demo, not to --mesh or --foundation")
         if mesh:
             _mesh_demo(base / "mesh", seed, robots, tasks, resale, time_scale, earth_delay, as_json)
             return
@@ -58,10 +79,24 @@ def register(app: typer.Typer) -> None:
         from mob.robot_client.tools.market_demo import DemoOptions, run_market_demo
 
         with cli_errors():
+            if auction not in ("once", "descending"):
+                fail(f"--auction must be once or descending (got {auction!r})")
+            if orders not in ("sequential", "concurrent"):
+                fail(f"--orders must be sequential or concurrent (got {orders!r})")
             opts = DemoOptions(
-                seed=seed, robots=robots, tasks=tasks, time_scale=time_scale, resale=resale
+                seed=seed,
+                robots=robots,
+                tasks=tasks,
+                time_scale=time_scale,
+                resale=resale,
+                auction=cast("Bidding", auction),
+                orders=cast("Orders", orders),
             )
-            out.print(f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x)")
+            out.print(
+                f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x, auction "
+                f"{auction}, orders {orders}"
+                + (", repeatable per seed)" if opts.repeatable else ")")
+            )
             result = run_market_demo(base / "market", lambda m: out.print(f"[cyan]•[/] {m}"), opts)
         emit(result, as_json, render=_render_market)
 
@@ -188,7 +223,7 @@ def _render_market(result: Any) -> None:
         "winner",
         "mode",
         "Algo",
-        "bids",
+        "offers",
         "driven m",
         "NFT",
         "verified",
@@ -203,39 +238,53 @@ def _render_market(result: Any) -> None:
             j["winner"],
             j.get("mode", ""),
             f"{j['price_algo']:.3f}",
-            str(j["bids"]),
+            str(j["offers"]),
             f"{j['distance_m']:.1f}",
-            str(j["asset"] or ""),
+            j.get("nft", ""),
             str(j["verified"]),
             j["outcome"],
         )
     console.print(t)
     r = Table(title="robots")
-    for col in ("robot", "bids", "won", "completed", "driven m", "earned Algo", "net Algo"):
+    for col in ("robot", "offers", "won", "completed", "driven m", "earned Algo"):
         r.add_column(col)
     for x in result["robots"]:
         r.add_row(
             x["robot"],
-            str(x["bids"]),
+            str(x["offers"]),
             str(x["won"]),
             str(x["completed"]),
             f"{x['distance_m']:.1f}",
             f"{x['earned_algo']:.3f}",
-            f"{x['net_algo']:+.3f}",
         )
     console.print(r)
     rs = result.get("resale")
     if rs:
         console.print(
-            f"make or buy: map NFT {rs['asset']} of cell {rs['cell']} (pioneer {rs['pioneer']}) "
+            f"make or buy: the map NFT of cell {rs['cell']} (pioneer {rs['pioneer']}) "
             f"listed at {rs['list_price_algo']:.3f} Algo, bought by {rs['bought_by'] or '-'} "
             f"for job {rs['job']} (pioneer commission {rs['commission_algo']:.3f} Algo), "
             f"same NFT delivered: {rs['delivered_same_nft']}, {rs['outcome']}"
         )
+    console.print(
+        f"NFTs minted {result['nfts_minted']}, settled {result['settled']}/{len(result['jobs'])}"
+        + (
+            f"; seed {result['seed']}: the lines above are the same on every run"
+            if result.get("repeatable")
+            else ""
+        )
+    )
+    # what follows depends on which bid reached the chain first, and on the fees it cost
     m = result["money"]
     console.print(
-        f"NFTs minted {result['nfts_minted']}, settled {result['settled']}/{len(result['jobs'])}; "
-        f"client {m['client_net_algo']:+.3f} Algo, robots {m['robots_net_algo']:+.3f} Algo; "
+        "on chain: bids per job "
+        + "/".join(str(j["bids"]) for j in result["jobs"])
+        + "; NFT ids "
+        + "/".join(str(j["asset"] or "-") for j in result["jobs"])
+        + "; net of fees "
+        + ", ".join(f"{x['robot']} {x['net_algo']:+.3f}" for x in result["robots"])
+        + f" Algo; client {m['client_net_algo']:+.3f} Algo, robots {m['robots_net_algo']:+.3f} "
+        "Algo; "
         + (
             f"audit over rounds {m['audit_rounds'][0]}-{m['audit_rounds'][1]}: "
             f"balanced={m['audit_balanced']} (net {m['audit_total_net_microalgo']} µAlgo, "

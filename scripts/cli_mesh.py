@@ -43,7 +43,7 @@ def router(
     try:
         MeshConfig(mode="router", listen=listen)
     except ValidationError as exc:
-        fail(f"--listen: {exc.errors()[0]['msg']}")
+        fail(f"--listen: {str(exc.errors()[0]['msg']).removeprefix('Value error, ')}")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -73,8 +73,12 @@ def _policy(text: str) -> Any:
         fail(f"--policy: must be one of {', '.join(p.value for p in Policy)} (got {text!r})")
 
 
-def bids_table(res: Any) -> Any:
+def bids_table(res: Any, book: Any = None) -> Any:
     from rich.table import Table
+
+    from mob.core.labels import AddressBook, duration
+
+    book = book or AddressBook()
 
     t = Table(
         title=f"job {res.job_id}: {res.kind} on {res.cell} (reserve {res.reserve_microalgo:,})"
@@ -84,12 +88,12 @@ def bids_table(res: Any) -> Any:
     for i, b in enumerate(res.bids, 1):  # on chain only: notices just confirm them
         t.add_row(
             str(i),
-            b.bidder[:12] + "…",
+            book.label(b.bidder),
             f"{b.price_microalgo:,}",
             str(b.round or ""),
             "heard" if b.notice else "",
         )
-    t.caption = " → ".join(res.timeline_s)
+    t.caption = " → ".join(f"{k} {duration(v)}" for k, v in res.timeline_s.items())
     return t
 
 
@@ -127,8 +131,11 @@ def _drive(buyer: Buyer, call: Callable[[Any], Any], as_json: bool, name: str, s
             return call(None)
         from rich.live import Live
 
+        from mob.scripts.common import address_book
+
+        book = address_book()  # once: the table is redrawn on every bid
         with Live(console=err_console, refresh_per_second=4, transient=False) as live:
-            return call(lambda step, r: live.update(bids_table(r)))
+            return call(lambda step, r: live.update(bids_table(r, book)))
     except KeyboardInterrupt:
         err_console.print(
             f"interrupted: order {name} is journalled in {sdir}; continue it with "
@@ -224,7 +231,7 @@ def run_order(
             fail(
                 "; ".join(
                     f"{FLAGS.get(str(e['loc'][0]), str(e['loc'][0])) if e['loc'] else 'input'}: "
-                    f"{e['msg']}"
+                    f"{str(e['msg']).removeprefix('Value error, ')}"
                     for e in exc.errors()
                 )
             )
@@ -376,7 +383,10 @@ def list_cmd(
 
 
 def _render_result(res: Any) -> None:
-    from mob.scripts.common import print_kv
+    from mob.core.labels import duration
+    from mob.scripts.common import address_book, print_kv
+
+    name = address_book().names.get(res.winner or "")
 
     heard = sum(1 for b in res.bids if b.notice)
     print_kv(
@@ -385,14 +395,16 @@ def _render_result(res: Any) -> None:
             "outcome": res.outcome,
             "task": f"{res.kind} on cell {res.cell}",
             "bids on chain (mesh notice heard)": f"{len(res.bids)} ({heard})",
-            "winner": res.winner or "-",
+            "winner": f"{res.winner} ({name})" if name else res.winner or "-",
             "price µAlgo": f"{res.price_microalgo:,} (reserve {res.reserve_microalgo:,})",
             "collateral µAlgo": f"{res.collateral_microalgo:,}",
             "Job app / escrow": f"{res.job_app} / {res.escrow}",
             "NFT": res.asset_id or "-",
             "verified": res.verify_ok if not res.failed_checks else res.failed_checks,
             "reason": res.reason or "-",
-            "timeline s": ", ".join(f"{k} {v}" for k, v in res.timeline_s.items()),
+            "timeline (since placed)": ", ".join(
+                f"{k} {duration(v)}" for k, v in res.timeline_s.items()
+            ),
             "journal (resumes)": f"{res.state_dir or '-'} ({res.resumes})",
         },
     )

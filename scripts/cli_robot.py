@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import cast
 
 import typer
 
@@ -40,6 +41,12 @@ def run(
     capacity: int = typer.Option(1, "--capacity", help="Auctions led + jobs won at once."),
     margin: float = typer.Option(0.2, "--margin", help="Profit margin of the first bid."),
     floor_margin: float = typer.Option(0.0, "--floor-margin", help="Re-bid floor over cost."),
+    bidding: str = typer.Option(
+        "descending",
+        "--bidding",
+        help="descending: re-bid one contract step under the best rival down to the floor "
+        "(thesis 4.3); once: a single bid at the first price (Algorithm 1).",
+    ),
     poll: float = typer.Option(0.5, "--poll", help="Chain poll interval, s."),
     terrain_seed: int = typer.Option(0, "--seed", help="Terrain seed of the simulation."),
     scenario: Path | None = typer.Option(
@@ -65,6 +72,7 @@ def run(
     from mob.robot_client.health.failure_policy import Unhealable
     from mob.robot_client.robot.config import (
         DEFAULT_LANDER,
+        Bidding,
         DaemonConfig,
         RelayPolicy,
         parse_latlon,
@@ -73,6 +81,8 @@ def run(
     from mob.robot_client.robot.state import read_status
 
     with cli_errors():
+        if bidding not in ("descending", "once"):
+            fail(f"--bidding must be descending or once (got {bidding!r})")
         relay = None
         if relay_reserve is not None:
             reserve_micro = algo_amount(relay_reserve, "--relay-reserve")
@@ -91,6 +101,7 @@ def run(
             capacity=capacity,
             margin=margin,
             floor_margin=floor_margin,
+            bidding=cast(Bidding, bidding),
             poll_s=poll,
             terrain_seed=terrain_seed,
             scenario=scenario,
@@ -141,12 +152,16 @@ def status(
 
 
 def _render(s: object) -> None:
+    import time
+
     from rich.table import Table
 
+    from mob.core.labels import duration, utc
     from mob.robot_client.robot.state import RobotStatusFile
 
     assert isinstance(s, RobotStatusFile)
     alive = "running" if s.alive else "not running"
+    since = f"started {utc(s.started)}, status written {duration(time.time() - s.updated)} ago"
     console.print(
         f"[bold]{s.robot}[/] {s.address} ({alive}, pid {s.pid}) state [cyan]{s.state}[/]"
         f"{f' job {s.job_id}' if s.job_id else ''} at ({s.lat:.6f}, {s.lon:.6f}) "
@@ -158,6 +173,7 @@ def _render(s: object) -> None:
             else ""
         )
     )
+    console.print(f"  {since}")
     for w in s.waiting if s.alive else []:
         console.print(f"  [yellow]{w.describe()}[/]")
     t = Table(show_header=True)

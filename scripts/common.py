@@ -59,13 +59,46 @@ def print_json(data: Any) -> None:
 _printed = {"json": False}
 
 
+def address_book() -> Any:
+    """The names this machine knows for addresses: key files and robots under `$MOB_HOME`
+    (`core.labels.AddressBook.local`), the deployed Template and the embedded localnet's
+    dispenser. Best effort: a missing or odd record only means fewer names."""
+    from mob.core.labels import AddressBook
+
+    book = AddressBook.local()
+    try:
+        from mob.contracts.clients.deploy import deployment_path
+
+        app = json.loads(deployment_path().read_text()).get("app_id")
+        if isinstance(app, int) and app > 0:
+            book.add_app(app, "Template")
+    except Exception:  # no deployment here
+        pass
+    try:
+        from algosdk import account
+
+        from mob.localnet.funding import dispenser_key
+        from mob.localnet.settings import AlgodSettings
+
+        if not os.environ.get("ALGOD_SERVER"):
+            sk = dispenser_key(AlgodSettings().localnet_dir)
+            book.add(str(account.address_from_private_key(sk)), "dispenser")  # type: ignore[no-untyped-call]
+    except Exception:  # no embedded localnet here
+        pass
+    return book
+
+
 def print_kv(title: str, data: dict[str, Any]) -> None:
-    """Print a two-column key/value table."""
+    """Print a two-column key/value table: addresses named when this machine knows them,
+    epoch times in UTC beside their raw value (`core.labels`)."""
+    from mob.core.labels import humanize, is_address
+
+    book = address_book() if any(is_address(v) for v in data.values()) else None
     table = Table(title=title, show_header=False)
     table.add_column("key", style="bold")
     table.add_column("value")
     for k, v in data.items():
-        table.add_row(str(k), str(v))
+        table.add_row(str(k), humanize(str(k), v, book))
     console.print(table)
 
 
@@ -205,8 +238,10 @@ def _chain(ctx: Any) -> Iterator[Any]:
 
 
 def _leading_flag(message: str) -> str | None:
-    head = message.split(":", 1)[0].strip()
-    return head if head.startswith("--") and " " not in head else None
+    """The flag an error message starts with (`--reserve: ...`, `--auction must be ...`)."""
+    words = message.split(None, 1)
+    head = words[0].rstrip(":,") if words else ""
+    return head if re.fullmatch(r"--[a-z][a-z0-9-]*", head) else None
 
 
 class OneLineErrors(TyperGroup):
@@ -364,8 +399,10 @@ def cli_errors() -> Iterator[None]:
         for e in exc.errors():
             loc = ".".join(str(p) for p in e["loc"]) or "input"
             flag = _flag_for(str(e["loc"][0])) if e["loc"] else None
-            parts.append(f"{flag or loc}: {e['msg']}")
-        fail("invalid input: " + "; ".join(parts))
+            # pydantic prefixes a validator's own message with "Value error, "
+            msg = str(e["msg"]).removeprefix("Value error, ")
+            parts.append(f"{flag or loc}: {msg}")
+        fail("; ".join(parts))
     except MobError as exc:
         fault = classify(exc)
         fail(_with_flag(str(exc)), 2 if fault is None else EXIT_UNHEALABLE)

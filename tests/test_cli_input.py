@@ -42,6 +42,10 @@ def home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
         (["demo", "--mesh", "--robots", "9"], "--robots"),
         (["demo", "--mesh", "--tasks", "-1"], "--tasks"),
         (["demo", "--mesh", "--time-scale", "inf"], "--time-scale"),
+        (["demo", "--auction", "sealed"], "--auction"),
+        (["demo", "--orders", "parallel"], "--orders"),
+        (["demo", "--foundation", "--auction", "descending"], "--auction"),
+        (["demo", "--mesh", "--orders", "concurrent"], "--orders"),
     ],
 )
 def test_a_demo_with_a_bad_option_names_the_flag_and_changes_nothing(
@@ -66,6 +70,7 @@ def test_a_demo_with_a_bad_option_names_the_flag_and_changes_nothing(
         (["--relay-reserve", "10", "--relay-hold", "inf"], "--relay-hold"),
         (["--relay-reserve", "10"], "scenario"),  # relay planning needs the scenario
         (["--scenario", "/nonexistent/scenario.toml"], "--scenario"),
+        (["--bidding", "sealed"], "--bidding"),
     ],
 )
 def test_robot_run_relay_options_are_checked_before_the_daemon_starts(
@@ -388,7 +393,7 @@ def test_under_json_an_error_is_one_json_object_on_stdout(home: Path) -> None:
 
     for args, field in (
         (["grid", "cell", "--lat", "nan", "--lon", "1", "--json"], "--lat"),
-        (["grid", "cell", "--lat", "100", "--lon", "1", "--json"], None),
+        (["grid", "cell", "--lat", "100", "--lon", "1", "--json"], "--lat"),
         (["grid", "cell", "--lat", "1", "--lon", "1", "--json", "--nosuch"], None),
     ):
         r = CliRunner().invoke(app, args)

@@ -33,6 +33,16 @@ from mob.robot_client.robot.record import Decision, JobRecord, Mode
 log = logging.getLogger(__name__)
 
 BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
+TIE_BREAK_MICROALGO = 10_000  # `bidding="once"`: equal prices part by less than 0.01 Algo
+
+
+def tie_break_microalgo(address: str, job_id: int) -> int:
+    """What a single (`once`) bid takes off its price so that two robots with the same price
+    (every robot buying the same listed map prices it alike) do not tie: a hash of the robot's
+    address and the job, below `TIE_BREAK_MICROALGO`. The lower price then wins whichever bid
+    reaches the chain first, as Algorithm 2's ranking would have it."""
+    digest = hashlib.sha256(f"{address}:{job_id}".encode()).digest()
+    return int.from_bytes(digest[:4], "big") % TIE_BREAK_MICROALGO
 
 
 class _ZeroClock:
@@ -100,7 +110,7 @@ class Auction:
             return
         if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:
             return
-        price = next_price(job, rec)
+        price = next_price(job, rec, once=self.ctx.cfg.bidding == "once")
         if price is not None:
             self._bid(job, rec, price)
 
@@ -132,6 +142,9 @@ class Auction:
             decision.price_microalgo,
             decision.floor_microalgo,
         )
+        if self.ctx.cfg.bidding == "once":
+            tie = tie_break_microalgo(self.ctx.me.address, job.job_id)
+            rec.my_best_microalgo = max(rec.floor_microalgo, rec.my_best_microalgo - tie)
         if self.ctx.faults.hit(Failpoint.NEVER_DELIVER):
             # adversary: underbids its own cost and will never execute
             cfg = self.ctx.cfg
@@ -225,17 +238,33 @@ class Auction:
             log.debug("bid notice not sent: %s", exc)
 
 
-def next_price(job: JobInfo, rec: JobRecord) -> int | None:
+def next_price(job: JobInfo, rec: JobRecord, *, once: bool = False) -> int | None:
     """The price of our next bid in `job`'s auction: the first bid at our best price (capped
     by the reserve), then one contract step below the best rival, never under the job's
     minimum price - or None, the decision becoming AT_FLOOR, when the rival cannot be undercut
-    at or above our floor and the job's minimum price."""
+    at or above our floor and the job's minimum price.
+
+    `once` (Algorithm 1's single bid): our best price and nothing else - None once we have bid,
+    or when a rival already sits at or below one contract step over it."""
     assert rec.floor_microalgo is not None and rec.my_best_microalgo is not None
+    if once and rec.bids:
+        rec.decision = Decision.AT_FLOOR
+        log.info("job %d: single bid placed, no re-bid", job.job_id)
+        return None
     undercut = None
     if job.bid_count == 0:
         price = min(rec.my_best_microalgo, job.reserve)
     else:
         undercut = job.best_price - min_step(job.best_price, job.step_bps, job.step_floor)
+        if once and rec.my_best_microalgo > undercut:
+            rec.decision = Decision.AT_FLOOR
+            log.info(
+                "job %d: rival at %d, my single price %d: no bid",
+                job.job_id,
+                job.best_price,
+                rec.my_best_microalgo,
+            )
+            return None
         price = min(rec.my_best_microalgo, undercut)
     if price < job.min_price:
         # the job's floor: the Template refuses any lower bid (`bid_min_price`)

@@ -20,6 +20,13 @@ Fault = Literal["none", "never-deliver", "crash-after-funded", "crash-after-buy"
 
 CheckedKind = Literal["map", "image", "process"]
 
+#: How a robot bids in a job's auction. `descending` (the default): its first bid at PRICE(C),
+#: then one contract step under the best rival down to its floor - the continuous lower bids of
+#: thesis section 4.3 (line ~1157). `once`: Algorithm 1 as its pseudo-code reads - one bid at
+#: PRICE(C) before the deadline, none if a lower bid is already on chain; the winner and price
+#: then no longer depend on which robot's bid reaches the chain first (`mob demo`'s default).
+Bidding = Literal["descending", "once"]
+
 
 class RelayPolicy(BaseModel):
     """What a robot pays and asks for when it hires a relay (thesis future work: the relay
@@ -86,6 +93,11 @@ class DaemonConfig(BaseModel):
     margin: float = Field(default=0.2, ge=0, le=10, description="profit margin of the first bid")
     floor_margin: float = Field(
         default=0.0, ge=-0.99, le=10, description="re-bid floor = cost x (1 + floor_margin)"
+    )
+    bidding: Bidding = Field(
+        default="descending",
+        description="descending: re-bid one step under the best rival down to the floor; "
+        "once: a single bid at the first price (Algorithm 1)",
     )
     usd_per_algo: float = Field(default=0.2, gt=0, description="exchange rate used for pricing")
     terrain_seed: int = Field(default=0, ge=0)

@@ -1,16 +1,20 @@
-"""`mob demo`: the whole market of thesis Fig. 4.6 on one machine, in about a minute.
+"""`mob demo`: the whole market of thesis Fig. 4.6 on one machine, in about two minutes.
 
 Brings up the embedded localnet, an IPFS node and a Zenoh router; deploys a Template; starts
 the first six Table 4.7 robots as separate daemon processes (each with its own owner account,
 journal and state directory) on a ring around the lander; a client orders five tasks (mapping
-and imaging) on cells near the lander; the robots bid in the descending auctions, the winners
-drive and map in the simulation, pin and mint their maps and deliver the NFTs; the client
-verifies each NFT and pays. Then the make-or-buy "buy" path: the client lists one of its new
-maps on the Template's resale market and a second client orders the same cell; the robots price
-the listed map below driving there, the winner buys it (the pioneer earns its commission) and
-delivers it. The run ends with a summary - who won what at what price, distance
-driven, NFTs minted, money flows - and stops every process it started, also on failure or
-Ctrl-C.
+and imaging) on cells near the lander; the robots bid, the winners drive and map in the
+simulation, pin and mint their maps and deliver the NFTs; the client verifies each NFT and pays.
+Then the make-or-buy "buy" path: the client lists one of its new maps on the Template's resale
+market and a second client orders the same cell; the robots price the listed map below driving
+there, the winner buys it (the pioneer earns its commission) and delivers it. The run ends with
+a summary - who won what at what price, distance driven, NFTs minted, money flows - and stops
+every process it started, also on failure or Ctrl-C.
+
+By default a seed fixes the summary's `REPEATABLE_*` fields: the robots bid once each at their
+price (Algorithm 1, `bidding="once"`, on a Template with a 1 µAlgo step), the orders come one
+after the other, and the accounts are derived from the seed. `auction="descending"` and
+`orders="concurrent"` run the thesis's continuous lower bids and overlapping orders instead.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 from algosdk import account, transaction
 from algosdk.atomic_transaction_composer import AtomicTransactionComposer
@@ -42,7 +46,8 @@ from mob.core.net import free_port
 from mob.engine.task import TaskKind
 from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
 from mob.robot_client.errors import DemoError
-from mob.robot_client.robot.config import DEFAULT_LANDER, DaemonConfig
+from mob.robot_client.robot.config import DEFAULT_LANDER, Bidding, DaemonConfig
+from mob.robot_client.robot.record import Decision
 from mob.robot_client.robot.state import RobotStatusFile, read_status
 
 log = logging.getLogger(__name__)
@@ -50,6 +55,33 @@ log = logging.getLogger(__name__)
 ROBOT_FUNDS = 1_000_000_000  # 1000 Algo per robot owner: collateral + fees + MBRs
 CLIENT_FUNDS = 5_000_000_000
 RESERVE = 400_000_000  # 400 Algo per task; the Table 4.7 robots price ~30 m tasks at ~210
+
+#: The order in which the client posts its orders: one after the other (each waits for the
+#: previous job to settle and the robots to be idle again), or staggered 1.5 s apart while the
+#: earlier ones still run (the thesis's 20-60 s gaps, scaled; robots then price from wherever
+#: their drive has got to, and job and asset ids follow the interleaving).
+Orders = Literal["sequential", "concurrent"]
+
+#: The summary's fields that a seed fixes under `auction="once"` and `orders="sequential"`:
+#: same seed, same values, run after run. The rest (bids on chain, fees, rounds, balances net
+#: of fees, elapsed time, and the asset and app ids, which Algorand numbers by the count of
+#: transactions before them) depends on which bid reaches the chain first.
+REPEATABLE_JOB_FIELDS = (
+    "job",
+    "kind",
+    "cell",
+    "winner",
+    "mode",
+    "price_algo",
+    "offers",
+    "distance_m",
+    "nft",
+    "verified",
+    "outcome",
+)
+REPEATABLE_ROBOT_FIELDS = ("robot", "offers", "won", "completed", "distance_m", "earned_algo")
+#: A robot's decisions that mean it priced the job under the reserve (it offered its price).
+OFFERED = (Decision.BID, Decision.AT_FLOOR, Decision.WON, Decision.LOST)
 
 
 class DemoOptions(BaseModel):
@@ -68,14 +100,58 @@ class DemoOptions(BaseModel):
         "the same cell: a robot buys the existing map instead of making one",
     )
     resale_price_algo: float = Field(default=40.0, gt=0, le=RESERVE / 1e6)
+    auction: Bidding = Field(
+        default="once",
+        description="how the robots bid: once (Algorithm 1, repeatable per seed) or "
+        "descending (re-bid under the best rival down to the floor)",
+    )
+    orders: Orders = Field(default="sequential", description="sequential or concurrent orders")
+
+    @property
+    def repeatable(self) -> bool:
+        """Whether a seed fixes the summary's `REPEATABLE_*` fields."""
+        return self.auction == "once" and self.orders == "sequential"
 
 
-def fund_accounts(algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
-    """New accounts, one per amount, funded by `disp` in one group."""
+def repeatable_view(summary: dict[str, Any]) -> dict[str, Any]:
+    """The part of a demo summary a seed fixes (see `REPEATABLE_JOB_FIELDS`)."""
+    rs = summary.get("resale") or {}
+    return {
+        "app_id": summary["app_id"],
+        "jobs": [{k: j[k] for k in REPEATABLE_JOB_FIELDS} for j in summary["jobs"]],
+        "robots": [{k: r[k] for k in REPEATABLE_ROBOT_FIELDS} for r in summary["robots"]],
+        "resale": {k: v for k, v in rs.items() if k not in ("asset", "commission_algo")},
+        "nfts_minted": summary["nfts_minted"],
+        "settled": summary["settled"],
+    }
+
+
+def seeded_account(seed: int, i: int) -> tuple[str, str]:
+    """(private key, address) of the demo's i-th account for `seed`: the same every run, so
+    that addresses (and the single bids' tie-break, which hashes them) repeat with the seed.
+    Demo accounts only: their keys are derivable from the seed by anyone."""
+    import base64
+    import hashlib
+
+    from nacl.signing import SigningKey
+
+    key = SigningKey(hashlib.sha256(f"mob-demo:{seed}:{i}".encode()).digest())
+    sk = base64.b64encode(bytes(key) + bytes(key.verify_key)).decode()
+    return sk, str(account.address_from_private_key(sk))  # type: ignore[no-untyped-call]
+
+
+def fund_accounts(
+    algod: AlgodClient, disp: Signer, amounts: list[int], seed: int | None = None
+) -> list[Signer]:
+    """Accounts, one per amount, funded by `disp` in one group: new random ones, or with
+    `seed` the same ones every run (`seeded_account`)."""
     out: list[Signer] = []
     atc = AtomicTransactionComposer()
-    for amount in amounts:
-        sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
+    for i, amount in enumerate(amounts):
+        if seed is None:
+            sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
+        else:
+            sk, addr = seeded_account(seed, i)
         out.append(Signer(str(addr), str(sk)))
         pay = transaction.PaymentTxn(disp.address, suggested(algod), addr, amount)
         atc.add_transaction(twsig(pay, disp))
@@ -147,7 +223,9 @@ class MarketDemo:
         from mob.robot_client.ipfs.node import start as start_ipfs
         from mob.robot_client.mesh.transport import run_router
 
-        st = start_localnet(self.localnet_dir, port=free_port())
+        # no KMD or indexer: the demo signs with its own keys, and their fixed AlgoKit ports
+        # would keep a second demo (or a running `mob localnet start`) from starting
+        st = start_localnet(self.localnet_dir, port=free_port(), kmd_port=None, indexer_port=None)
         self.say(f"localnet up on {st.algod_server} (round {st.round})")
         node = start_ipfs(self.ipfs_dir, api_port=None, swarm_port=None)
         assert node.api
@@ -173,7 +251,7 @@ class MarketDemo:
         return self.mesh
 
     def fund(self, algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
-        return fund_accounts(algod, disp, amounts)
+        return fund_accounts(algod, disp, amounts, self.opts.seed if self.opts.repeatable else None)
 
     def start_robots(
         self, algod: AlgodClient, app_id: int, owners: list[Signer], ipfs_api: str, router: str
@@ -203,6 +281,7 @@ class MarketDemo:
                 mesh_connect=[router],
                 time_scale=self.opts.time_scale,
                 terrain_seed=self.opts.seed,
+                bidding=self.opts.auction,
             )
             (d / "config.json").write_text(cfg.model_dump_json(indent=1))
             log_fh = open(d / "daemon.log", "ab")  # noqa: SIM115 - the child owns it
@@ -238,6 +317,22 @@ class MarketDemo:
             if time.monotonic() > deadline:
                 raise DemoError(f"only {len(ready)}/{len(dirs)} robots ready in {timeout_s:g}s")
             time.sleep(0.2)
+
+    def wait_idle(self, dirs: list[Path], timeout_s: float = 60.0) -> None:
+        """Until every robot is idle with no job open: the next order then finds each one where
+        its last job left it, free to bid (sequential orders)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                sts = [read_status(d) for d in dirs]
+            except Exception:
+                sts = []
+            if sts and all(
+                s.state == "idle" and not any(j.working for j in s.jobs.values()) for s in sts
+            ):
+                return
+            time.sleep(0.2)
+        log.warning("robots not all idle after %.0f s; ordering anyway", timeout_s)
 
     def close(self) -> None:
         from mob.localnet.process import stop as stop_localnet
@@ -314,7 +409,10 @@ def _interrupt(*_: object) -> None:
 def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
     say = demo.say
     algod, disp, ipfs_api, router = demo.start_infra()
-    tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
+    # single bids: any lower price must be able to bid, so the step is 1 µAlgo (with the
+    # default 1 % step a robot less than 1 % under the first bid could not bid at all)
+    step = {"step_bps": 0, "step_floor": 1} if opts.auction == "once" else {}
+    tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3, **step))
     say(f"Template deployed: app {tc.app_id}")
     people = demo.fund(algod, disp, [ROBOT_FUNDS] * opts.robots + [CLIENT_FUNDS] * 2)
     owners, client, client2 = people[:-2], people[-2], people[-1]
@@ -371,18 +469,27 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
 
     def order(i: int) -> OrderResult:
         kind, cell = plan[i]
-        time.sleep(1.5 * i)  # clients do not post all at once (thesis: 20-60 s gaps, scaled)
+        if opts.orders == "concurrent":
+            time.sleep(1.5 * i)  # clients do not post all at once (thesis: 20-60 s gaps, scaled)
         say(f"client orders {kind.value} of cell {cell}")
         return buyer.run(
             request(kind, cell), policy=Policy.VERIFY, progress=progress, name=f"order-{i + 1}"
         )
 
-    with ThreadPoolExecutor(max_workers=len(plan)) as pool:
-        futures = [pool.submit(order, i) for i in range(len(plan))]
-        remaining = opts.timeout_s - (time.monotonic() - t0)
-        results = [f.result(timeout=max(1.0, remaining)) for f in futures]
+    if opts.orders == "sequential":
+        results = []
+        for i in range(len(plan)):
+            demo.wait_idle(dirs)
+            results.append(order(i))
+    else:
+        with ThreadPoolExecutor(max_workers=len(plan)) as pool:
+            futures = [pool.submit(order, i) for i in range(len(plan))]
+            remaining = opts.timeout_s - (time.monotonic() - t0)
+            results = [f.result(timeout=max(1.0, remaining)) for f in futures]
     resale: dict[str, Any] | None = None
     if opts.resale:
+        if opts.orders == "sequential":
+            demo.wait_idle(dirs)
         resale = _resale(demo, algod, tc, buyer, client2, router, results, request, progress, opts)
         if resale is not None:
             results.append(resale.pop("result"))
@@ -394,6 +501,9 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
     summary["resale"] = resale
     summary["elapsed_s"] = round(time.monotonic() - t0, 1)
     summary["seed"] = opts.seed
+    summary["auction"] = opts.auction
+    summary["orders"] = opts.orders
+    summary["repeatable"] = opts.repeatable
     say(f"market demo finished in {summary['elapsed_s']} s")
     return summary
 
@@ -482,9 +592,12 @@ def _summary(
 ) -> dict[str, Any]:
     names = demo.names
     jobs = []
+    first_job_of: dict[int, int] = {}  # asset -> the job that minted it
     for r in results:
         won = next((s for s in robots if s.address == r.winner), None)
         rec = won.jobs.get(r.job_id) if won else None
+        seen = [s.jobs[r.job_id] for s in robots if r.job_id in s.jobs]
+        minted_by = first_job_of.setdefault(r.asset_id, r.job_id) if r.asset_id else None
         jobs.append(
             {
                 "job": r.job_id,
@@ -495,8 +608,18 @@ def _summary(
                 "mode": rec.mode if rec else "",
                 "price_algo": r.price_microalgo / 1e6,
                 "bids": len(r.bids),
+                # robots that priced it under the reserve (bid, or held back by a lower bid)
+                "offers": sum(1 for x in seen if x.decision in OFFERED),
                 "distance_m": round(rec.distance_m, 1) if rec else 0.0,
                 "asset": r.asset_id,
+                # which NFT, in words a seed repeats: a new one, or the one job N minted
+                "nft": (
+                    ""
+                    if minted_by is None
+                    else "new"
+                    if minted_by == r.job_id
+                    else f"job {minted_by}'s"
+                ),
                 "verified": r.verify_ok,
             }
         )
@@ -507,6 +630,7 @@ def _summary(
             {
                 "robot": s.robot,
                 "bids": s.bids_placed,
+                "offers": sum(1 for j in s.jobs.values() if j.decision in OFFERED),
                 "won": sum(1 for j in s.jobs.values() if j.decision == "won"),
                 "distance_m": round(s.distance_m, 1),
                 "completed": rep.completed if rep else 0,

@@ -109,6 +109,11 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert mob("robot", job.provider.address, "--app", str(template))["jobs_won"] == [job.job_id]
     assert mob("cell", str(job.cell), "--app", str(template))["pioneer"]["asset"] == job.nft
     assert mob("balance")["balanced"] is True
+    # tables name the addresses this machine knows: a key file's name, the Job app by its id
+    from mob.core.keys import write_key
+    from mob.core.labels import short_address
+
+    write_key(tmp_path / "home" / "keys" / "pioneer.key", job.provider.private_key)
     table = subprocess.run(
         [sys.executable, "-m", "mob.scripts.cli", "audit", "cell", str(job.cell), "--app",
          str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
@@ -120,6 +125,20 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     assert table.returncode == 0, table.stderr
     assert f"asset {job.nft}" in table.stdout and "minted" in table.stdout
     assert "delivered (made)" in table.stdout and f"job {job.job_id}" in table.stdout
+    assert f"pioneer {short_address(job.provider.address)}" in table.stdout
+    assert "Job app " in table.stdout
+    timeline = subprocess.run(
+        [sys.executable, "-m", "mob.scripts.cli", "audit", "job", str(job.job_id), "--app",
+         str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
+        env={**env, "COLUMNS": "200"},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert timeline.returncode == 0, timeline.stderr
+    assert " UTC " in timeline.stdout and "bid_deadline=20" in timeline.stdout  # a date, not epoch
+    assert f"provider=pioneer {short_address(job.provider.address)}" in timeline.stdout
+    assert "escrow=escrow of job" in timeline.stdout
     bad = subprocess.run(
         [sys.executable, "-m", "mob.scripts.cli", "audit", "robot", "nope"],
         env=env,

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -15,7 +16,12 @@ from typer.testing import CliRunner
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.errors import DaemonError
 from mob.robot_client.robot.config import parse_latlon
-from mob.robot_client.tools.market_demo import DemoOptions, robot_starts, task_plan
+from mob.robot_client.tools.market_demo import (
+    DemoOptions,
+    repeatable_view,
+    robot_starts,
+    task_plan,
+)
 from mob.scripts.cli import app
 
 pytestmark = pytest.mark.integration  # the demo as a subprocess
@@ -23,28 +29,30 @@ pytestmark = pytest.mark.integration  # the demo as a subprocess
 embedded_only = pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded only")
 
 
-@embedded_only
-def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
-    env = {**os.environ, "MOB_HOME": str(tmp_path)}
+SMALL = ["--robots", "3", "--tasks", "2", "--seed", "7"]
+#: The first small run's summary, for the second run to compare with (same module, same worker).
+_FIRST: dict[str, Any] = {}
+
+
+def _demo(home: Path, *args: str) -> tuple[subprocess.CompletedProcess[str], dict[str, Any]]:
+    env = {**os.environ, "MOB_HOME": str(home)}
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "mob.scripts.cli",
-            "demo",
-            "--robots",
-            "3",
-            "--tasks",
-            "2",
-            "--json",
-        ],
+        [sys.executable, "-m", "mob.scripts.cli", "demo", *args, "--json"],
         env=env,
         capture_output=True,
         text=True,
-        timeout=240,
+        timeout=300,
     )
     assert out.returncode == 0, out.stderr[-3000:]
-    result = json.loads(out.stdout)
+    return out, json.loads(out.stdout)
+
+
+@embedded_only
+def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
+    out, result = _demo(tmp_path, *SMALL)
+    _FIRST.update(result)
+    assert result["auction"] == "once" and result["orders"] == "sequential"
+    assert result["repeatable"] is True and result["seed"] == 7
     assert [j["outcome"] for j in result["jobs"]] == ["settled"] * 3
     assert all(j["verified"] for j in result["jobs"])
     made, bought = result["jobs"][:2], result["jobs"][2]
@@ -79,6 +87,21 @@ def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
             os.kill(pid, 0)
 
 
+@embedded_only
+def test_market_demo_is_the_same_for_the_same_seed(tmp_path: Path) -> None:
+    """Algorithm 1's single bids and one order after another: a second run of the seed gives
+    the same winners, prices, offers, distances, NFT ids and earnings (what depends on which
+    bid reached the chain first - bids on chain, fees - is outside `repeatable_view`)."""
+    if not _FIRST:
+        _, first = _demo(tmp_path / "a", *SMALL)
+    else:
+        first = dict(_FIRST)
+    _, again = _demo(tmp_path / "b", *SMALL)
+    assert repeatable_view(again) == repeatable_view(first)
+    # every robot priced every job under the reserve, and each job had several offers
+    assert all(j["offers"] >= 2 for j in again["jobs"])
+
+
 def test_demo_plan_is_seeded_and_near_the_lander() -> None:
     opts = DemoOptions(seed=3)
     assert task_plan(opts) == task_plan(DemoOptions(seed=3))
@@ -108,3 +131,24 @@ def test_bad_inputs_name_the_field() -> None:
     assert r.exit_code == 2 and "unknown datasheet 'nope'" in r.output
     r = runner.invoke(app, ["robot", "status", "--state-dir", "/nonexistent/robot", "--json"])
     assert r.exit_code == 2 and "status.json" in r.output
+
+
+def test_seeded_demo_accounts_repeat_with_the_seed_and_sign() -> None:
+    from algosdk import account, encoding
+    from algosdk.transaction import PaymentTxn, SuggestedParams
+
+    from mob.robot_client.tools.market_demo import seeded_account
+
+    assert seeded_account(7, 0) == seeded_account(7, 0)
+    assert len({seeded_account(7, i)[1] for i in range(8)} | {seeded_account(8, 0)[1]}) == 9
+    sk, addr = seeded_account(7, 3)
+    assert account.address_from_private_key(sk) == addr and encoding.is_valid_address(addr)  # type: ignore[no-untyped-call]
+    sp = SuggestedParams(
+        fee=1000,
+        first=1,
+        last=100,
+        gh="SGO1GKSzyE7IEPItTxCByw9x8FmnrCDexi9/cOUJOiI=",
+        flat_fee=True,
+    )
+    signed = PaymentTxn(addr, sp, addr, 0).sign(sk)  # type: ignore[no-untyped-call]
+    assert signed.transaction.sender == addr
