@@ -21,6 +21,7 @@ from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
 from mob.localnet.accounts import genesis_accounts
+from mob.localnet.bench_async import AsyncRun
 from mob.localnet.evaluator import GENESIS_ID, Evaluator
 from mob.localnet.testing import LocalnetHandle
 
@@ -210,8 +211,17 @@ def batching_throughput(
 
 
 def run_bench(
-    samples: int = 30, senders: int = 16, duration_s: float = 8.0, seed: int = 0
+    samples: int = 30,
+    senders: int = 16,
+    duration_s: float = 8.0,
+    seed: int = 0,
+    in_flight: int = 256,
+    async_txns: int = 4096,
+    async_runs: list[AsyncRun] | None = None,
 ) -> list[BenchRow]:
+    """Every row against the raw evaluator's p50 of this run. `in_flight` > 0 adds the async
+    pre-signed rows (`bench_async`, `async_txns` transactions each, as 1-txn and 16-txn
+    groups); their node-side phase sums are appended to `async_runs` when given."""
     rng = random.Random(seed)
     raw: list[float] = []
     with tempfile.TemporaryDirectory(prefix="mob-bench-raw-") as tmp, background() as h:
@@ -238,7 +248,7 @@ def run_bench(
             _pct(single, 0.95),
             1000 / p50,
             p50 / raw_p50,
-            "p50 <= 150 ms",
+            "p50 within 15 % of raw",
         )
     )
     g50 = statistics.median(group)
@@ -266,4 +276,24 @@ def run_bench(
                 ">= 150 tx/s",
             )
         )
+    if in_flight > 0:
+        from mob.localnet.bench_async import async_throughput
+
+        for gsize, goal in ((1, ">= 1000 tx/s"), (16, "-")):
+            run = async_throughput(
+                gsize, max(1, async_txns // gsize), in_flight, 0.05, senders, seed
+            )
+            if async_runs is not None:
+                async_runs.append(run)
+            rows.append(
+                BenchRow(
+                    run.name,
+                    run.txns,
+                    run.p50_ms,
+                    run.p95_ms,
+                    run.tx_per_s,
+                    run.p50_ms / raw_p50,
+                    goal,
+                )
+            )
     return rows

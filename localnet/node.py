@@ -39,6 +39,7 @@ from mob.localnet.evaluator import (
     unpack,
 )
 from mob.localnet.httpapi import MAX_REQUEST_BYTES
+from mob.localnet.phases import PhaseClock
 from mob.localnet.state import LedgerIndex, addresses_in
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,7 @@ class _Pending:
     done: threading.Event = field(default_factory=threading.Event)
     error: RejectedError | None = None
     round: int = 0
+    queued: float = 0.0  # perf_counter when it joined the queue
 
 
 class LocalnetNode:
@@ -138,6 +140,8 @@ class LocalnetNode:
         self._last_block_time = time.time()
         self._dirty: set[bytes] = set()
         self._probe_counter = 0
+        self.phases = PhaseClock()  # where the time goes: /metrics, `mob bench localnet`
+        self._depth = 0  # nesting of `_evaluate` (probe blocks), under `_lock`
         self._open()
 
     # -- start-up ------------------------------------------------------------------------------
@@ -247,38 +251,53 @@ class LocalnetNode:
 
     def _evaluate(self, stxns: list[bytes]) -> tuple[int, EvalResult]:
         with self._lock:
-            prev_ts = self.latest_timestamp()
-            now = self._now()
-            if stxns and self.max_timestamp_lag_s and now - prev_ts > self.max_timestamp_lag_s:
-                # Programs read the previous block's timestamp; after a quiet spell stamp a fresh
-                # empty block first so time-based rules see (almost) the present.
-                self._evaluate([])
-                prev_ts = self.latest_timestamp()
-            probes = self._probe_targets(stxns)
-            result = self.evaluator.eval(stxns + self._probe_txns(sorted(probes)))
-            rnd = int(result.block.get("rnd", 0))
-            ts = max(prev_ts, self._now())
-            self.evaluator.set_block_timestamp(rnd, ts)
-            result.block["ts"] = ts
-            self.index.apply_block(result, rnd)
-            self._dirty.clear()
-            self._last_block_time = time.time()
-            created = _inner_created_apps(result.block)
-            if stxns:
-                # Every account a transaction can change must read current: any party of the
-                # block's (inner) transactions the evaluator did not report gets a probe block.
-                for stib in result.block.get("txns") or []:
-                    created.update(addresses_in(stib))
-                created -= set(result.accounts)
-                created.discard(bytes(32))
-            if created:
-                # Apps created by inner transactions may have been funded in the same group, but
-                # nothing named their accounts: report them with a probe block right away.
-                self._dirty.update(created)
-                self._evaluate([])
+            # one `block` measure per outermost call: the probe blocks it makes count in it
+            self._depth += 1
+            t0 = time.perf_counter()
+            try:
+                rnd, result = self._evaluate_locked(stxns)
+            finally:
+                self._depth -= 1
+                if not self._depth:
+                    self.phases.add("block", time.perf_counter() - t0)
         with self._new_block:
             self._new_block.notify_all()
         log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
+        return rnd, result
+
+    def _evaluate_locked(self, stxns: list[bytes]) -> tuple[int, EvalResult]:
+        prev_ts = self.latest_timestamp()
+        now = self._now()
+        if stxns and self.max_timestamp_lag_s and now - prev_ts > self.max_timestamp_lag_s:
+            # Programs read the previous block's timestamp; after a quiet spell stamp a fresh
+            # empty block first so time-based rules see (almost) the present.
+            self._evaluate([])
+            prev_ts = self.latest_timestamp()
+        probes = self._probe_targets(stxns)
+        with self.phases.timed("evaluate"):
+            result = self.evaluator.eval(stxns + self._probe_txns(sorted(probes)))
+        self.phases.add_txns(len(stxns))
+        rnd = int(result.block.get("rnd", 0))
+        ts = max(prev_ts, self._now())
+        self.evaluator.set_block_timestamp(rnd, ts)
+        result.block["ts"] = ts
+        with self.phases.timed("index"):
+            self.index.apply_block(result, rnd)
+        self._dirty.clear()
+        self._last_block_time = time.time()
+        created = _inner_created_apps(result.block)
+        if stxns:
+            # Every account a transaction can change must read current: any party of the
+            # block's (inner) transactions the evaluator did not report gets a probe block.
+            for stib in result.block.get("txns") or []:
+                created.update(addresses_in(stib))
+            created -= set(result.accounts)
+            created.discard(bytes(32))
+        if created:
+            # Apps created by inner transactions may have been funded in the same group, but
+            # nothing named their accounts: report them with a probe block right away.
+            self._dirty.update(created)
+            self._evaluate([])
         return rnd, result
 
     def _probe_targets(self, stxns: list[bytes]) -> set[bytes]:
@@ -311,17 +330,19 @@ class LocalnetNode:
     # -- submission ----------------------------------------------------------------------------
     def submit(self, body: bytes) -> str:
         """Validate one signed group (concatenated msgpack) and commit it; returns the first txid."""
-        stxns, first_txid = self._decode_group(body)
-        try:
-            if self.block_interval_s > 0:
-                return self._submit_batched(stxns, first_txid)
-            self._evaluate(stxns)
-        except RejectedError as exc:
-            # algod answers a refused group with the pool's error wrapped by Remember.
-            if exc.message.startswith(REMEMBER_PREFIX):
-                raise
-            raise RejectedError(REMEMBER_PREFIX + exc.message, exc.txid) from None
-        return first_txid
+        with self.phases.timed("submit"):
+            with self.phases.timed("decode"):
+                stxns, first_txid = self._decode_group(body)
+            try:
+                if self.block_interval_s > 0:
+                    return self._submit_batched(stxns, first_txid)
+                self._evaluate(stxns)
+            except RejectedError as exc:
+                # algod answers a refused group with the pool's error wrapped by Remember.
+                if exc.message.startswith(REMEMBER_PREFIX):
+                    raise
+                raise RejectedError(REMEMBER_PREFIX + exc.message, exc.txid) from None
+            return first_txid
 
     def _decode_group(self, body: bytes) -> tuple[list[bytes], str]:
         if not body:
@@ -372,7 +393,7 @@ class LocalnetNode:
         return stxns, first
 
     def _submit_batched(self, stxns: list[bytes], first_txid: str) -> str:
-        pending = _Pending(stxns=stxns, txid=first_txid)
+        pending = _Pending(stxns=stxns, txid=first_txid, queued=time.perf_counter())
         with self._queue_cv:
             self._queue.append(pending)
             self._queue_cv.notify()
@@ -401,6 +422,9 @@ class LocalnetNode:
             with self._queue_cv:
                 batch, self._queue = self._queue, []
             if batch:
+                started = time.perf_counter()
+                for p in batch:
+                    self.phases.add("queue", started - p.queued)
                 self._commit_batch(batch)
 
     def _commit_batch(self, batch: list[_Pending]) -> None:

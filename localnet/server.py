@@ -199,6 +199,7 @@ def _metrics(node: LocalnetNode) -> Text:
         "# HELP algod_ledger_transactions_total Total number of transactions in the index",
         "# TYPE algod_ledger_transactions_total counter",
         f"algod_ledger_transactions_total {node.index.txn_count()}",
+        *node.phases.prometheus(),
     ]
     return Text("\n".join(lines) + "\n")
 

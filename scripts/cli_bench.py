@@ -20,18 +20,50 @@ def bench_localnet(
         16, "--senders", min=1, help="Concurrent senders in batching mode."
     ),
     duration: float = typer.Option(8.0, "--duration", min=1.0, help="Seconds per throughput run."),
+    in_flight: int = typer.Option(
+        256,
+        "--in-flight",
+        min=0,
+        max=4096,
+        help="Async rows: pre-signed groups posted at once (0: skip the async rows).",
+    ),
+    async_txns: int = typer.Option(
+        4096, "--async-txns", min=16, max=1_000_000, help="Async rows: transactions per row."
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed for notes and keys."),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
-    """Localnet latency (p50/p95 submit->confirmed) and batching throughput vs the raw evaluator."""
+    """Localnet latency (p50/p95 submit->confirmed) and batching throughput vs the raw evaluator;
+    the node's own ceiling with pre-signed groups posted asynchronously, and where its time
+    goes (the node's phase sums from /metrics)."""
 
     from mob.localnet.bench import run_bench
+    from mob.localnet.bench_async import AsyncRun
     from mob.scripts.common import console, make_table, print_json
 
-    rows = run_bench(samples=samples, senders=senders, duration_s=duration, seed=seed)
-    cmd = f"mob bench localnet --samples {samples} --senders {senders} --duration {duration} --seed {seed}"
+    runs: list[AsyncRun] = []
+    rows = run_bench(
+        samples=samples,
+        senders=senders,
+        duration_s=duration,
+        seed=seed,
+        in_flight=in_flight,
+        async_txns=async_txns,
+        async_runs=runs,
+    )
+    cmd = (
+        f"mob bench localnet --samples {samples} --senders {senders} --duration {duration} "
+        f"--in-flight {in_flight} --async-txns {async_txns} --seed {seed}"
+    )
     if as_json:
-        print_json({"seed": seed, "command": cmd, "rows": [r.__dict__ for r in rows]})
+        print_json(
+            {
+                "seed": seed,
+                "command": cmd,
+                "rows": [r.__dict__ for r in rows],
+                "async": [{**r.__dict__, "phases": [p.__dict__ for p in r.phases]} for r in runs],
+            }
+        )
         return
     table = make_table(
         f"localnet benchmark (seed {seed})",
@@ -49,6 +81,23 @@ def bench_localnet(
             r.goal,
         )
     console.print(table)
+    for run in runs:
+        t = make_table(
+            f"where the node's time goes: {run.name} ({run.blocks} blocks, "
+            f"{run.txns_per_block:.0f} txns/block, client CPU {run.client_cpu_s:.1f} s of "
+            f"{run.wall_s:.1f} s)",
+            ("phase", "calls", "total s", "ms per call", "ms per txn"),
+            left=("phase",),
+        )
+        for p in run.phases:
+            t.add_row(
+                p.phase,
+                str(p.count),
+                f"{p.seconds:.2f}",
+                f"{p.ms_per_call:.2f}",
+                f"{p.ms_per_txn:.3f}",
+            )
+        console.print(t)
     console.print(f"reproduce: {cmd}")
 
 

@@ -71,7 +71,10 @@ def _wait_file(path: Path, timeout: float = 15.0) -> None:
         time.sleep(0.05)
 
 
-def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_path: Path) -> None:
+def _zenoh_delays(mesh: Mesh, out: Path) -> dict[str, list[dict]]:
+    """A publishes 40 samples from A; B (1 hop) and C (2 hops, through B) record each one's
+    delay."""
+    out.mkdir(parents=True, exist_ok=True)
     subs = {
         h: _spawn(
             mesh,
@@ -83,7 +86,7 @@ def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_p
                 "--duration",
                 "9",
                 "--out",
-                str(tmp_path / f"{h}.json"),
+                str(out / f"{h}.json"),
             ],
         )
         for h in ("h1", "h2")
@@ -107,15 +110,13 @@ def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_p
     )
     for p in subs.values():
         assert p.wait(timeout=30) == 0
-    got = {h: json.loads((tmp_path / f"{h}.json").read_text()) for h in subs}
-    assert {r["seq"] for r in got["h1"]} == set(range(40))
-    assert {r["seq"] for r in got["h2"]} == set(range(40))  # relayed: A and C are out of range
-    d1 = statistics.median(r["delay_s"] for r in got["h1"])
-    d2 = statistics.median(r["delay_s"] for r in got["h2"])
-    assert d2 > d1, (d1, d2)
+    return {h: json.loads((out / f"{h}.json").read_text()) for h in subs}
+
+
+def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_path: Path) -> None:
+    got = _zenoh_delays(mesh, tmp_path / "1")
     st = mesh.status()["mesh"]
-    links = {(ln["a"], ln["b"]): ln["up"] for ln in st["links"]}
-    assert links == {("h0", "h1"): True, ("h0", "h2"): False, ("h1", "h2"): True}
+    # the picture of this moment, for the capture test after `down` (taken before any check)
     SNAPSHOTS.append(
         {
             "label": "zenoh",
@@ -126,6 +127,21 @@ def test_zenoh_reaches_c_through_b_with_more_delay_than_a_to_b(mesh: Mesh, tmp_p
             },
         }
     )
+    links = {(ln["a"], ln["b"]): ln["up"] for ln in st["links"]}
+    assert links == {("h0", "h1"): True, ("h0", "h2"): False, ("h1", "h2"): True}
+    assert {r["seq"] for r in got["h1"]} == set(range(40))
+    assert {r["seq"] for r in got["h2"]} == set(range(40))  # relayed: A and C are out of range
+    # the floor of each path's delay: the second radio hop adds a frame's airtime to every
+    # sample, while scheduling noise on a loaded 2-core machine only adds (CI once had C's
+    # median under B's). One more measurement when the floors disagree: noise twice over would
+    # be a real inversion.
+    for attempt in (1, 2):
+        d1 = min(r["delay_s"] for r in got["h1"])
+        d2 = min(r["delay_s"] for r in got["h2"])
+        if d2 > d1 or attempt == 2:
+            break
+        got = _zenoh_delays(mesh, tmp_path / "2")
+    assert d2 > d1, (d1, d2, statistics.median(r["delay_s"] for r in got["h2"]))
 
 
 def _ping(mesh: Mesh, to: str, count: int, tmp: Path, timeout: float = 0.5) -> list[dict]:

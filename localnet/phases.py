@@ -1,0 +1,99 @@
+"""Where the node's time goes: seconds and counts per phase of a submission and of a block,
+summed since start and served on `/metrics` (`mob_localnet_phase_seconds_total{phase=...}`).
+
+Phases of one `POST /v2/transactions`: `submit` (the whole call inside the node), `decode`
+(msgpack checks and re-encoding), `queue` (batching mode: waiting for the block to start).
+Phases of one block: `block` (all of it), `evaluate` (the go-algorand evaluator binary),
+`index` (the ledger index of the new block). What a client measures beyond `submit` is HTTP:
+its own request, the server's parsing and the socket.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+PHASES = ("submit", "decode", "queue", "block", "evaluate", "index")
+
+
+class PhaseClock:
+    """Thread-safe running sums of seconds and counts per phase."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._seconds = dict.fromkeys(PHASES, 0.0)
+        self._counts = dict.fromkeys(PHASES, 0)
+        self._txns = 0
+
+    def add(self, phase: str, seconds: float, n: int = 1) -> None:
+        with self._lock:
+            self._seconds[phase] = self._seconds.get(phase, 0.0) + seconds
+            self._counts[phase] = self._counts.get(phase, 0) + n
+
+    def add_txns(self, n: int) -> None:
+        with self._lock:
+            self._txns += n
+
+    @contextmanager
+    def timed(self, phase: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.add(phase, time.perf_counter() - t0)
+
+    def snapshot(self) -> dict[str, tuple[int, float]]:
+        """{phase: (count, seconds)}, plus `txns`: (transactions in blocks, 0)."""
+        with self._lock:
+            out = {p: (self._counts[p], self._seconds[p]) for p in self._seconds}
+            out["txns"] = (self._txns, 0.0)
+            return out
+
+    def prometheus(self) -> list[str]:
+        """The sums in Prometheus' text format."""
+        snap = self.snapshot()
+        lines = [
+            "# HELP mob_localnet_phase_seconds_total Seconds spent per phase since start",
+            "# TYPE mob_localnet_phase_seconds_total counter",
+        ]
+        lines += [
+            f'mob_localnet_phase_seconds_total{{phase="{p}"}} {s:.6f}'
+            for p, (_, s) in snap.items()
+            if p != "txns"
+        ]
+        lines += [
+            "# HELP mob_localnet_phase_count_total Times each phase ran since start",
+            "# TYPE mob_localnet_phase_count_total counter",
+        ]
+        lines += [
+            f'mob_localnet_phase_count_total{{phase="{p}"}} {c}'
+            for p, (c, _) in snap.items()
+            if p != "txns"
+        ]
+        lines += [
+            "# HELP mob_localnet_block_txns_total Transactions evaluated into blocks since start",
+            "# TYPE mob_localnet_block_txns_total counter",
+            f"mob_localnet_block_txns_total {snap['txns'][0]}",
+        ]
+        return lines
+
+
+def parse_prometheus(text: str) -> dict[str, tuple[int, float]]:
+    """`PhaseClock.snapshot()` back from a `/metrics` body (the benchmark's view)."""
+    secs: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    txns = 0
+    for line in text.splitlines():
+        if line.startswith("mob_localnet_phase_seconds_total{"):
+            phase = line.split('"')[1]
+            secs[phase] = float(line.rsplit(" ", 1)[1])
+        elif line.startswith("mob_localnet_phase_count_total{"):
+            phase = line.split('"')[1]
+            counts[phase] = int(line.rsplit(" ", 1)[1])
+        elif line.startswith("mob_localnet_block_txns_total "):
+            txns = int(line.rsplit(" ", 1)[1])
+    out = {p: (counts.get(p, 0), secs.get(p, 0.0)) for p in secs}
+    out["txns"] = (txns, 0.0)
+    return out
