@@ -179,6 +179,9 @@ def listings(app_id: int | None = AppOpt, as_json: bool = JsonOpt) -> None:
     if as_json:
         print_json(rows)
         return
+    from mob.scripts.common import address_book
+
+    book = address_book()
     cols = ["asset", "cell", "kind", "price Algo", "active", "seller", "pioneer"]
     t = make_table("resale listings", cols, left=("cell", "kind", "seller", "pioneer"))
     for r in rows:
@@ -188,7 +191,7 @@ def listings(app_id: int | None = AppOpt, as_json: bool = JsonOpt) -> None:
             r["kind"],
             f"{r['price_microalgo'] / 1e6:.3f}",
             str(r["active"]),
-            r["seller"],
-            r["pioneer"] or "",
+            book.label(r["seller"]),
+            book.label(r["pioneer"]) if r["pioneer"] else "",
         )
     console.print(t)
