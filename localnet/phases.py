@@ -54,28 +54,24 @@ class PhaseClock:
     def prometheus(self) -> list[str]:
         """The sums in Prometheus' text format."""
         snap = self.snapshot()
-        lines = [
-            "# HELP mob_localnet_phase_seconds_total Seconds spent per phase since start",
-            "# TYPE mob_localnet_phase_seconds_total counter",
-        ]
+        txns = snap.pop("txns")[0]
+        lines: list[str] = []
+        for metric, what, pick in (
+            ("mob_localnet_phase_seconds_total", "Seconds spent per phase since start", 1),
+            ("mob_localnet_phase_count_total", "Times each phase ran since start", 0),
+        ):
+            lines += [f"# HELP {metric} {what}", f"# TYPE {metric} counter"]
+            lines += [
+                f'{metric}{{phase="{p}"}} {v[pick]:.6f}'
+                if pick
+                else f'{metric}{{phase="{p}"}} {v[pick]}'
+                for p, v in snap.items()
+            ]
+        metric = "mob_localnet_block_txns_total"
         lines += [
-            f'mob_localnet_phase_seconds_total{{phase="{p}"}} {s:.6f}'
-            for p, (_, s) in snap.items()
-            if p != "txns"
-        ]
-        lines += [
-            "# HELP mob_localnet_phase_count_total Times each phase ran since start",
-            "# TYPE mob_localnet_phase_count_total counter",
-        ]
-        lines += [
-            f'mob_localnet_phase_count_total{{phase="{p}"}} {c}'
-            for p, (c, _) in snap.items()
-            if p != "txns"
-        ]
-        lines += [
-            "# HELP mob_localnet_block_txns_total Transactions evaluated into blocks since start",
-            "# TYPE mob_localnet_block_txns_total counter",
-            f"mob_localnet_block_txns_total {snap['txns'][0]}",
+            f"# HELP {metric} Transactions evaluated into blocks since start",
+            f"# TYPE {metric} counter",
+            f"{metric} {txns}",
         ]
         return lines
 

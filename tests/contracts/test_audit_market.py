@@ -114,27 +114,25 @@ def test_audit_rebuilds_job_cell_robot_and_balances(market: Market, tmp_path: Pa
     from mob.core.labels import short_address
 
     write_key(tmp_path / "home" / "keys" / "pioneer.key", job.provider.private_key)
-    table = subprocess.run(
-        [sys.executable, "-m", "mob.scripts.cli", "audit", "cell", str(job.cell), "--app",
-         str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
-        env={**env, "COLUMNS": "150"},
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )  # fmt: skip
+
+    def rendered(*args: str, columns: int) -> subprocess.CompletedProcess[str]:
+        """A report as its table (no --json), from the index the JSON calls built."""
+        return subprocess.run(
+            [sys.executable, "-m", "mob.scripts.cli", "audit", *args, "--app", str(template),
+             "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
+            env={**env, "COLUMNS": str(columns)},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )  # fmt: skip
+
+    table = rendered("cell", str(job.cell), columns=150)
     assert table.returncode == 0, table.stderr
     assert f"asset {job.nft}" in table.stdout and "minted" in table.stdout
     assert "delivered (made)" in table.stdout and f"job {job.job_id}" in table.stdout
     assert f"pioneer {short_address(job.provider.address)}" in table.stdout
     assert "Job app " in table.stdout
-    timeline = subprocess.run(
-        [sys.executable, "-m", "mob.scripts.cli", "audit", "job", str(job.job_id), "--app",
-         str(template), "--no-sync", "--index", str(tmp_path / "cli.sqlite")],
-        env={**env, "COLUMNS": "200"},
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )  # fmt: skip
+    timeline = rendered("job", str(job.job_id), columns=200)
     assert timeline.returncode == 0, timeline.stderr
     assert " UTC " in timeline.stdout and "bid_deadline=20" in timeline.stdout  # a date, not epoch
     assert f"provider=pioneer {short_address(job.provider.address)}" in timeline.stdout
