@@ -12,8 +12,6 @@ import statistics
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,26 +19,9 @@ from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
 from mob.localnet.accounts import genesis_accounts
-from mob.localnet.bench_async import AsyncRun
+from mob.localnet.bench_async import AsyncRun, background
 from mob.localnet.evaluator import GENESIS_ID, Evaluator
 from mob.localnet.testing import LocalnetHandle
-
-
-@contextmanager
-def background(**kw: float) -> Iterator[LocalnetHandle]:
-    """A localnet in its own process (as users run it), so the benchmark's client threads do not
-    share a GIL with the server."""
-    from mob.localnet import process
-    from mob.localnet.funding import dispenser_key
-
-    with tempfile.TemporaryDirectory(prefix="mob-bench-") as tmp:
-        st = process.start(
-            Path(tmp), port=0, block_interval_s=float(kw.get("block_interval_s", 0.0))
-        )
-        try:
-            yield LocalnetHandle(st.algod_server, st.token, dispenser_key(Path(tmp)), Path(tmp))
-        finally:
-            process.stop(Path(tmp))
 
 
 @dataclass(frozen=True)

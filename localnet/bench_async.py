@@ -13,9 +13,12 @@ import asyncio
 import base64
 import random
 import statistics
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, cast
 from urllib.parse import urlsplit
 
@@ -24,6 +27,7 @@ from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
 from mob.localnet.phases import parse_prometheus
+from mob.localnet.testing import LocalnetHandle
 
 #: a group's validity window: the node refuses `last - first` above 1000 rounds
 _VALID_ROUNDS = 1000
@@ -54,6 +58,23 @@ class AsyncRun:
     blocks: int
     txns_per_block: float
     phases: list[PhaseRow] = field(default_factory=list)
+
+
+@contextmanager
+def background(**kw: float) -> Iterator[LocalnetHandle]:
+    """A localnet in its own process (as users run it), so the benchmark's client threads do not
+    share a GIL with the server."""
+    from mob.localnet import process
+    from mob.localnet.funding import dispenser_key
+
+    with tempfile.TemporaryDirectory(prefix="mob-bench-") as tmp:
+        st = process.start(
+            Path(tmp), port=0, block_interval_s=float(kw.get("block_interval_s", 0.0))
+        )
+        try:
+            yield LocalnetHandle(st.algod_server, st.token, dispenser_key(Path(tmp)), Path(tmp))
+        finally:
+            process.stop(Path(tmp))
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -158,8 +179,6 @@ def async_throughput(
 ) -> AsyncRun:
     """Post `groups` pre-signed groups of `group_size` payments, `in_flight` at a time, to a
     fresh localnet in batching mode (`interval_s` blocks) in its own process."""
-    from mob.localnet.bench import background
-
     with background(block_interval_s=interval_s) as h:
         algod = h.algod()
         bodies = presign(algod, h.fund, groups, group_size, min(senders, groups), seed)

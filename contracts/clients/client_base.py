@@ -368,6 +368,15 @@ def box_value(algod: AlgodClient, app_id: int, name: bytes) -> bytes | None:
     return base64.b64decode(resp["value"])  # type: ignore[index, call-overload]
 
 
+def add_asset_close_out(
+    atc: AtomicTransactionComposer, algod: AlgodClient, who: Signer, asset_id: int, to: str
+) -> None:
+    """[axfer 0 of `asset_id` closing `who`'s empty holding to `to`]: the opt-in's minimum
+    balance (0.1 Algo) is `who`'s to spend again. `to` must be opted in: the creator always is."""
+    txn = transaction.AssetCloseOutTxn(who.address, suggested(algod), to, asset_id)
+    atc.add_transaction(twsig(txn, who))
+
+
 def asset_holding(algod: AlgodClient, address: str, asset_id: int) -> int | None:
     """Units of `asset_id` that `address` holds; None when it is not opted in (algod's 404)."""
     if asset_id == 0:

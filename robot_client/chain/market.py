@@ -17,7 +17,13 @@ from typing import Any, cast
 from algosdk.error import AlgodHTTPError
 from algosdk.v2client.algod import AlgodClient
 
-from mob.contracts.clients.client_base import SignedGroup, Signer, collect_logged, signed_group
+from mob.contracts.clients.client_base import (
+    SignedGroup,
+    Signer,
+    add_asset_close_out,
+    collect_logged,
+    signed_group,
+)
 from mob.contracts.clients.job_client import JobClient, JobState
 from mob.contracts.clients.template_client import JobInfo, TemplateClient
 from mob.contracts.constants import TaskKind as ChainKind
@@ -79,6 +85,11 @@ class Market:
         a cell, bought to deliver it instead of making one (refused when listed above
         `max_price`; the contract takes exactly the price signed for)."""
         return signed_group(self.tc.add_buy, self.me, asset_id, max_price=max_price)
+
+    def build_close_out(self, asset_id: int, creator: str) -> SignedGroup:
+        """[axfer 0, close to the creator] (`add_asset_close_out`): out of a bought map's
+        asset once it was delivered, so its opt-in MBR is not locked for good."""
+        return signed_group(add_asset_close_out, self.algod, self.me, asset_id, creator)
 
     def build_claim(self, jc: JobClient, st: JobState) -> SignedGroup:
         return signed_group(jc.add_claim, self.me, st)

@@ -15,6 +15,8 @@ import os
 import time
 from collections.abc import Iterable
 
+from mob.contracts.clients.client_base import asset_holding
+from mob.contracts.clients.job_client import asset_creator
 from mob.contracts.errors import NotFoundError
 from mob.robot_client.robot.context import RobotContext
 from mob.robot_client.robot.facts import IntentKeys, Purpose
@@ -78,9 +80,12 @@ class Books:
         self.ctx.facts.set_jobs(self.status.jobs)
 
     def finish(self, job_id: int, rec: JobRecord) -> None:
-        """Stop tracking a job; collect any refund the market credited us."""
+        """Stop tracking a job; collect any refund the market credited us; out of the asset of
+        a map we bought and delivered."""
         if rec.bids or rec.decision is Decision.WON:
             self.withdraw(IntentKeys.once(Purpose.WITHDRAW, job_id))
+        if rec.decision is Decision.WON and rec.mode is Mode.BUY:
+            self.close_out(job_id, rec.asset_id or rec.buy_asset)
         self.tracked.discard(job_id)
         self.save_record(rec)
         self.save_tracking()
@@ -129,6 +134,30 @@ class Books:
             return
         self._last_credit_check = now
         self.withdraw(IntentKeys.withdraw_idle(now))
+
+    def close_out(self, job_id: int, asset_id: int) -> None:
+        """Out of `asset_id` once our holding is empty (the bought map went to the client):
+        its opt-in locked 0.1 Algo of our balance. Not out of our own mint (a creator cannot),
+        nor while we still hold the map (a rejected or failed delivery: it is ours to reuse)."""
+        ctx = self.ctx
+        if not asset_id:
+            return
+        try:
+            held = asset_holding(ctx.algod, ctx.me.address, asset_id)
+            creator = asset_creator(ctx.algod, asset_id) if held == 0 else ""
+        except Exception as exc:  # algod down: the journal key keeps it to one try later
+            log.info("job %d: close-out of asset %d not checked (%s)", job_id, asset_id, exc)
+            return
+        if held != 0 or creator in ("", ctx.me.address):
+            return
+        market = ctx.market
+        intent = market.send(
+            IntentKeys.once(Purpose.CLOSE_OUT, job_id),
+            Purpose.CLOSE_OUT,
+            lambda: market.build_close_out(asset_id, creator),
+            {"asset": asset_id},
+        )
+        log.info("job %d: closed out of bought asset %d (%s)", job_id, asset_id, intent.state)
 
     def withdraw(self, key: str) -> None:
         """Withdraw whatever the Template credited us (refunds, MBRs, commissions), if any."""

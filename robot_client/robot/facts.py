@@ -35,6 +35,7 @@ class Purpose(StrEnum):
     BUY = "buy"
     DELIVER = "deliver"
     WITHDRAW = "withdraw"
+    CLOSE_OUT = "close_out"  # out of a bought map's asset after delivering it
 
 
 class IntentKeys:
@@ -47,8 +48,12 @@ class IntentKeys:
         return f"bid:{job_id}:{price}:{bid_count}"
 
     @staticmethod
-    def once(purpose: Literal[Purpose.BUY, Purpose.DELIVER, Purpose.WITHDRAW], job_id: int) -> str:
-        """The job's one purchase, one delivery, and the refund collected when it ends."""
+    def once(
+        purpose: Literal[Purpose.BUY, Purpose.DELIVER, Purpose.WITHDRAW, Purpose.CLOSE_OUT],
+        job_id: int,
+    ) -> str:
+        """The job's one purchase, one delivery, the refund collected when it ends, and the
+        close-out of a bought map's asset after it was delivered."""
         return f"{purpose.value}:{job_id}"
 
     @staticmethod

@@ -18,6 +18,7 @@ from typing import Any
 import h3
 import pytest
 
+from mob.contracts.clients.client_base import asset_holding
 from mob.contracts.clients.job_client import JobClient
 from mob.contracts.constants import Status
 from mob.localnet.testing import LocalnetHandle
@@ -149,6 +150,13 @@ def test_robot_buys_the_listed_map_instead_of_making_it(
     held: Any = algod.account_asset_info(market["client2"].address, nft)
     assert held["asset-holding"]["amount"] == 1
     assert tc.pioneer(cell_int, 0) == pioneer
+    # nothing stranded: the buyer closes out of the delivered map's asset, so its opt-in's
+    # 0.1 Algo is free again (a pioneer buying its own mint stays in: a creator cannot leave)
+    if winner.address != maker.address:
+        wait_until(lambda: asset_holding(algod, winner.address, nft) is None, 20, "closed out")
+        assert f"closed out of bought asset {nft}" in winner.log_text()
+    else:
+        assert asset_holding(algod, winner.address, nft) == 0
     st = JobClient(algod, second.job_app).state()
     assert st.status == Status.SETTLED and st.nft == nft
 
