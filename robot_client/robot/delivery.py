@@ -121,13 +121,17 @@ class Delivery:
 
     def _closed_outcome(self, rec: JobRecord) -> Outcome:
         """Outcome of a job closed before we looked: where did our NFT end up?"""
-        if not rec.asset_id:
+        # a robot killed right after delivering has the asset in its journal's facts but not
+        # yet in the record; restarted after the client closed the job, it must still tell
+        asset = rec.asset_id or self.ctx.facts.asset(rec.job_id)
+        if not asset:
             return Outcome.CLOSED
+        rec.asset_id = asset
         for who, outcome in (
             (rec.client, Outcome.SETTLED),
             (self.ctx.me.address, Outcome.REJECTED),
         ):
-            if asset_holding(self.ctx.algod, who, rec.asset_id) == 1:
+            if who and asset_holding(self.ctx.algod, who, asset) == 1:
                 return outcome
         return Outcome.CLOSED
 

@@ -338,6 +338,10 @@ def _port_open(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
+#: How long the robot may take to show the job settled after the client's order ended.
+SETTLE_SEEN_S = 45.0
+
+
 def _wait(pred: Callable[[], bool], timeout_s: float, poll_s: float = POLL_S) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -869,7 +873,9 @@ class Cell:
         algod = self.m.services.algod()
         robot = self.robot
         n = self.job_no
-        if not _wait(lambda: robot.status().jobs[n].outcome == "settled", 15.0, 0.1):
+        # a robot restarted late in the job (killed at `delivered`) first recovers its journal
+        # and follows the chain up: on a loaded 2-core CI machine that took more than 15 s
+        if not _wait(lambda: robot.status().jobs[n].outcome == "settled", SETTLE_SEEN_S, 0.1):
             fail("the robot never saw the job settle")
         if last:
             robot.stop()

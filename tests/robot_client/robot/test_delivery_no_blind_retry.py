@@ -128,3 +128,24 @@ def test_refused_delivery_gives_up(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     facts.set_asset(JOB, ASSET)
     _run(d, Mode.MAKE)
     assert market.calls == 1 and "overspend" in facts.gave_up(JOB)
+
+
+def test_a_robot_restarted_after_the_job_closed_finds_its_nft_in_its_journal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Killed right after delivering, the record had no asset yet while the journal's facts
+    had it; restarted after the client closed the job (CI run 9's `robot x delivered` cell),
+    the robot tells where its NFT went instead of reporting `closed`."""
+    d, facts = _delivery(tmp_path, _Market())
+    facts.set_asset(JOB, ASSET)
+    held = {("CLIENT", ASSET): 1}
+    monkeypatch.setattr(
+        delivery_mod, "asset_holding", lambda _a, who, asset: held.get((who, asset))
+    )
+    rec = JobRecord(job_id=JOB, client="CLIENT")
+    assert d._closed_outcome(rec).value == "settled" and rec.asset_id == ASSET
+    held = {("ME", ASSET): 1}  # rejected: the NFT came back to us
+    assert d._closed_outcome(JobRecord(job_id=JOB, client="CLIENT")).value == "rejected"
+    held = {}
+    assert d._closed_outcome(JobRecord(job_id=JOB)).value == "closed"  # nowhere we can tell
+    assert d._closed_outcome(JobRecord(job_id=JOB + 1)).value == "closed"  # nothing delivered
