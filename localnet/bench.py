@@ -19,7 +19,7 @@ from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
 from mob.localnet.accounts import genesis_accounts
-from mob.localnet.bench_async import AsyncRun, background
+from mob.localnet.bench_async import AsyncRun, background, percentile
 from mob.localnet.evaluator import GENESIS_ID, Evaluator
 from mob.localnet.testing import LocalnetHandle
 
@@ -33,11 +33,6 @@ class BenchRow:
     tx_per_s: float
     ratio_to_raw: float
     goal: str
-
-
-def _pct(values: list[float], q: float) -> float:
-    values = sorted(values)
-    return values[min(len(values) - 1, round(q * (len(values) - 1)))]
 
 
 class RawEvaluator:
@@ -214,7 +209,7 @@ def run_bench(
             "raw evaluator, 1 payment/block (baseline)",
             len(raw),
             raw_p50,
-            _pct(raw, 0.95),
+            percentile(raw, 0.95),
             1000 / raw_p50,
             1.0,
             "-",
@@ -226,7 +221,7 @@ def run_bench(
             "dev mode: 1 payment submit->confirmed",
             len(single),
             p50,
-            _pct(single, 0.95),
+            percentile(single, 0.95),
             1000 / p50,
             p50 / raw_p50,
             "p50 within 15 % of raw",
@@ -238,7 +233,7 @@ def run_bench(
             "dev mode: 16-txn group submit->confirmed",
             len(group),
             g50,
-            _pct(group, 0.95),
+            percentile(group, 0.95),
             16000 / g50,
             g50 / raw_p50,
             "-",
@@ -251,7 +246,7 @@ def run_bench(
                 f"batching 50 ms, {n_senders} senders x {gsize}-txn groups",
                 total,
                 statistics.median(lat),
-                _pct(lat, 0.95),
+                percentile(lat, 0.95),
                 tps,
                 statistics.median(lat) / raw_p50,
                 ">= 150 tx/s",

@@ -2,8 +2,8 @@
 
 `mob bench localnet`'s threaded senders sign and post one group at a time from Python threads on
 the same two cores, so they measure the client as much as the node. Here every group is signed
-before the clock starts, and one asyncio task per group posts its bytes over a pool of HTTP
-connections (`in_flight` at a time): what remains is the node. The node's `/metrics` phase sums
+before the clock starts, and `in_flight` asyncio connections post the bytes, one request at a
+time each: what remains is the node. The node's `/metrics` phase sums
 (`localnet/phases.py`), read before and after, say where its time went.
 """
 
@@ -52,9 +52,8 @@ class AsyncRun:
     tx_per_s: float
     p50_ms: float
     p95_ms: float
-    client_cpu_s: (
-        float  # the benchmark process's CPU while posting: well under wall = not the limit
-    )
+    #: the benchmark process's CPU while posting: well under `wall_s` = not the limit
+    client_cpu_s: float
     blocks: int
     txns_per_block: float
     phases: list[PhaseRow] = field(default_factory=list)
@@ -77,7 +76,8 @@ def background(**kw: float) -> Iterator[LocalnetHandle]:
             process.stop(Path(tmp))
 
 
-def _pct(values: list[float], q: float) -> float:
+def percentile(values: list[float], q: float) -> float:
+    """The `q` quantile of `values`, nearest rank (the benchmarks' p50/p95)."""
     values = sorted(values)
     return values[min(len(values) - 1, round(q * (len(values) - 1)))]
 
@@ -211,7 +211,7 @@ def async_throughput(
         wall_s=wall,
         tx_per_s=txns / wall,
         p50_ms=statistics.median(lat),
-        p95_ms=_pct(lat, 0.95),
+        p95_ms=percentile(lat, 0.95),
         client_cpu_s=cpu,
         blocks=blocks,
         txns_per_block=txns / max(1, blocks),

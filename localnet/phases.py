@@ -56,17 +56,12 @@ class PhaseClock:
         snap = self.snapshot()
         txns = snap.pop("txns")[0]
         lines: list[str] = []
-        for metric, what, pick in (
+        for metric, what, value in (
             ("mob_localnet_phase_seconds_total", "Seconds spent per phase since start", 1),
             ("mob_localnet_phase_count_total", "Times each phase ran since start", 0),
         ):
             lines += [f"# HELP {metric} {what}", f"# TYPE {metric} counter"]
-            lines += [
-                f'{metric}{{phase="{p}"}} {v[pick]:.6f}'
-                if pick
-                else f'{metric}{{phase="{p}"}} {v[pick]}'
-                for p, v in snap.items()
-            ]
+            lines += [f'{metric}{{phase="{p}"}} {cs[value]}' for p, cs in snap.items()]
         metric = "mob_localnet_block_txns_total"
         lines += [
             f"# HELP {metric} Transactions evaluated into blocks since start",

@@ -70,19 +70,16 @@ def _market_report(
     no_sync: bool,
     as_json: bool,
     title: str,
-    render: Callable[[Any], None] | None = None,
+    render: Callable[[Any, Any], None] | None = None,
 ) -> None:
-    """Open (and sync) the index, run `report(index, template, arg)`, print it."""
+    """Open (and sync) the index, run `report(index, template, arg)`, print it (`render`
+    takes the report and the address book)."""
     with cli_errors():
         _, idx, template = _open_market(index, app_id, no_sync, as_json)
         rep = report(idx, template, arg)
-        if render is not None and not as_json:
-            _BOOK["book"] = _book(idx, template)  # the renderer's names, from the same index
-        emit(rep, as_json, title=title, render=render)
-
-
-#: The address book of the report being rendered (`_market_report` fills it for `render`).
-_BOOK: dict[str, Any] = {}
+        # the renderer names addresses from the same index (built only if it renders)
+        shown = None if render is None else (lambda r: render(r, _book(idx, template)))
+        emit(rep, as_json, title=title, render=shown)
 
 
 def _book(idx: Any = None, template: int | None = None) -> Any:
@@ -112,13 +109,13 @@ def _book(idx: Any = None, template: int | None = None) -> Any:
     return book
 
 
-def _render_cell(rep: dict[str, Any]) -> None:
+def _render_cell(rep: dict[str, Any], book: Any) -> None:
     """Pioneer line, then one lineage table per NFT of the cell: mint, every transfer, sale
     and delivery in round order."""
     from rich.table import Table
 
     p = rep["pioneer"]
-    _short = _BOOK.get("book", _book()).label
+    _short = book.label
     console.print(
         f"cell {rep['cell']:x}: jobs {rep['jobs']}; pioneer "
         + (

@@ -17,6 +17,7 @@ from mob.scripts.common import (
     err_console,
     fail,
     make_table,
+    validation_message,
 )
 
 app = typer.Typer(
@@ -43,7 +44,7 @@ def router(
     try:
         MeshConfig(mode="router", listen=listen)
     except ValidationError as exc:
-        fail(f"--listen: {str(exc.errors()[0]['msg']).removeprefix('Value error, ')}")
+        fail(f"--listen: {validation_message(exc.errors()[0])}")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -22,6 +22,7 @@ from mob.scripts.common import (
     emit,
     err_console,
     fail,
+    validation_message,
 )
 
 if TYPE_CHECKING:
@@ -231,7 +232,7 @@ def run_order(
             fail(
                 "; ".join(
                     f"{FLAGS.get(str(e['loc'][0]), str(e['loc'][0])) if e['loc'] else 'input'}: "
-                    f"{str(e['msg']).removeprefix('Value error, ')}"
+                    f"{validation_message(e)}"
                     for e in exc.errors()
                 )
             )
@@ -384,9 +385,7 @@ def list_cmd(
 
 def _render_result(res: Any) -> None:
     from mob.core.labels import duration
-    from mob.scripts.common import address_book, print_kv
-
-    name = address_book().names.get(res.winner or "")
+    from mob.scripts.common import print_kv
 
     heard = sum(1 for b in res.bids if b.notice)
     print_kv(
@@ -395,7 +394,7 @@ def _render_result(res: Any) -> None:
             "outcome": res.outcome,
             "task": f"{res.kind} on cell {res.cell}",
             "bids on chain (mesh notice heard)": f"{len(res.bids)} ({heard})",
-            "winner": f"{res.winner} ({name})" if name else res.winner or "-",
+            "winner": res.winner or "-",  # print_kv names it
             "price µAlgo": f"{res.price_microalgo:,} (reserve {res.reserve_microalgo:,})",
             "collateral µAlgo": f"{res.collateral_microalgo:,}",
             "Job app / escrow": f"{res.job_app} / {res.escrow}",

@@ -59,6 +59,12 @@ def print_json(data: Any) -> None:
 _printed = {"json": False}
 
 
+def validation_message(error: Any) -> str:
+    """One pydantic error's text, without the "Value error, " it puts before a validator's
+    own message."""
+    return str(error["msg"]).removeprefix("Value error, ")
+
+
 def address_book() -> Any:
     """The names this machine knows for addresses: key files and robots under `$MOB_HOME`
     (`core.labels.AddressBook.local`), the deployed Template and the embedded localnet's
@@ -67,11 +73,9 @@ def address_book() -> Any:
 
     book = AddressBook.local()
     try:
-        from mob.contracts.clients.deploy import deployment_path
+        from mob.contracts.clients.deploy import load_deployment
 
-        app = json.loads(deployment_path().read_text()).get("app_id")
-        if isinstance(app, int) and app > 0:
-            book.add_app(app, "Template")
+        book.add_app(load_deployment().app_id, "Template")
     except Exception:  # no deployment here
         pass
     try:
@@ -399,9 +403,7 @@ def cli_errors() -> Iterator[None]:
         for e in exc.errors():
             loc = ".".join(str(p) for p in e["loc"]) or "input"
             flag = _flag_for(str(e["loc"][0])) if e["loc"] else None
-            # pydantic prefixes a validator's own message with "Value error, "
-            msg = str(e["msg"]).removeprefix("Value error, ")
-            parts.append(f"{flag or loc}: {msg}")
+            parts.append(f"{flag or loc}: {validation_message(e)}")
         fail("; ".join(parts))
     except MobError as exc:
         fault = classify(exc)

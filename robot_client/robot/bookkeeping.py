@@ -143,12 +143,13 @@ class Books:
         if not asset_id:
             return
         try:
-            held = asset_holding(ctx.algod, ctx.me.address, asset_id)
-            creator = asset_creator(ctx.algod, asset_id) if held == 0 else ""
-        except Exception as exc:  # algod down: the journal key keeps it to one try later
+            if asset_holding(ctx.algod, ctx.me.address, asset_id) != 0:
+                return
+            creator = asset_creator(ctx.algod, asset_id)
+        except Exception as exc:  # algod down: skipped, the 0.1 Algo stays locked
             log.info("job %d: close-out of asset %d not checked (%s)", job_id, asset_id, exc)
             return
-        if held != 0 or creator in ("", ctx.me.address):
+        if creator == ctx.me.address:
             return
         market = ctx.market
         intent = market.send(
