@@ -20,6 +20,9 @@ MAX_PRICE = 10**15
 MAX_CID_LEN = 64  # CIDv0 is 46 chars, CIDv1 base32 sha256 59
 MAX_UNIT_NAME = 8  # ASA unit name limit
 MAX_RATING = 5
+# bidders a request can refuse (`request_job(excluded)`): the robots that failed earlier
+# attempts of the same task (`mob order run --retries`)
+EXCLUDED_SLOTS = 4
 MAX_REASON_LEN = 256
 # Upper bound on the Template's max_duration parameter, s (30 days). The bid, execution and
 # review windows are each at most max_duration, so the deadlines a request can set stay within
@@ -134,6 +137,9 @@ JOB_BOX = BoxLayout(
         ("status", 8, U),
         ("job_app", 8, U),
         ("unit_name", 8, B),  # right-padded with zero bytes
+        # bidders the client refuses (re-auction of a failed job): EXCLUDED_SLOTS addresses,
+        # unused slots zero
+        ("excluded", 32 * EXCLUDED_SLOTS, B),
     ],
     tail="spec_cid",
 )

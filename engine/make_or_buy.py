@@ -41,6 +41,7 @@ class DeclineReason(StrEnum):
     AT_FLOOR = "price_at_floor"
     NOT_ACTIVE = "not_active"
     OWN_JOB = "own_job"  # the robot is the job's client (a relay it hired itself)
+    EXCLUDED = "excluded"  # the client refused it (it failed an earlier attempt of the task)
 
 
 class Mode(StrEnum):

@@ -150,6 +150,8 @@ def _render_cell(rep: dict[str, Any], book: Any) -> None:
         for r in sorted(rows, key=lambda r: (r[0], order.get(r[1], 3))):
             t.add_row(str(r[0]), r[1], r[2], r[3], r[4])
         console.print(t)
+    for chain in rep.get("reauctions", []):
+        console.print(_attempts_table(chain, book, "re-auction:"))
 
 
 @app.command()
@@ -228,6 +230,32 @@ def job(
                 str(m["round"]), m["type"], book.label(m["sender"]), book.label(to), str(amount)
             )
         console.print(p)
+    if len(tl.attempts) > 1:
+        console.print(_attempts_table(tl.attempts, book, f"re-auction of job {job_id}:"))
+
+
+def _attempts_table(chain: list[dict[str, Any]], book: Any, what: str) -> Any:
+    """A re-auction's chain: every request of one task by one client, oldest first."""
+    from mob.scripts.common import make_table
+
+    first = chain[0]
+    t = make_table(
+        f"{what} {len(chain)} requests of one task by {book.label(first.get('client'))}",
+        ("attempt", "job", "round", "reserve µAlgo", "excluded", "winner", "price µAlgo", "end"),
+        left=("excluded", "winner", "end"),
+    )
+    for a in chain:
+        t.add_row(
+            str(a["attempt"]),
+            str(a["job_id"]),
+            str(a["round"]),
+            f"{a['reserve']:,}",
+            ", ".join(book.label(x) for x in a["excluded"]) or "-",
+            book.label(a["winner"]),
+            f"{a['price']:,}" if a["price"] is not None else "-",
+            a["status"],
+        )
+    return t
 
 
 @app.command()

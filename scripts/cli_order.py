@@ -190,17 +190,40 @@ def run_order(
         help="Journal directory of this order (default $MOB_HOME/orders/NAME); must not hold "
         "another order.",
     ),
+    retries: int = typer.Option(
+        0,
+        "--retries",
+        min=0,
+        max=10,
+        help="Re-auction a job that ends liquidated or rejected up to N times, refusing the "
+        "robots that failed it (on chain: their bids are rejected).",
+    ),
+    retry_reserve: str = typer.Option(
+        "same",
+        "--retry-reserve",
+        help="Reserve of a re-auction: same, or raise (plus the collateral the failed robot "
+        "paid you).",
+    ),
+    retry_deadline: float | None = typer.Option(
+        None,
+        "--retry-deadline",
+        min=1.0,
+        help="No re-auction starts later than this many s after the order was placed "
+        "(default: no limit).",
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Request a task, watch the auction, award, fund by rekey, verify the NFT, pay or reject.
 
     Every step is journalled before it is sent: if this process dies (kill -9, power loss),
     `mob order resume NAME` continues the same order without posting a second job, funding
-    twice or paying twice.
+    twice or paying twice. With --retries a failed job is requested again (same task, the
+    failed robots excluded) until one settles.
     """
     from mob.engine.task import TaskKind
     from mob.robot_client.customer import (
         OrderRequest,
+        RetryPolicy,
         cell_at,
         check_order_name,
         default_order_name,
@@ -215,6 +238,13 @@ def run_order(
         if policy is not None and not auto:
             fail("--policy: only applies with --auto (without it you are asked)")
         pol = _policy(policy or "verify") if auto else None
+        if retry_reserve not in ("same", "raise"):
+            fail(f"--retry-reserve: {retry_reserve!r} must be same or raise")
+        retry = RetryPolicy(
+            retries=retries,
+            reserve="raise" if retry_reserve == "raise" else "same",
+            deadline_s=retry_deadline,
+        )
         target = cell if cell is not None else cell_at(*parse_latlon(str(at), "--at"))
         try:
             order = OrderRequest(
@@ -270,6 +300,7 @@ def run_order(
                 progress=progress,
                 state_dir=sdir,
                 name=order_name,
+                retry=retry,
             ),
             as_json,
             order_name,
@@ -375,7 +406,8 @@ def list_cmd(
             o.name,
             str(o.job_id or "-"),
             o.step,
-            o.outcome,
+            o.outcome
+            + (f" (attempt {o.result.attempt + 1})" if o.result and o.result.attempt else ""),
             str(o.pending_intents),
             proc,
             o.state_dir,
@@ -405,8 +437,29 @@ def _render_result(res: Any) -> None:
                 f"{k} {duration(v)}" for k, v in res.timeline_s.items()
             ),
             "journal (resumes)": f"{res.state_dir or '-'} ({res.resumes})",
+            **_attempt_rows(res),
         },
     )
+
+
+def _attempt_rows(res: Any) -> dict[str, Any]:
+    """The re-auction's chain of attempts, oldest first (nothing for a first attempt)."""
+    if not res.attempt:
+        return {}
+    from mob.scripts.common import address_book
+
+    book = address_book()
+    rows = {
+        f"attempt {a.attempt + 1}": f"job {a.job_id} {a.outcome}, won by "
+        f"{book.label(a.winner) if a.winner else '-'} at {a.price_microalgo:,} µAlgo"
+        f" (collateral to you {a.collateral_received_microalgo:,})"
+        for a in res.attempts
+    }
+    rows[f"attempt {res.attempt + 1}"] = (
+        f"job {res.job_id} {res.outcome}, reserve {res.reserve_microalgo:,} µAlgo, excluding "
+        + (", ".join(book.label(x) for x in res.excluded) or "nobody")
+    )
+    return rows
 
 
 @app.command("show")

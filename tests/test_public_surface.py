@@ -261,6 +261,7 @@ SURFACES: dict[str, list[str]] = {
         "run_daemon",
     ],
     "mob.robot_client.customer": [
+        "Attempt",
         "BidNotices",
         "BidSeen",
         "BidWatch",
@@ -274,6 +275,7 @@ SURFACES: dict[str, list[str]] = {
         "OrderStatus",
         "Policy",
         "Progress",
+        "RetryPolicy",
         "cell_at",
         "check_order_name",
         "default_order_name",

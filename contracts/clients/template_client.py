@@ -31,6 +31,7 @@ from mob.contracts.clients.client_base import (
     twsig,
 )
 from mob.contracts.constants import (
+    EXCLUDED_SLOTS,
     JOB_BOX,
     JOB_CODE_BOX,
     LISTING_BOX,
@@ -123,6 +124,28 @@ class JobRequest(BaseModel):
     bid_deadline: int = Field(gt=0, description="unix s")
     exec_deadline: int = Field(gt=0, description="unix s")
     review_window: int = Field(gt=0, description="s")
+    excluded: tuple[str, ...] = Field(
+        default=(),
+        max_length=EXCLUDED_SLOTS,
+        description="addresses whose bids the job refuses (robots that failed this task)",
+    )
+
+    @field_validator("excluded")
+    @classmethod
+    def _addresses(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        from algosdk.encoding import is_valid_address
+
+        bad = [a for a in v if not is_valid_address(a)]
+        if bad:
+            raise ValueError(f"not Algorand addresses: {bad}")
+        return tuple(dict.fromkeys(v))  # one slot per address
+
+    def excluded_bytes(self) -> bytes:
+        """The `excluded` argument: EXCLUDED_SLOTS 32-byte public keys, zero for unused."""
+        from algosdk.encoding import decode_address
+
+        raw = b"".join(decode_address(a) for a in self.excluded)
+        return raw.ljust(32 * EXCLUDED_SLOTS, b"\x00")
 
     @model_validator(mode="after")
     def _default_unit_name(self) -> JobRequest:
@@ -174,6 +197,7 @@ class JobInfo(BaseModel):
     status: Status
     job_app: int
     unit_name: str
+    excluded: tuple[str, ...] = ()  # bidders the job refuses (`bid_not_excluded`)
 
 
 class Reputation(BaseModel):
@@ -203,6 +227,12 @@ class Listing(BaseModel):
 
 
 ZERO_ADDRESS = encode_address(bytes(32))
+
+
+def excluded_addresses(raw: bytes) -> tuple[str, ...]:
+    """The addresses in a job box's `excluded` field (zero slots skipped)."""
+    keys = (raw[k : k + 32] for k in range(0, len(raw), 32))
+    return tuple(encode_address(k) for k in keys if k != bytes(32))
 
 
 def job_id_taken(message: str) -> bool:
@@ -338,6 +368,7 @@ class TemplateClient(AppClient):
         d["job_id"] = job_id
         d["best_bidder"] = None if d["best_bidder"] == ZERO_ADDRESS else d["best_bidder"]
         d["unit_name"] = bytes(d["unit_name"]).rstrip(b"\x00").decode()
+        d["excluded"] = excluded_addresses(bytes(d["excluded"]))
         return JobInfo(**d)
 
     def job_exists(self, job_id: int) -> bool:
@@ -564,6 +595,7 @@ class TemplateClient(AppClient):
                 req.exec_deadline,
                 req.review_window,
                 params_version,
+                req.excluded_bytes(),
             ],
             boxes=[
                 *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),

@@ -7,6 +7,7 @@ Template app id scopes the market (several markets can share one chain).
 
 from __future__ import annotations
 
+import base64
 import json
 from dataclasses import dataclass, field
 from typing import Any
@@ -62,6 +63,8 @@ class JobTimeline:
     steps: list[dict[str, Any]] = field(default_factory=list)
     bids: list[dict[str, Any]] = field(default_factory=list)
     payments: list[dict[str, Any]] = field(default_factory=list)
+    # every request of the same task by the same client, this one included (a re-auction)
+    attempts: list[dict[str, Any]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return self.__dict__
@@ -93,24 +96,94 @@ def job_timeline(index: AuditIndex, template: int, job_id: int) -> JobTimeline:
             step["rekey_proof"] = _rekey_proof(index, e["args"]["escrow"], job_app, e["round"])
         tl.steps.append(step)
     names = [s["event"] for s in tl.steps]
-    for final, status in (
-        ("Settled", "settled"),
-        ("Rejected", "rejected"),
-        ("Liquidated", "liquidated"),
-        ("JobCancelled", "cancelled"),
-        ("JobExpired", "expired"),
-        ("Delivered", "delivered"),
-        ("Funded", "funded"),
-        ("JobAwarded", "awarded"),
-        ("BidPlaced", "bidding"),
-        ("JobRequested", "requested"),
-    ):
+    for final, status in _STATUS_BY_EVENT:
         if final in names:
             tl.status = status
             break
     if job_app:
         tl.payments = _money_moves(index, job_app)
+    tl.attempts = attempts(index, template, job_id)
     return tl
+
+
+def _status(index: AuditIndex, template: int, job_id: int, job_app: int | None) -> str:
+    """How a job ended (or how far it got), from its events."""
+    names = {
+        e["name"]
+        for e in _events(index, "app_id = ?", [template])
+        if e["args"].get("job_id") == job_id
+    }
+    if job_app:
+        names |= {e["name"] for e in _events(index, "app_id = ?", [job_app])}
+    for event, status in _STATUS_BY_EVENT:
+        if event in names:
+            return status
+    return "unknown"
+
+
+_STATUS_BY_EVENT = (
+    ("Settled", "settled"),
+    ("Rejected", "rejected"),
+    ("Liquidated", "liquidated"),
+    ("JobCancelled", "cancelled"),
+    ("JobExpired", "expired"),
+    ("Delivered", "delivered"),
+    ("Funded", "funded"),
+    ("JobAwarded", "awarded"),
+    ("BidPlaced", "bidding"),
+    ("JobRequested", "requested"),
+)
+
+
+def _excluded(index: AuditIndex, event: dict[str, Any]) -> list[str]:
+    """The bidders a request refused: its `request_job` call's `excluded` argument (the last
+    application argument), read from the indexed call."""
+    from mob.contracts.clients.template_client import excluded_addresses
+
+    rows = index.rows(
+        "SELECT app_args FROM txns WHERE txid = ? AND path = ?", [event["txid"], event["path"]]
+    )
+    if not rows or not rows[0]["app_args"]:
+        return []
+    args = json.loads(rows[0]["app_args"])
+    raw = base64.b64decode(args[-1]) if args else b""
+    return list(excluded_addresses(raw)) if len(raw) % 32 == 0 else []
+
+
+def attempts(index: AuditIndex, template: int, job_id: int) -> list[dict[str, Any]]:
+    """The chain of attempts job `job_id` belongs to: every request by its client of the same
+    task (kind, cell and spec hash), oldest first - a re-auction requests the same spec again
+    - each with its winner, how it ended and whom its auction refused."""
+    reqs = _events(index, "app_id = ? AND name = 'JobRequested'", [template])
+    mine = next((e for e in reqs if int(e["args"]["job_id"]) == job_id), None)
+    if mine is None:
+        return []
+    task = ("client", "kind", "cell", "spec_hash")
+    same = [e for e in reqs if all(e["args"].get(k) == mine["args"].get(k) for k in task)]
+    awards = {
+        int(e["args"]["job_id"]): e["args"]
+        for e in _events(index, "app_id = ? AND name = 'JobAwarded'", [template])
+    }
+    out = []
+    for n, e in enumerate(same):
+        j = int(e["args"]["job_id"])
+        award = awards.get(j, {})
+        app = int(award["job_app"]) if award else None
+        out.append(
+            {
+                "attempt": n + 1,
+                "job_id": j,
+                "client": e["args"]["client"],
+                "round": e["round"],
+                "reserve": int(e["args"]["reserve"]),
+                "excluded": _excluded(index, e),
+                "winner": award.get("provider"),
+                "price": int(award["price"]) if award else None,
+                "job_app": app,
+                "status": _status(index, template, j, app),
+            }
+        )
+    return out
 
 
 def _rekey_proof(index: AuditIndex, escrow: str, job_app: int, rnd: int) -> dict[str, Any] | None:
@@ -207,11 +280,20 @@ def cell_report(index: AuditIndex, template: int, cell: int) -> dict[str, Any]:
                 "commissions_microalgo": sum(int(s.get("commission", 0)) for s in sales),
             }
         )
+    chains: list[list[dict[str, Any]]] = []
+    seen: set[int] = set()
+    for j in jobs:
+        if j not in seen:
+            chain = attempts(index, template, j)
+            seen |= {int(a["job_id"]) for a in chain}
+            if len(chain) > 1:
+                chains.append(chain)
     return {
         "cell": cell,
         "pioneer": pioneers[0] if pioneers else None,
         "jobs": jobs,
         "nfts": lineage,
+        "reauctions": chains,  # requests of one task by one client, when there were several
     }
 
 

@@ -1,7 +1,7 @@
 """The customer: ordering a task end to end (thesis Algorithm 2, journalled).
 
 `order` (what is ordered), `auction` (announcing it, following its bids), `review` (verifying
-a delivery and deciding), `record` (the order's journal and what it records), `intents` (each
+a delivery and deciding), `reauction` (re-requesting a failed job), `record` (the order's journal and what it records), `intents` (each
 chain step recorded, sent and retried through that journal), `run` (the journalled Algorithm 2,
 `OrderRun`, the only implementation) and `buyer` (the client's sessions, placing and resuming
 orders).
@@ -10,6 +10,7 @@ orders).
 from mob.robot_client.customer.auction import BidNotices, BidSeen, BidWatch
 from mob.robot_client.customer.buyer import Buyer
 from mob.robot_client.customer.order import OrderRequest, cell_at
+from mob.robot_client.customer.reauction import Attempt, RetryPolicy
 from mob.robot_client.customer.record import (
     CRASH_ENV,
     OrderRecord,
@@ -27,6 +28,7 @@ from mob.robot_client.customer.run import Decide, OrderRun
 
 __all__ = [
     "CRASH_ENV",
+    "Attempt",
     "BidNotices",
     "BidSeen",
     "BidWatch",
@@ -39,6 +41,7 @@ __all__ = [
     "OrderStatus",
     "Policy",
     "Progress",
+    "RetryPolicy",
     "cell_at",
     "check_order_name",
     "default_order_name",

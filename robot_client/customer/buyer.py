@@ -20,6 +20,7 @@ from mob.contracts.clients.client_base import Signer
 from mob.contracts.clients.template_client import TemplateClient
 from mob.robot_client.customer.auction import BidNotices
 from mob.robot_client.customer.order import OrderRequest
+from mob.robot_client.customer.reauction import RetryPolicy
 from mob.robot_client.customer.record import (
     OrderResult,
     Progress,
@@ -65,9 +66,11 @@ class Buyer:
         tidy: bool = True,
         state_dir: Path | str | None = None,
         name: str | None = None,
+        retry: RetryPolicy | None = None,
     ) -> Iterator[OrderRun]:
         """A new order journalled in `state_dir` (default `<orders_dir>/<name>`), held open
-        while the caller drives it (`OrderRun.drive`, or its steps one by one)."""
+        while the caller drives it (`OrderRun.drive`, or its steps one by one); `retry`: how a
+        failed job is re-auctioned (default: not)."""
         name = check_order_name(name or default_order_name(order))
         self.preflight(order)  # before the journal: a refused order leaves nothing behind
         if state_dir is None:
@@ -85,6 +88,7 @@ class Buyer:
                 decide=decide,
                 progress=progress,
                 tidy=tidy,
+                retry=retry,
             )
 
     def preflight(self, order: OrderRequest) -> None:

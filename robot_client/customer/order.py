@@ -82,8 +82,9 @@ class OrderRequest(BaseModel):
         """sha256 of `spec_bytes`: the job box's `spec_hash`."""
         return hashlib.sha256(self.spec_bytes()).digest()
 
-    def job_request(self, spec_cid: str, now: int) -> JobRequest:
-        """The Template's `request_job` arguments, windows counted from chain time `now`."""
+    def job_request(self, spec_cid: str, now: int, excluded: tuple[str, ...] = ()) -> JobRequest:
+        """The Template's `request_job` arguments, windows counted from chain time `now`;
+        `excluded`: bidders the job refuses (a re-auction's failed robots)."""
         return JobRequest(
             kind=CHAIN_KIND[self.kind],
             cell=h3.str_to_int(self.cell),
@@ -94,6 +95,7 @@ class OrderRequest(BaseModel):
             bid_deadline=now + self.bid_window_s,
             exec_deadline=now + self.bid_window_s + self.exec_window_s,
             review_window=self.review_window_s,
+            excluded=excluded,
         )
 
 

@@ -26,6 +26,7 @@ from mob.core.process import hold_lock, lock_holder
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.customer.auction import BidSeen
 from mob.robot_client.customer.order import OrderRequest
+from mob.robot_client.customer.reauction import Attempt, RetryPolicy
 from mob.robot_client.customer.review import Policy
 from mob.robot_client.errors import JournalError, OrderError
 from mob.robot_client.health.failure_policy import ServiceWait
@@ -67,6 +68,9 @@ class OrderResult(BaseModel):
     name: str = ""  # the order's name (its state directory under $MOB_HOME/orders)
     state_dir: str | None = None  # where its journal lives
     resumes: int = 0  # how many times a restarted process continued it
+    attempt: int = 0  # this attempt's number: 0 is the first request (re-auctions after)
+    attempts: list[Attempt] = Field(default_factory=list)  # the earlier, failed attempts
+    excluded: list[str] = Field(default_factory=list)  # bidders this attempt's job refuses
 
     @field_validator("bids")
     @classmethod
@@ -91,6 +95,7 @@ class OrderRecord(BaseModel):
     policy: Policy | None = None  # None: ask through the decide callback
     tidy: bool = True
     created: float  # unix s
+    retry: RetryPolicy = Field(default_factory=RetryPolicy)  # re-auction of a failed job
 
 
 class OrderStatus(BaseModel):
@@ -172,7 +177,7 @@ def read_order(state_dir: Path | str) -> OrderStatus | None:
         return OrderStatus(
             name=rec.name,
             state_dir=str(d),
-            job_id=int(journal.fact("job_id", 0) or 0),
+            job_id=int(res.get("job_id") or journal.fact("job_id", 0) or 0),
             step=str(st.get("step", "new")),
             outcome=str(res.get("outcome", "open")),
             done=bool(journal.fact("done", False)),

@@ -52,6 +52,14 @@ from mob.robot_client.chain.market import Market, chain_now
 from mob.robot_client.customer.auction import BidWatch, announce_job, confirm_notices
 from mob.robot_client.customer.intents import POLL_S, Intents
 from mob.robot_client.customer.order import OrderRequest
+from mob.robot_client.customer.reauction import (
+    RETRY_OUTCOMES,
+    Attempt,
+    RetryPolicy,
+    next_excluded,
+    next_reserve,
+    why_not_retry,
+)
 from mob.robot_client.customer.record import (
     ORDER_FACT,
     STATE_FACT,
@@ -141,6 +149,7 @@ class OrderRun:
         decide: Decide | None = None,
         progress: Progress | None = None,
         tidy: bool = True,
+        retry: RetryPolicy | None = None,
     ) -> OrderRun:
         """A new order in an empty journal: its record is the first fact written."""
         if policy is None and decide is None:
@@ -160,6 +169,7 @@ class OrderRun:
             policy=policy,
             tidy=tidy,
             created=time.time(),
+            retry=retry or RetryPolicy(),
         )
         journal.set_fact(ORDER_FACT, rec.model_dump(mode="json"))
         return cls(buyer, journal, rec, state_dir, decide=decide, progress=progress)
@@ -230,6 +240,11 @@ class OrderRun:
         if self.progress:
             self.progress(step, self.res)
 
+    def _fact(self, name: str) -> str:
+        """The journal fact `name` of this attempt: the first keeps the plain names (as in
+        journals from before re-auction), attempt k uses `name@k`."""
+        return name if self.res.attempt == 0 else f"{name}@{self.res.attempt}"
+
     def _finish(self, outcome: str, step: str | None = None) -> OrderResult:
         self.res.outcome = outcome
         if (step or outcome) not in self.res.timeline_s:
@@ -293,17 +308,23 @@ class OrderRun:
         self.journal.set_fact(WAITING_FACT, [w.model_dump(mode="json") for w in outages.waiting()])
 
     def _steps(self) -> OrderResult:
-        if self.done:
-            return self.res
+        while not self.done:
+            outcome = self._attempt_steps()
+            if not self._reauction(outcome):
+                return self._finish(outcome, "expired" if outcome == "no_bids" else None)
+        return self.res
+
+    def _attempt_steps(self) -> str:
+        """One attempt, request to final state; returns its outcome (recorded, not tidied)."""
         job = self.watch(self.post())
         if job is None:
-            return self._gone()
+            return self._ended(self._gone())
         if job.status == Status.OPEN and job.bid_count == 0:
-            return self.expire(job)
+            return self._ended(self.expire(job))
         jc = self.award(job)
         st = self.fund(jc)
         if st is None:
-            return self._gone()
+            return self._ended(self._gone())
         st = self.wait_delivery(jc)
         if st.status == Status.DELIVERED:
             st = self.settle(jc, st)
@@ -312,7 +333,74 @@ class OrderRun:
             self.save()
         if st.status == Status.SETTLED:
             self.collect(jc, st)
-        return self._finish(st.status.name.lower())
+        return self._ended(st.status.name.lower())
+
+    def _ended(self, outcome: str) -> str:
+        """Record the attempt's outcome first: a restart after it (the job may be closed by
+        then) reads it back in `_gone`."""
+        if self.res.outcome != outcome:
+            self.res.outcome = outcome
+            self.save()
+        return outcome
+
+    def _reauction(self, outcome: str) -> bool:
+        """Start the next attempt if the retry policy says so (True); the switch is one fact
+        write, so a restart is either still in the failed attempt (and decides again, the same
+        way) or already in the new one. The failed job is tidied first (closed, MBRs and
+        credits withdrawn): the next request must not wait on its boxes."""
+        why = why_not_retry(
+            self.rec.retry, outcome, self.res.attempt, self.rec.created, time.time()
+        )
+        if why is not None:
+            if outcome in RETRY_OUTCOMES and self.rec.retry.retries:
+                log.info("order %s: not re-auctioned: %s", self.rec.name, why)
+            return False
+        old = self.res
+        if self.rec.tidy and old.job_id:
+            self.tidy(old.job_id)
+        reserve = next_reserve(
+            self.rec.retry, old.reserve_microalgo, old.collateral_received_microalgo
+        )
+        summary = Attempt(
+            attempt=old.attempt,
+            job_id=old.job_id,
+            outcome=outcome,
+            winner=old.winner,
+            price_microalgo=old.price_microalgo,
+            reserve_microalgo=old.reserve_microalgo,
+            collateral_received_microalgo=old.collateral_received_microalgo,
+            job_app=old.job_app,
+            escrow=old.escrow,
+            excluded=list(old.excluded),
+            reason=old.reason,
+            timeline_s=dict(old.timeline_s),
+        )
+        self.res = OrderResult(
+            job_id=0,
+            kind=old.kind,
+            cell=old.cell,
+            reserve_microalgo=reserve,
+            name=old.name,
+            state_dir=old.state_dir,
+            resumes=old.resumes,
+            attempt=old.attempt + 1,
+            attempts=[*old.attempts, summary],
+            excluded=next_excluded(old.excluded, old.winner),
+        )
+        self.follow_round = None
+        log.info(
+            "order %s: job %d %s; re-auctioning (attempt %d of %d, reserve %d µAlgo, excluding %s)",
+            self.rec.name,
+            old.job_id,
+            outcome,
+            self.res.attempt + 1,
+            self.rec.retry.retries + 1,
+            reserve,
+            ", ".join(self.res.excluded) or "nobody",
+        )
+        self.mark("reauctioned")  # the one write that switches attempts
+        checkpoint("reauction:switched")
+        return True
 
     def post(self) -> int:
         """Step 1: settle what the journal holds as pending (identical bytes), post the
@@ -331,17 +419,20 @@ class OrderRun:
 
     def _request(self) -> int:
         """The job id of this order's request: posted once, whatever happens."""
-        known = self.journal.fact("job_id")
+        known = self.journal.fact(self._fact("job_id"))
         if known:
             return int(known)
         tries = 0
+        prefix = "request" if self.res.attempt == 0 else f"request@{self.res.attempt}"
         while True:
-            mine = self.journal.intents(purpose="request")
+            mine = [
+                i for i in self.journal.intents(purpose="request") if i.key.startswith(prefix + ":")
+            ]
             intent = next((i for i in mine if i.state == "confirmed"), None)
             if intent is not None:
                 break
             pending = next((i for i in mine if i.state == "pending"), None)
-            key = pending.key if pending is not None else f"request:{len(mine)}"
+            key = pending.key if pending is not None else f"{prefix}:{len(mine)}"
             intent = self.intents.act(key, "request", self._build_request)
             if intent.state == "confirmed":
                 break
@@ -362,7 +453,7 @@ class OrderRun:
             )
             log.info("order %s: request refused (%s), requesting again", self.rec.name, why)
         job_id = self._requested_job_id(intent)
-        self.journal.set_fact("job_id", job_id)
+        self.journal.set_fact(self._fact("job_id"), job_id)
         self.res.job_id = job_id
         self.mark("requested")
         return job_id
@@ -391,7 +482,8 @@ class OrderRun:
         # link (5 s each) that is a minute, so the windows start when the request can land,
         # not when this process read the clock (on loopback the lead is 0).
         lead = REQUEST_ROUND_TRIPS * rtt if rtt > SLOW_LINK_RTT_S else 0.0
-        req = self.order.job_request(spec_cid, int(now + lead) + 1)
+        order = self.order.model_copy(update={"reserve_microalgo": self.res.reserve_microalgo})
+        req = order.job_request(spec_cid, int(now + lead) + 1, tuple(self.res.excluded))
         return signed_group(self.tc.add_request_job, self.me, req)
 
     def _requested_job_id(self, intent: Intent) -> int:
@@ -412,10 +504,10 @@ class OrderRun:
     def _announce(self, job: JobInfo) -> None:
         if self.buyer.notices is not None:  # before robots can hear of it
             self.buyer.notices.watch(job.job_id)
-        if self.journal.fact("announced") or self.buyer.mesh is None:
+        if self.journal.fact(self._fact("announced")) or self.buyer.mesh is None:
             return
         announce_job(self.buyer.mesh, self.tc.app_id, job, self.order)
-        self.journal.set_fact("announced", True)
+        self.journal.set_fact(self._fact("announced"), True)
 
     def watch(self, job_id: int) -> JobInfo | None:
         """Step 2: follow an open auction to its deadline, every bid journalled with the next
@@ -454,8 +546,8 @@ class OrderRun:
         self.save()
         return cur if cur is None else self._job(job_id)
 
-    def expire(self, job: JobInfo) -> OrderResult:
-        """Nobody bid: expire the job (its request MBR comes back) and finish `no_bids`."""
+    def expire(self, job: JobInfo) -> str:
+        """Nobody bid: expire the job (its request MBR comes back); the outcome `no_bids`."""
 
         def gone() -> bool:
             j = self._job(job.job_id)
@@ -471,7 +563,7 @@ class OrderRun:
             )
         except OrderError as exc:
             log.info("job %d: expire refused: %s", job.job_id, exc)
-        return self._finish("no_bids", "expired")
+        return "no_bids"
 
     def award(self, job: JobInfo) -> JobClient:
         """Step 3a: award the best bid once (or find the Job the winner awarded itself)."""
@@ -637,14 +729,15 @@ class OrderRun:
             done=lambda: asset_holding(self.algod, self.me.address, st.nft) == 1,
         )
 
-    def _gone(self) -> OrderResult:
-        """The job box is deleted (closed, expired or cancelled) before we saw the end."""
+    def _gone(self) -> str:
+        """The outcome of a job whose box is deleted (closed, expired or cancelled) before we
+        saw the end."""
         final = {s.name.lower() for s in FINAL_STATUSES} | {"no_bids"}
         outcome = self.res.outcome if self.res.outcome in final else "closed"
         mine = self.res.asset_id and asset_holding(self.algod, self.me.address, self.res.asset_id)
         if outcome == "closed" and mine == 1:
             outcome = "settled"  # confirmed, then closed by someone before we looked
-        return self._finish(outcome)
+        return outcome
 
     def tidy(self, job_id: int) -> None:
         """Step 6: close the finished job (MBRs credited to us) and withdraw what we are

@@ -106,6 +106,11 @@ class Auction:
             if rec.decision is Decision.UNPRICED:
                 rec.decline(DeclineReason.OWN_JOB)
             return
+        if me in job.excluded:  # a re-auction after it failed: the contract refuses its bids
+            if rec.decision is Decision.UNPRICED:
+                rec.decline(DeclineReason.EXCLUDED)
+                log.info("job %d: excluded by the client (failed this task before)", job.job_id)
+            return
         if rec.decision is Decision.UNPRICED and self._price(job, rec) is not Decision.BID:
             return
         if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:

@@ -18,6 +18,7 @@ from mob.contracts.clients.job_client import INNER, JobClient
 from mob.contracts.clients.nft import cell_unit_name
 from mob.contracts.clients.template_client import ACCOUNT_MBR, ASSET_OPTIN_MBR, TemplateClient
 from mob.contracts.constants import (
+    EXCLUDED_SLOTS,
     LISTING_BOX,
     Status,
     box_mbr,
@@ -228,6 +229,7 @@ def _request_args(market: Market, pay: TransactionWithSigner, **over: Any) -> li
         "exec_deadline": now + 660,
         "review_window": 60,
         "params_version": market.tc.params_version(),
+        "excluded": bytes(32 * EXCLUDED_SLOTS),
     }
     fields.update(over)
     return [pay, *fields.values()]

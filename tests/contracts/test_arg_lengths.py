@@ -24,7 +24,14 @@ from typer.testing import CliRunner
 
 from mob.contracts.clients.client_base import BUILD_DIR, Signer, program, suggested
 from mob.contracts.clients.nft import cell_unit_name
-from mob.contracts.constants import JOB_BOX, Status, job_box_name, pioneer_box_name, rep_box_name
+from mob.contracts.constants import (
+    EXCLUDED_SLOTS,
+    JOB_BOX,
+    Status,
+    job_box_name,
+    pioneer_box_name,
+    rep_box_name,
+)
 from mob.contracts.tools.arg_audit import ArgCheck, audit, audit_app, static_size
 from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Job, Market, fresh_cell
 
@@ -199,6 +206,7 @@ def _request_args(market: Market, who: Signer, cell: int, spec_hash: bytes) -> l
         u64.encode(now + BID_WINDOW + EXEC_WINDOW),
         u64.encode(REVIEW),
         u64.encode(market.tc.params_version()),
+        bytes(32 * EXCLUDED_SLOTS),
     ]
 
 

@@ -41,6 +41,7 @@ from hypothesis.stateful import (
 from mob.contracts.clients.client_base import Signer, execute, program, suggested, twsig
 from mob.contracts.clients.job_client import JobClient
 from mob.contracts.constants import (
+    EXCLUDED_SLOTS,
     JOB_BOX,
     Status,
     job_box_name,
@@ -450,6 +451,7 @@ class Solvency(RuleBasedStateMachine):
             "exec_deadline": (now + BID_WINDOW + EXEC_WINDOW).to_bytes(8, "big"),
             "review_window": (REVIEW).to_bytes(8, "big"),
             "params_version": m.tc.params_version().to_bytes(8, "big"),
+            "excluded": bytes(32 * EXCLUDED_SLOTS),
         }
         for arg in sel.args:
             if str(arg.type) != "pay":

@@ -36,6 +36,7 @@ from pyteal import (
 
 from mob.contracts.constants import (
     BPS,
+    EXCLUDED_SLOTS,
     JOB_BOX,
     MAX_CID_LEN,
     MAX_PRICE,
@@ -70,11 +71,16 @@ from mob.contracts.programs.template.state import (
     state,
 )
 
+# `request_job(excluded)` is a literal size in the ABI type below: EXCLUDED_SLOTS addresses
+if 32 * EXCLUDED_SLOTS != 128:  # pragma: no cover
+    raise ImportError("request_job's excluded argument must be 32 * EXCLUDED_SLOTS bytes")
+
 
 # request_job -------------------------------------------------------------------------------
 #   [0] pay   client -> Template        MBR of the new boxes (surplus credited back)
 #   [1] appl  request_job(mbr, kind, cell, spec_hash, spec_cid, unit_name, reserve,
-#             min_price, bid_deadline, exec_deadline, review_window, params_version) -> job id
+#             min_price, bid_deadline, exec_deadline, review_window, params_version,
+#             excluded) -> job id
 #             boxes: job (job_counter + 1), client rep, pioneer (cell, kind)
 # rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero params_current
 #   kind_valid
@@ -94,6 +100,7 @@ def request_job(
     exec_deadline: abi.Uint64,
     review_window: abi.Uint64,
     params_version: abi.Uint64,
+    excluded: abi.StaticBytes[Literal[128]],
     *,
     output: abi.Uint64,
 ) -> Expr:
@@ -105,7 +112,9 @@ def request_job(
     min price 0 or above the reserve; any argument of the wrong encoded size (`<arg>_len`);
     bid deadline outside [now + min, now + max]; execution deadline not after the bid
     deadline or too far; review window outside [min, max]; empty/too long CID; empty
-    spec hash or unit name."""
+    spec hash or unit name. `excluded` holds up to EXCLUDED_SLOTS addresses (zero bytes for
+    unused slots) whose bids the job refuses (`bid_not_excluded`): the robots that failed
+    earlier attempts of the same task."""
     p = mbr.get()
     job_id = ScratchVar(TealType.uint64)
     before = ScratchVar(TealType.uint64)
@@ -125,6 +134,7 @@ def request_job(
         "step_floor": Itob(state.step_floor.get()),
         "collateral_bps": Itob(state.collateral_bps.get()),
         "unit_name": unit_name.get(),
+        "excluded": excluded.get(),
     }
     parts: list[Expr] = []
     for f in JOB_BOX.fields.values():
@@ -190,7 +200,7 @@ def request_job(
 # bid ---------------------------------------------------------------------------------------
 #   [0] pay   bidder -> Template        collateral (+ bidder rep box MBR if new)
 #   [1] appl  bid(collateral, job_id, price)      boxes: job, bidder rep, previous best rep
-# rules: job_exists job_open bid_before_deadline bid_not_client bid_min_price
+# rules: job_exists job_open bid_before_deadline bid_not_client bid_not_excluded bid_min_price
 #   bid_within_reserve bid_step collateral_type collateral_receiver collateral_sender
 #   collateral_rekey_to_zero collateral_close_to_zero collateral_amount
 @sized
@@ -199,7 +209,7 @@ def bid(collateral: abi.PaymentTransaction, job_id: abi.Uint64, price: abi.Uint6
            appl bid(collateral, job_id, price)]; boxes: job, bidder rep, previous best rep.
     The previous best bidder's collateral is credited to it (pull over push, see module).
     Should fail if: no such job; job not OPEN; at/after the bid deadline; bidder is the
-    client; price below the job's min price or above the reserve; price not below best minus
+    client or one the client excluded; price below the job's min price or above the reserve; price not below best minus
     max(step_floor, best*step_bps/1e4); payment of another type / from someone else / to
     another receiver / rekey or close set; amount below
     max(ceil(price*ratio/1e4), Global.min_balance) + MBR."""
@@ -217,6 +227,17 @@ def bid(collateral: abi.PaymentTransaction, job_id: abi.Uint64, price: abi.Uint6
         rule(get_u64(b, JOB_BOX, "status") == S(Status.OPEN), "job_open"),
         rule(get_u64(b, JOB_BOX, "bid_deadline") > NOW, "bid_before_deadline"),
         rule(Txn.sender() != get_bytes(b, JOB_BOX, "client"), "bid_not_client"),
+        # the client refused this bidder (it failed an earlier attempt of the task): without
+        # this it could win the re-auction, or self-award, and fail again
+        rule(
+            And(
+                *(
+                    Extract(get_bytes(b, JOB_BOX, "excluded"), Int(32 * k), Int(32)) != Txn.sender()
+                    for k in range(EXCLUDED_SLOTS)
+                )
+            ),
+            "bid_not_excluded",
+        ),
         rule(price.get() >= get_u64(b, JOB_BOX, "min_price"), "bid_min_price"),
         rule(price.get() <= get_u64(b, JOB_BOX, "reserve"), "bid_within_reserve"),
         count.store(get_u64(b, JOB_BOX, "bid_count")),

@@ -249,3 +249,32 @@ def test_fail_collateral_amount_below_min_balance(market: Market) -> None:
             [tc.payment(robot, 80_000), job.job_id, 400_000],
             boxes=[job_box_name(job.job_id), rep_box_name(robot.address)],
         )
+
+
+def test_fail_bid_not_excluded(market: Market) -> None:
+    """A re-auction refuses the robots that failed the task before (`request_job(excluded)`):
+    each of the four slots is checked, and the refused bidder pays nothing."""
+    tc = market.tc
+    bad = market.accounts(4)
+    job = market.request(market.accounts(1)[0], excluded=tuple(b.address for b in bad))
+    assert tc.job(job.job_id).excluded == tuple(b.address for b in bad)
+    for who in bad:
+        with fails("bid_not_excluded"):
+            tc.bid(who, job.job_id, 5_000_000)
+    assert tc.job(job.job_id).bid_count == 0
+
+
+def test_pass_bid_beside_an_exclusion(market: Market, deltas) -> None:  # type: ignore[no-untyped-def]
+    """An excluded robot changes nothing for the others: same collateral, same balances."""
+    tc = market.tc
+    bad, good = market.accounts(2)
+    job = market.request(market.accounts(1)[0], excluded=(bad.address,))
+    info = tc.job(job.job_id)
+    assert info.excluded == (bad.address,)
+    rep_mbr = box_mbr(rep_box_name(good.address), REP_BOX.fixed_size)
+    d = deltas(good.address, tc.address)
+    tc.bid(good, job.job_id, 6_000_000)
+    c = collateral_for(6_000_000, 2_000)
+    assert d() == {good.address: -c - rep_mbr - 2 * MIN_FEE, tc.address: c + rep_mbr}
+    info = tc.job(job.job_id)
+    assert (info.best_bidder, info.best_price, info.bid_count) == (good.address, 6_000_000, 1)

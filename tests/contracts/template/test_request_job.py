@@ -41,6 +41,7 @@ def test_pass_request_job(market: Market, deltas) -> None:  # type: ignore[no-un
     assert d() == {client.address: -mbr - 2 * MIN_FEE, tc.address: mbr}
     assert info.client == client.address and info.reserve == 7_000_000
     assert info.status == Status.OPEN and info.bid_count == 0 and info.best_bidder is None
+    assert info.excluded == ()  # nobody refused
     assert (info.step_bps, info.step_floor, info.collateral_bps) == (100, 1_000, 2_000)
     rep = tc.reputation(client.address)
     assert rep is not None and rep.refundable == 0  # the payment matched the measured MBR
@@ -96,6 +97,7 @@ def _raw_request(market: Market, c, *, pay: int = 1_000_000, reserve: int = 1_00
             now + 2 * BID_WINDOW,
             BID_WINDOW,
             tc.params_version(),
+            bytes(128),  # excluded: nobody
         ],
         boxes=[job_box_name(tc.job_counter() + 1), rep_box_name(c.address), pioneer_box_name(7, 0)],
     )
@@ -180,6 +182,7 @@ def _raw_request_min_price(market: Market, who: Signer, **over: Any) -> None:
         u64.encode(now + BID_WINDOW + EXEC_WINDOW),
         u64.encode(REVIEW),
         u64.encode(fields.get("params_version", tc.params_version())),
+        bytes(128),  # excluded: nobody
     ]
     sp = suggested(market.algod)
     first = tc.job_counter() + 1
@@ -290,3 +293,30 @@ def test_pass_params_current_after_set_params(market: Market) -> None:
     finally:
         tc.set_params(market.admin, PARAMS)
     assert tc.params_version() == old + 2
+
+
+def test_request_excluded_is_checked_before_sending() -> None:
+    """At most EXCLUDED_SLOTS valid addresses (duplicates folded), zero-padded on the wire."""
+    from algosdk.account import generate_account
+
+    from mob.contracts.constants import EXCLUDED_SLOTS
+
+    addrs = [generate_account()[1] for _ in range(EXCLUDED_SLOTS + 1)]  # type: ignore[no-untyped-call]
+    base: dict[str, Any] = {
+        "kind": 0,
+        "cell": fresh_cell(),
+        "spec_hash": b"\x01" * 32,
+        "spec_cid": "QmX",
+        "reserve": 1_000_000,
+        "bid_deadline": 100,
+        "exec_deadline": 200,
+        "review_window": 60,
+    }
+    req = JobRequest(**base, excluded=(addrs[0], addrs[0], addrs[1]))
+    assert req.excluded == (addrs[0], addrs[1])
+    raw = req.excluded_bytes()
+    assert len(raw) == 32 * EXCLUDED_SLOTS and raw[64:] == bytes(32 * (EXCLUDED_SLOTS - 2))
+    with pytest.raises(ValueError, match="excluded"):
+        JobRequest(**base, excluded=tuple(addrs))
+    with pytest.raises(ValueError, match="not Algorand addresses"):
+        JobRequest(**base, excluded=("NOTANADDRESS",))
