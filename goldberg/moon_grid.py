@@ -23,6 +23,7 @@ from mob.goldberg.errors import CellError, GridNavigationError
 log = logging.getLogger(__name__)
 
 MAX_RES = 15
+MAX_REGION_CELLS = 500  # cells of one region order (one job each)
 
 LatLon = tuple[float, float]
 
@@ -144,6 +145,37 @@ class MoonGrid:
         if k < 0:
             raise CellError(f"k must be >= 0 (got {k})")
         return sorted(str(x) for x in h3.grid_disk(check_cell(cell), k))
+
+    def region(
+        self, lat: float, lon: float, radius_m: float, res: int | None = None
+    ) -> list[str]:
+        """The cells of a circular region (Algorithm 2's decomposition of an area into tasks):
+        every cell whose centre lies within `radius_m` of (lat, lon), and always the cell
+        holding the point; sorted. Bounded at MAX_REGION_CELLS (a region order is one job
+        per cell)."""
+        if not (math.isfinite(radius_m) and radius_m >= 0):
+            raise CellError(f"radius_m must be a finite number >= 0 (got {radius_m})")
+        centre = self.cell(lat, lon, res)
+        edge = self.edge_m(centre)
+        # hexagon centres of ring k are >= k * 1.5 * edge away: one ring more covers the rest
+        k = math.ceil(radius_m / (1.5 * edge)) + 1
+        n = 3 * k * (k + 1) + 1
+        if n > 4 * MAX_REGION_CELLS:
+            raise CellError(
+                f"radius_m: {radius_m:g} m spans ~{n} cells of {edge:.2f} m edge; a region "
+                f"holds at most {MAX_REGION_CELLS}"
+            )
+        cells = [
+            c
+            for c in self.disk(centre, k)
+            if c == centre or self.distance_m((lat, lon), self.centre(c)) <= radius_m
+        ]
+        if len(cells) > MAX_REGION_CELLS:
+            raise CellError(
+                f"radius_m: {radius_m:g} m holds {len(cells)} cells; a region holds at most "
+                f"{MAX_REGION_CELLS}"
+            )
+        return sorted(cells)
 
     def ring(self, cell: str, k: int) -> list[str]:
         """Cells exactly k steps away. Works across pentagons (grid distance on a disk)."""

@@ -181,3 +181,103 @@ def publish(
     emit(
         res, as_json, title=f"map NFT {res.asset_id}" + (" (already minted)" if res.reused else "")
     )
+
+
+@app.command()
+def mosaic(
+    cells: list[str] | None = typer.Argument(None, help="H3 cells to merge (or --region)."),
+    region: str | None = typer.Option(
+        None, "--region", help="LAT,LON,RADIUS_M: every task cell whose centre is inside."
+    ),
+    out: Path = typer.Option(
+        Path("mosaic.tif"),
+        "--out",
+        dir_okay=False,
+        help="GeoTIFF to write; the preview (.png) and the manifest (.json) go beside it.",
+    ),
+    rule: str = typer.Option(
+        "finest",
+        "--rule",
+        help="Where maps overlap: finest (smallest pixel, then newest survey) or newest.",
+    ),
+    mpp: float | None = typer.Option(
+        None, "--mpp", min=0.001, max=1000.0, help="Mosaic pixel size, m (default: finest map)."
+    ),
+    publish: bool = typer.Option(
+        False, "--publish", help="Pin the GeoTIFF, preview and manifest on IPFS too."
+    ),
+    index: Path | None = typer.Option(
+        None,
+        "--index",
+        dir_okay=False,
+        help="Audit index file (default $MOB_HOME/audit/<network>.sqlite).",
+    ),
+    app_id: int | None = typer.Option(None, "--app-id", help="Template (default: deployed)."),
+    no_sync: bool = typer.Option(
+        False, "--no-sync", help="Use the audit index as it is, without following new blocks."
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Merge the verified maps delivered for some cells into one georeferenced elevation
+    raster (GeoTIFF + PNG preview + manifest citing every cell NFT); gaps are reported.
+
+    The maps are found on chain (every NFT delivered to a Job of the Template for one of the
+    cells), each one is verified end to end before it is used, and overlaps follow --rule.
+    """
+    from mob.goldberg.errors import GoldbergError
+    from mob.goldberg.moon_grid import check_cell
+    from mob.robot_client.customer.region import parse_region, region_cells, region_mosaic
+    from mob.robot_client.errors import OrderError
+    from mob.robot_client.ipfs import IpfsClient
+    from mob.scripts.cli_audit import _open_market
+
+    if bool(cells) == (region is not None):
+        fail("give CELL... or --region LAT,LON,RADIUS_M (exactly one)")
+    if rule not in ("finest", "newest"):
+        fail(f"--rule: {rule!r} must be finest or newest")
+    try:
+        if region is not None:
+            wanted = region_cells(*parse_region(region, "--region"))
+        else:
+            wanted = sorted({check_cell(c) for c in cells or []})
+    except OrderError as exc:
+        fail(str(exc))
+    except GoldbergError as exc:
+        fail(f"{'--region' if region else 'CELL'}: {exc}")
+    if out.suffix.lower() not in (".tif", ".tiff"):
+        fail(f"--out: {out} must end in .tif or .tiff (a GeoTIFF)")
+    with cli_errors():
+        algod, idx, template = _open_market(index, app_id, no_sync, as_json)
+        with IpfsClient() as ipfs:
+            res = region_mosaic(
+                algod,
+                ipfs,
+                idx,
+                template,
+                wanted,
+                out,
+                rule="newest" if rule == "newest" else "finest",
+                metres_per_pixel=mpp,
+                publish=publish,
+            )
+    if as_json:
+        emit(res, True)
+        return
+    from mob.scripts.common import print_kv
+
+    print_kv(
+        f"mosaic of {len(res.cells)} cells",
+        {
+            "maps merged": ", ".join(f"{s['cell']} asset {s['asset_id']}" for s in res.sources),
+            "failed verification (skipped)": ", ".join(
+                f"asset {s.asset_id} ({s.why})" for s in res.skipped
+            )
+            or "-",
+            "cells without a map": ", ".join(res.missing_cells) or "-",
+            "gap": f"{res.gap_pixels:,} of {res.region_pixels:,} px ({100 * res.gap_share:.1f} %)",
+            "raster": f"{res.width_px} x {res.height_px} px at {res.metres_per_pixel:g} m/px, "
+            f"overlaps: {res.rule}",
+            **{f"{k} file": v for k, v in res.files.items()},
+            **{f"{k} CID": v for k, v in res.cids.items()},
+        },
+    )

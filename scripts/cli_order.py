@@ -6,6 +6,7 @@ Every order is journalled in its state directory (`$MOB_HOME/orders/<name>` unle
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -155,6 +156,15 @@ def run_order(
     kind: str = typer.Option("map", "--kind", help="map | image | process | relay."),
     cell: str | None = typer.Option(None, "--cell", help="H3 cell id of the task."),
     at: str | None = typer.Option(None, "--at", help="LAT,LON of the task (res-12 cell)."),
+    region: str | None = typer.Option(
+        None,
+        "--region",
+        help="LAT,LON,RADIUS_M: map every task cell whose centre is inside - listed maps that "
+        "verify are bought, the other cells ordered - then merge them into one mosaic.",
+    ),
+    parallel: int = typer.Option(
+        2, "--parallel", min=1, max=32, help="--region: cell orders running at once."
+    ),
     reserve: float = typer.Option(..., "--reserve", help="Reserve price, Algo."),
     min_price: float = typer.Option(
         0.0,
@@ -232,8 +242,8 @@ def run_order(
     from mob.robot_client.errors import OrderError
     from mob.robot_client.robot.config import parse_latlon
 
-    if (cell is None) == (at is None):
-        fail("give exactly one of --cell H3 or --at LAT,LON")
+    if sum(x is not None for x in (cell, at, region)) != 1:
+        fail("give exactly one of --cell H3, --at LAT,LON or --region LAT,LON,RADIUS_M")
     with cli_errors():
         if policy is not None and not auto:
             fail("--policy: only applies with --auto (without it you are asked)")
@@ -245,7 +255,21 @@ def run_order(
             reserve="raise" if retry_reserve == "raise" else "same",
             deadline_s=retry_deadline,
         )
-        target = cell if cell is not None else cell_at(*parse_latlon(str(at), "--at"))
+        area = None
+        if region is not None:
+            from mob.robot_client.customer.region import parse_region, region_cells
+
+            area = parse_region(region, "--region")
+            if TaskKind.parse(kind) is not TaskKind.MAP:
+                fail("--kind: a --region order maps its cells (--kind map)")
+            try:
+                target = region_cells(*area)[0]  # each cell's order gets its own cell
+            except ValueError as exc:
+                fail(f"--region: {exc}")
+        elif cell is not None:
+            target = cell
+        else:
+            target = cell_at(*parse_latlon(str(at), "--at"))
         try:
             order = OrderRequest(
                 kind=TaskKind.parse(kind),
@@ -267,12 +291,21 @@ def run_order(
                 )
             )
         try:
-            order_name = check_order_name(name or default_order_name(order))
+            default = (
+                f"region-{time.strftime('%Y%m%d-%H%M%S')}"
+                if area is not None
+                else default_order_name(order)
+            )
+            order_name = check_order_name(name or default)
         except OrderError as exc:
             fail(f"--{exc}")
         sdir = (state_dir or orders_root() / order_name).expanduser()
         if sdir.exists() and not sdir.is_dir():
             fail(f"--state-dir: {sdir} is not a directory")
+        if area is not None:
+            _region(order, area, order_name, sdir, app_id, key, ipfs_api, connect, pol, retry,
+                    parallel, as_json)  # fmt: skip
+            return
         held = read_order(sdir)
         if held is not None and held.done:
             fail(
@@ -348,6 +381,11 @@ def resume_order(
         if name is not None:
             name = check_order_name(name)  # a name, never a path out of $MOB_HOME/orders
         sdir = (state_dir or orders_root() / str(name)).expanduser()
+        from mob.robot_client.customer.region import REGION_FILE
+
+        if (sdir / REGION_FILE).is_file():
+            _region_resume(sdir, key, ipfs_api, connect, as_json)
+            return
         info = read_order(sdir)
         if info is None:
             what = "--state-dir" if state_dir is not None else "NAME"
@@ -492,3 +530,112 @@ def show(
                 "spec_hash": st.spec_hash.hex(),
             }
     emit(out, as_json, title=f"job {job_id}")
+
+
+def _region(
+    order: Any,
+    area: tuple[float, float, float],
+    name: str,
+    sdir: Path,
+    app_id: int | None,
+    key: Path | None,
+    ipfs_api: str | None,
+    connect: list[str],
+    policy: Any,
+    retry: Any,
+    parallel: int,
+    as_json: bool,
+) -> None:
+    """`mob order run --region`: buy, order, merge (`RegionOrder`)."""
+    from mob.robot_client.customer.region import REGION_FILE, RegionOrder
+    from mob.robot_client.customer.review import Policy
+
+    if sdir.exists() and any(sdir.iterdir()) and not (sdir / REGION_FILE).is_file():
+        fail(f"--state-dir: {sdir} holds something else than a region order; choose another")
+    algod, app = deployed_market(app_id)
+    buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+    try:
+        buyer.preflight(order)
+    except Exception as exc:
+        fail(_flagged(str(exc)))
+    ro = RegionOrder.open(
+        buyer,
+        sdir,
+        name=name,
+        lat=area[0],
+        lon=area[1],
+        radius_m=area[2],
+        order=order,
+        parallel=parallel,
+        policy=policy or Policy.VERIFY,
+        retry=retry,
+    )
+    err_console.print(
+        f"region {name}: {len(ro.rec.cells)} cells; journal in {sdir} (continue it with "
+        f"`{RESUME_HINT} {name}`)"
+    )
+    _region_drive(ro, buyer, as_json)
+
+
+def _region_resume(
+    sdir: Path, key: Path | None, ipfs_api: str | None, connect: list[str], as_json: bool
+) -> None:
+    from mob.robot_client.customer.region import REGION_FILE, RegionOrder, RegionRecord
+
+    rec = RegionRecord.model_validate_json((sdir / REGION_FILE).read_text())
+    algod, app = deployed_market(rec.app_id)
+    buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+    _region_drive(RegionOrder.reopen(buyer, sdir), buyer, as_json)
+
+
+def _region_drive(ro: Any, buyer: Any, as_json: bool) -> None:
+    def say(cell: str, what: str) -> None:
+        if not as_json:
+            err_console.print(f"  {cell}: {what}")
+
+    try:
+        res = ro.run(progress=say)
+    except KeyboardInterrupt:
+        err_console.print(f"interrupted: continue it with `{RESUME_HINT} {ro.rec.name}`")
+        raise typer.Exit(130) from None
+    finally:
+        if buyer.mesh is not None:
+            buyer.mesh.close()
+        if buyer.ipfs is not None:
+            buyer.ipfs.close()
+    emit(res, as_json, render=_render_region)
+    if res.mosaic is None:
+        raise typer.Exit(1)
+
+
+def _render_region(res: Any) -> None:
+    from mob.scripts.common import console, make_table, print_kv
+
+    t = make_table(
+        f"region {res.name}: {len(res.cells)} cells",
+        ("cell", "how", "asset", "job", "price µAlgo"),
+        left=("cell", "how"),
+    )
+    for c in res.cells:
+        t.add_row(
+            c.cell, c.fate, str(c.asset_id or "-"), str(c.job_id or "-"), f"{c.price_microalgo:,}"
+        )
+    console.print(t)
+    m = res.mosaic
+    print_kv(
+        "mosaic" if m else "no mosaic yet",
+        {
+            "spent µAlgo": f"{res.spent_microalgo:,}",
+            "cells without a map": ", ".join(res.missing_cells) or "-",
+            **(
+                {
+                    "raster": f"{m.width_px} x {m.height_px} px at {m.metres_per_pixel:g} m/px",
+                    "gap": f"{m.gap_pixels:,} of {m.region_pixels:,} px",
+                    **{f"{k} file": v for k, v in m.files.items()},
+                    **{f"{k} CID": v for k, v in m.cids.items()},
+                }
+                if m
+                else {}
+            ),
+        },
+    )

@@ -340,6 +340,14 @@ def robot_report(index: AuditIndex, template: int, address: str) -> dict[str, An
     }
 
 
+def requested_cells(index: AuditIndex, template: int) -> dict[int, int]:
+    """job id -> the H3 cell (integer) it was requested for, from JobRequested events."""
+    return {
+        int(e["args"]["job_id"]): int(e["args"]["cell"])
+        for e in _events(index, "app_id = ? AND name = 'JobRequested'", [template])
+    }
+
+
 def delivered_assets(index: AuditIndex, template: int) -> list[dict[str, Any]]:
     """Every (job, asset, cid) delivered to a Job app of this market."""
     out = []

@@ -158,8 +158,11 @@ def verify_asset(
     spec: MapJobSpec | None = None,
     timeout: float = 10.0,
     method: Method = "rebuild",
+    keep: dict[str, bytes] | None = None,
 ) -> VerifyReport:
-    """Verify map NFT `asset_id` end to end; never raises for a failed check.
+    """Verify map NFT `asset_id` end to end; never raises for a failed check. `keep` receives
+    the bytes of every file fetched and checked (`map`, `sidecar`, `preview`), for callers
+    that use the map they verified (the mosaic) without fetching it twice.
 
     `method` "rebuild" (default) fetches each file with `cat` and rebuilds its DAG locally with
     the declared add parameters; "blocks" fetches block by block (`block/get`) and checks every
@@ -254,6 +257,8 @@ def verify_asset(
     r.add("image.uri", meta.image == ipfs_uri(prev.cid), meta.image)
     r.add("image.integrity", meta.image_integrity == prev.integrity)
     _check_sidecar(r, meta, blobs)
+    if keep is not None:
+        keep.update(blobs)
     if spec is not None:
         _check_spec(r, meta, spec)
     return _finish(
