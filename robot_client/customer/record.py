@@ -198,7 +198,10 @@ def list_orders(root: Path | str) -> list[OrderStatus]:
     if not base.is_dir():
         return []
     found = []
-    for d in sorted(base.iterdir()):
+    dirs = [d for d in sorted(base.iterdir()) if d.is_dir()]
+    # a region order (`region.json`) keeps one order per cell in its own directory
+    dirs += [c for d in dirs if (d / "region.json").is_file() for c in sorted(d.iterdir())]
+    for d in dirs:
         if d.is_dir():
             try:
                 st = read_order(d)
