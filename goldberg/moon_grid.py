@@ -146,9 +146,7 @@ class MoonGrid:
             raise CellError(f"k must be >= 0 (got {k})")
         return sorted(str(x) for x in h3.grid_disk(check_cell(cell), k))
 
-    def region(
-        self, lat: float, lon: float, radius_m: float, res: int | None = None
-    ) -> list[str]:
+    def region(self, lat: float, lon: float, radius_m: float, res: int | None = None) -> list[str]:
         """The cells of a circular region (Algorithm 2's decomposition of an area into tasks):
         every cell whose centre lies within `radius_m` of (lat, lon), and always the cell
         holding the point; sorted. Bounded at MAX_REGION_CELLS (a region order is one job
