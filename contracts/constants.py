@@ -164,7 +164,16 @@ JOB_CODE_BOX = b"c"
 
 PIONEER_BOX = BoxLayout(
     b"p",
-    [("provider", 32, A), ("asset", 8, U), ("round", 8, U), ("job_id", 8, U)],
+    [
+        ("provider", 32, A),
+        ("asset", 8, U),
+        ("round", 8, U),
+        ("job_id", 8, U),
+        # the last buyer of the registered map on the resale market: the only provider besides
+        # the pioneer that may deliver it (a map passed on off the market earns the pioneer no
+        # commission, so it is refused: rule `map_bought_by_provider`)
+        ("buyer", 32, A),
+    ],
 )
 
 LISTING_BOX = BoxLayout(

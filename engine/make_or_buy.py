@@ -60,7 +60,8 @@ class Quote(BaseModel):
     price_microalgo: int = Field(ge=0)
     dt_s: float = Field(default=0.0, ge=0, description="time until the artefact is ready")
     risk: float = Field(default=0.0, ge=0)
-    source: Literal["robot", "pioneer", "resale"] = "robot"
+    # owned: a map the robot already holds and may deliver (nothing to buy)
+    source: Literal["robot", "pioneer", "resale", "owned"] = "robot"
     asset_id: int | None = None
 
 
@@ -250,7 +251,8 @@ class MakeOrBuyBidder:
 
     def _best_quote(self, task: Task, deadline_s: float | None) -> Quote | None:
         offers = list(self.registry.offers(task)) + list(self.quotes.quotes(task, deadline_s))
-        offers = [q for q in offers if q.provider != self.robot]
+        # not a quote of our own (we would buy from ourselves), unless it is a map we hold
+        offers = [q for q in offers if q.provider != self.robot or q.source == "owned"]
         if not offers:
             return None
         return min(offers, key=lambda q: (q.price_microalgo, q.risk, q.provider))

@@ -191,12 +191,23 @@ def connectivity(
     out: Path = typer.Option(
         Path("out/connectivity"), "--out", file_okay=False, help="Directory for CSV/PNG."
     ),
+    cache: Path | None = typer.Option(
+        None,
+        "--cache",
+        file_okay=False,
+        help="Keep every finished run here and reuse it: an interrupted experiment continues "
+        "where it stopped, with the same results (default with --full: OUT/tasks).",
+    ),
+    no_cache: bool = typer.Option(False, "--no-cache", help="Never read or write a cache."),
     executor: str = ExecutorOpt,
     workers: int | None = WorkersOpt,
     scheduler: str | None = SchedulerOpt,
     as_json: bool = JsonOpt,
 ) -> None:
-    """BackPropagation vs force-based connectivity maintenance (thesis chapter 6, Table 6.6)."""
+    """BackPropagation vs force-based connectivity maintenance (thesis chapter 6, Table 6.6).
+
+    Runs are cached by task and by the simulation's code (--cache, on by default for --full),
+    so a long run that is interrupted resumes with the same results when run again."""
     with cli_errors():
         spec = executor_spec(executor, workers, scheduler)
         from mob.simulation.backpropagation import BPConfig
@@ -210,6 +221,11 @@ def connectivity(
 
         if full:
             scenarios, runs = 94, 10
+        if cache is not None and no_cache:
+            fail("--cache: give --cache DIR or --no-cache, not both")
+        cache_dir = None if no_cache else (cache or (out / "tasks" if full else None))
+        if cache_dir is not None and measured:
+            fail("--cache: --measured-latency runs differ from run to run; add --no-cache")
         levels = [x.strip() for x in shadows.split(",") if x.strip()]
         bad = [x for x in levels if x not in SHADOW_LEVELS]
         if bad or not levels:
@@ -267,7 +283,11 @@ def connectivity(
             def advance(done: int, _total: int) -> None:
                 progress.update(task, completed=done)
 
-            results = run_experiments(cfgs, fleet, progress=advance, executor=spec)
+            if cache_dir is not None:
+                err_console.print(f"runs cached in {cache_dir} (run again to resume)")
+            results = run_experiments(
+                cfgs, fleet, progress=advance, executor=spec, cache_dir=cache_dir
+            )
         for level, result in zip(levels, results, strict=True):
             lvl_out = out / level
             outputs = write_csv(result, lvl_out) + plot_all(result, lvl_out)

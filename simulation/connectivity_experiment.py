@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
 import math
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from mob.simulation.metrics import (
     summarise,
 )
 from mob.simulation.shadow import shadow_fraction
+from mob.simulation.task_cache import CachedTask, code_fingerprint, digest, load_npz, save_npz
 from mob.simulation.terrain import DemChunk, ProceduralTerrain, Terrain, TerrainParams, load_dem
 from mob.simulation.two_ray import RadioParams
 from mob.simulation.world import World
@@ -341,6 +343,45 @@ def run_task(task: RunTask) -> RunTaskResult:
     return RunTaskResult(task, m, s, shadow_fraction(scenario.terrain) if first else None)
 
 
+_SERIES = ("t", "reachable", "capacity_mbps", "total_distance_m", "tasks")
+
+
+def task_key(task: RunTask) -> str:
+    """The cache key of a run: the task and the simulation's code (`task_cache`)."""
+    return digest(
+        {
+            "code": code_fingerprint(),
+            "cfg": json.loads(task.cfg.model_dump_json()),
+            "scenario": task.scenario,
+            "run": task.run,
+            "approach": task.approach,
+            "fleet": [f.model_dump(mode="json") for f in task.fleet],
+        }
+    )
+
+
+def save_result(path: Path, res: RunTaskResult) -> None:
+    meta = {"metrics": res.metrics.model_dump(mode="json"), "shadow": res.shadow_fraction}
+    save_npz(path, meta, {a: getattr(res.series, a) for a in _SERIES})
+
+
+def load_result(path: Path, task: RunTask) -> RunTaskResult | None:
+    """A cached run of `task`, validated (None: missing, unreadable, or another task's)."""
+    got = load_npz(path, _SERIES)
+    if got is None:
+        return None
+    meta, arrays = got
+    try:
+        m = RunMetrics.model_validate(meta["metrics"])
+        shadow = None if meta["shadow"] is None else float(meta["shadow"])
+    except (KeyError, TypeError, ValueError) as exc:
+        log.warning("%s: not a cached run (%s); running it again", path, exc)
+        return None
+    if (m.scenario, m.run, m.approach) != (task.scenario, task.run, task.approach):
+        return None
+    return RunTaskResult(task, m, RunSeries(**arrays), shadow)
+
+
 def experiment_tasks(
     cfg: ConnectivityConfig, fleet: tuple[RobotSpec, ...] = TABLE_6_4
 ) -> list[RunTask]:
@@ -372,11 +413,20 @@ def run_experiments(
     fleet: tuple[RobotSpec, ...] = TABLE_6_4,
     progress: Callable[[int, int], None] | None = None,
     executor: ExecutorSpec | None = None,
+    cache_dir: Path | None = None,
 ) -> list[ExperimentResult]:
     """Several experiments (e.g. the terrain levels) as one batch of tasks on one executor,
-    so a pool stays busy across them; `progress(done, total)` counts runs."""
+    so a pool stays busy across them; `progress(done, total)` counts runs. With `cache_dir`
+    every finished run is kept there and reused (`simulation.task_cache`): an interrupted
+    experiment continues where it stopped, with the same results."""
     tasks = [t for cfg in cfgs for t in experiment_tasks(cfg, fleet)]
-    results = run_tasks(run_task, tasks, executor, counted(progress, len(tasks)))
+    fn: Callable[[RunTask], RunTaskResult] = run_task
+    if cache_dir is not None:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        cached = CachedTask(run_task, str(cache_dir), task_key, save_result, load_result)
+        log.info("%d of %d runs already in %s", cached.cached(tasks), len(tasks), cache_dir)
+        fn = cached
+    results = run_tasks(fn, tasks, executor, counted(progress, len(tasks)))
     out, start = [], 0
     for cfg in cfgs:
         # Results come back in task order (pickled copies: match by position, not identity).

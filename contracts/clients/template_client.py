@@ -216,6 +216,7 @@ class Pioneer(BaseModel):
     asset: int
     round: int
     job_id: int
+    buyer: str | None = None  # the map's last buyer on the resale market (None: not sold)
 
 
 class Listing(BaseModel):
@@ -382,10 +383,11 @@ class TemplateClient(AppClient):
         raw = box_value(self.algod, self.app_id, pioneer_box_name(cell, kind))
         if raw is None:
             return None
-        d = PIONEER_BOX.decode(raw)
+        d: dict[str, Any] = PIONEER_BOX.decode(raw)
         if d["provider"] == ZERO_ADDRESS:
             return None
-        return Pioneer(**d)  # type: ignore[arg-type]
+        d["buyer"] = None if d["buyer"] == ZERO_ADDRESS else d["buyer"]
+        return Pioneer(**d)
 
     def listing(self, asset_id: int) -> Listing | None:
         raw = box_value(self.algod, self.app_id, listing_box_name(asset_id))
@@ -715,15 +717,28 @@ class TemplateClient(AppClient):
             atc, who, "close_job", [job.job_id, job.job_app, sponsor], inner=2, boxes=boxes
         )
 
-    def check_map(self, who: Signer, asset_id: int, cell: int, kind: int) -> CallResult:
-        return self.send(self.add_check_map, who, asset_id, cell, kind)
+    def check_map(
+        self, who: Signer, asset_id: int, cell: int, kind: int, provider: str | None = None
+    ) -> CallResult:
+        return self.send(self.add_check_map, who, asset_id, cell, kind, provider)
 
     def add_check_map(
-        self, atc: AtomicTransactionComposer, who: Signer, asset_id: int, cell: int, kind: int
+        self,
+        atc: AtomicTransactionComposer,
+        who: Signer,
+        asset_id: int,
+        cell: int,
+        kind: int,
+        provider: str | None = None,
     ) -> None:
-        """[appl check_map(asset, cell, kind)] as a plain read (a Job calls it inner)."""
+        """[appl check_map(asset, cell, kind, provider)] as a plain read (a Job calls it
+        inner): may `provider` (default: the caller) deliver this map for (cell, kind)?"""
         self.add_call(
-            atc, who, "check_map", [asset_id, cell, kind], boxes=[pioneer_box_name(cell, kind)]
+            atc,
+            who,
+            "check_map",
+            [asset_id, cell, kind, provider or who.address],
+            boxes=[pioneer_box_name(cell, kind)],
         )
 
     # -- resale methods -------------------------------------------------------------------

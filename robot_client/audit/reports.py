@@ -260,7 +260,8 @@ def cell_report(index: AuditIndex, template: int, cell: int) -> dict[str, Any]:
         for dv in deliveries.get(a, []):
             # bought: the provider delivered the registered map it had bought on the resale
             # market (a pioneer may buy back its own); made: it minted the map itself;
-            # transferred: it got someone else's map off the market (no pioneer commission)
+            # transferred: it got someone else's map off the market (no pioneer commission;
+            # refused on chain since the Template keeps a buyer record, `map_bought_by_provider`)
             bought = any(s["buyer"] == dv["provider"] and s["round"] <= dv["round"] for s in sales)
             made = dv["provider"] == minter
             dv["origin"] = "bought" if bought else ("made" if made else "transferred")

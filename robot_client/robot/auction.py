@@ -142,7 +142,9 @@ class Auction:
         rec.mode = Mode(main.mode)
         if main.mode == "buy" and main.quote is not None and main.quote.asset_id:
             rec.buy_asset = main.quote.asset_id
-            rec.buy_price = main.quote.price_microalgo - BUY_FEES_MICROALGO
+            # 0: a map we hold (reused, nothing to pay); else the listing price
+            owned = main.quote.source == "owned"
+            rec.buy_price = 0 if owned else main.quote.price_microalgo - BUY_FEES_MICROALGO
         rec.my_best_microalgo, rec.floor_microalgo = (
             decision.price_microalgo,
             decision.floor_microalgo,

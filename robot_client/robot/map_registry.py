@@ -9,6 +9,11 @@ will check it and reject a bad one at the robot's expense.
 
 The quote is the listing price plus the fees of the purchase group; the bidder (Algorithm 1)
 then compares it with its own cost of driving there and mapping, and the cheaper wins.
+
+A map the robot already holds and may deliver - it bought it on the market, or it is the
+cell's pioneer, and an earlier job failed or gave it back (liquidated, rejected) - is quoted
+at the delivery's fees alone (`source="owned"`): the robot reuses it instead of leaving it
+stranded, and the delivery skips the purchase.
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ log = logging.getLogger(__name__)
 #: call the delivery of a bought map pays (the Job's registry check)
 BUY_FEES_MICROALGO = 6 * 1_000
 BUY_TIME_S = 5.0  # a couple of blocks, against minutes of driving
+#: a map we already hold: only the delivery's registry check (one inner fee) on top
+DELIVER_OWNED_FEES_MICROALGO = 1_000
 #: on top of the price: the NFT opt-in's minimum balance, the fees, and the collateral's margin
 BUY_RESERVE_MICROALGO = 300_000
 
@@ -60,6 +67,10 @@ class ChainMapRegistry:
         except Exception as exc:  # a registry read failing must not stop make-pricing
             log.debug("registry unreadable for %s: %s", task.cell, exc)
             return ()
+        if pioneer is not None and self.me in (pioneer.buyer, pioneer.provider):
+            owned = self._owned(pioneer.asset, task)
+            if owned:
+                return owned
         if pioneer is None or listing is None or not listing.active or listing.seller == self.me:
             return ()
         if pioneer.asset in self.reserved():
@@ -77,6 +88,26 @@ class ChainMapRegistry:
                 dt_s=BUY_TIME_S,
                 source="resale",
                 asset_id=pioneer.asset,
+            ),
+        )
+
+    def _owned(self, asset_id: int, task: Task) -> Sequence[Quote]:
+        """The registered map we hold and may deliver (`map_bought_by_provider`), reviewed."""
+        from mob.contracts.clients.client_base import asset_holding
+
+        if asset_id in self.reserved() or asset_holding(self.tc.algod, self.me, asset_id) != 1:
+            return ()
+        if not self._review(asset_id, task):
+            return ()
+        log.info("job %s: reusing map asset %d we hold", task.task_id, asset_id)
+        return (
+            Quote(
+                task_id=task.task_id,
+                provider=self.me,
+                price_microalgo=DELIVER_OWNED_FEES_MICROALGO,
+                dt_s=BUY_TIME_S,
+                source="owned",
+                asset_id=asset_id,
             ),
         )
 

@@ -13,18 +13,22 @@ from tests.contracts.helpers import _as, _assert_funded_untouched, _axfer, _deli
 
 
 @pytest.fixture(scope="module")
-def bought_job(market: Market, settled_a: Job) -> Job:
-    """FUNDED job on settled_a's cell whose provider is settled_a's client: it holds the
-    cell's registered map without having minted it (a bought map), so it may close its
-    holding of it - the creator cannot (protocol)."""
-    (client,) = market.accounts(1)
-    provider = settled_a.client
-    job = market.request(client, cell=settled_a.cell, exec_window=LONG)
+def bought_job(market: Market) -> Job:
+    """FUNDED job on a settled cell whose provider bought the cell's registered map on the
+    market (so `map_bought_by_provider` passes): it holds the map without having minted it,
+    so it may close its holding of it - the creator cannot (protocol)."""
+    from tests.contracts.conftest import _settled
+
+    settled = _settled(market)
+    client, provider = market.accounts(2)
+    market.tc.list_nft(settled.client, settled.nft, settled.cell, 0, 1_000_000)
+    market.tc.buy(provider, settled.nft)
+    job = market.request(client, cell=settled.cell, exec_window=LONG)
     market.tc.bid(provider, job.job_id, 5_000_000)
     market.past_bid_deadline()
     app_id, _ = market.tc.award(client, job.job_id)
     job.app = JobClient(market.algod, app_id)
-    job.provider, job.price, job.nft = provider, 5_000_000, settled_a.nft
+    job.provider, job.price, job.nft = provider, 5_000_000, settled.nft
     job.escrow = market.empty_account()
     job.app.fund(client, job.escrow)
     return job

@@ -22,7 +22,7 @@ from mob.contracts.programs.pyteal_lib import asset_send, close_account, exists,
 
 REPORT_SIGNATURE = "report(uint64,uint64,uint64,uint64)void"
 DELIVER_SIGNATURE = "deliver(axfer)void"
-CHECK_MAP_SIGNATURE = "check_map(uint64,uint64,uint64)void"
+CHECK_MAP_SIGNATURE = "check_map(uint64,uint64,uint64,address)void"
 
 
 class JobState:
@@ -58,14 +58,16 @@ class JobState:
 state = JobState()
 
 
-def call_template(signature: str, *args: Expr) -> Expr:
-    """Inner ABI call of the creating Template (uint64 arguments; the outer call pays the fee)."""
+def call_template(signature: str, *args: Expr, addresses: tuple[Expr, ...] = ()) -> Expr:
+    """Inner ABI call of the creating Template: uint64 `args`, then 32-byte `addresses` as
+    they are (state reads are untyped, so the caller says which is which); the outer call
+    pays the fee."""
     sel = sdk_abi.Method.from_signature(signature).get_selector()
     return InnerTxnBuilder.Execute(
         {
             TxnField.type_enum: TxnType.ApplicationCall,
             TxnField.application_id: state.template.get(),
-            TxnField.application_args: [PtBytes(sel), *(Itob(a) for a in args)],
+            TxnField.application_args: [PtBytes(sel), *(Itob(a) for a in args), *addresses],
             TxnField.fee: Int(0),
         }
     )
@@ -78,9 +80,16 @@ def report_to_template(outcome: Expr, rating: Expr) -> Expr:
 
 
 def check_registered_map(asset: Expr) -> Expr:
-    """Inner call Template.check_map(asset, cell, kind): fails the whole group (rule
-    `map_registered`) unless `asset` is the registry's map of this job's (cell, kind)."""
-    return call_template(CHECK_MAP_SIGNATURE, asset, state.cell.get(), state.kind.get())
+    """Inner call Template.check_map(asset, cell, kind, provider): fails the whole group
+    (rules `map_registered`, `map_bought_by_provider`) unless `asset` is the registry's map of
+    this job's (cell, kind) and our provider bought it on the market (or is the pioneer)."""
+    return call_template(
+        CHECK_MAP_SIGNATURE,
+        asset,
+        state.cell.get(),
+        state.kind.get(),
+        addresses=(state.provider.get(),),
+    )
 
 
 def release_nft(to: Expr) -> Expr:

@@ -16,6 +16,7 @@ from pyteal import (
     Int,
     Itob,
     OnComplete,
+    Or,
     Pop,
     ScratchVar,
     Seq,
@@ -128,6 +129,7 @@ def report(job_id: abi.Uint64, outcome: abi.Uint64, rating: abi.Uint64, nft: abi
                                 Itob(nft.get()),
                                 Itob(Global.round()),
                                 Itob(job_id.get()),
+                                BytesZero(Int(32)),  # no buyer yet
                             ),
                         ),
                         emit(
@@ -156,21 +158,32 @@ def report(job_id: abi.Uint64, outcome: abi.Uint64, rating: abi.Uint64, nft: abi
 
 # check_map (read-only; inner call of Job.prepare_delivery, or a plain read) ---------------
 #   [0] appl  Job.prepare_delivery(mbr, nft)
-#       -> inner appl check_map(asset, cell, kind)      boxes: pioneer (cell, kind)
-# rules: map_registered
+#       -> inner appl check_map(asset, cell, kind, provider)   boxes: pioneer (cell, kind)
+# rules: map_registered map_bought_by_provider
 @sized
-def check_map(asset: abi.Uint64, cell: abi.Uint64, kind: abi.Uint64) -> Expr:
+def check_map(asset: abi.Uint64, cell: abi.Uint64, kind: abi.Uint64, provider: abi.Address) -> Expr:
     """Group: [Job.prepare_delivery -> inner appl check_map (this)], or a plain read;
     box: pioneer (cell, kind). Lets a Job accept a map its provider *bought* instead of
     made: the NFT must be the one the registry recorded for the job's (cell, kind) - the
-    Job cannot read our boxes itself (no cross-app box access in AVM v8).
-    Should fail if: (cell, kind) has no pioneer, or its registered NFT is another asset."""
+    Job cannot read our boxes itself (no cross-app box access in AVM v8) - and `provider`
+    must have bought it on the resale market (its last buyer) or be the pioneer.
+    Should fail if: (cell, kind) has no pioneer, or its registered NFT is another asset; the
+    provider is neither the map's last buyer nor the pioneer."""
     pname = pioneer_name(cell.get(), kind.get())
     return Seq(
         guard(),
         rule(exists(App.box_length(pname)), "map_registered"),
         # an unrecorded pioneer box is zero-filled: asset 0 matches no real asset
         rule(Btoi(get_bytes(pname, PIONEER_BOX, "asset")) == asset.get(), "map_registered"),
+        # a map handed over off the market (a plain transfer, or a client passing on what a
+        # job delivered to it) would earn the pioneer nothing: it must be sold on the market
+        rule(
+            Or(
+                provider.get() == get_bytes(pname, PIONEER_BOX, "buyer"),
+                provider.get() == get_bytes(pname, PIONEER_BOX, "provider"),
+            ),
+            "map_bought_by_provider",
+        ),
     )
 
 

@@ -35,6 +35,7 @@ from mob.contracts.programs.pyteal_lib import (
     opt_in_asset,
     pay,
     rule,
+    set_bytes,
     set_u64,
     sized,
 )
@@ -191,6 +192,13 @@ def buy(pay_txn: abi.PaymentTransaction, nft: abi.Asset, seller: abi.Account) ->
                 PIONEER_BOX,
                 "provider",
             )
+        ),
+        # the buyer record: the one provider besides the pioneer that may deliver this map
+        set_bytes(
+            pioneer_name(get_u64(n, LISTING_BOX, "cell"), get_u64(n, LISTING_BOX, "kind")),
+            PIONEER_BOX,
+            "buyer",
+            Txn.sender(),
         ),
         before.store(min_balance()),
         asset_send(a, Txn.sender(), Int(1), close_to=Txn.sender()),

@@ -54,7 +54,59 @@ def test_check_map_read(market: Market, settled: Job) -> None:
     """`check_map` as a plain call answers for anyone (read-only, changes nothing)."""
     tc = market.tc
     (anyone,) = market.accounts(1)
+    assert settled.provider is not None
+    pioneer = settled.provider.address
     box = [pioneer_box_name(settled.cell, 0)]
-    tc.call(anyone, "check_map", [settled.nft, settled.cell, 0], boxes=box)
+    tc.call(anyone, "check_map", [settled.nft, settled.cell, 0, pioneer], boxes=box)
     with fails("map_registered"):
-        tc.call(anyone, "check_map", [settled.nft + 1, settled.cell, 0], boxes=box)
+        tc.call(anyone, "check_map", [settled.nft + 1, settled.cell, 0, pioneer], boxes=box)
+    with fails("map_bought_by_provider"):  # the registered map, but nobody sold it to anyone
+        tc.call(anyone, "check_map", [settled.nft, settled.cell, 0, anyone.address], boxes=box)
+
+
+def test_fail_map_bought_by_provider(market: Market, settled: Job) -> None:
+    """The pioneer's registered map passed on off the market - here the client who got it
+    from its job hands it to a robot by a plain transfer - cannot be delivered: the pioneer
+    would earn no commission. Refused by the Template, called from the Job; nothing moves."""
+    job = market.funded_job(cell=settled.cell)
+    jc, provider = job.app, job.provider
+    assert jc is not None and provider is not None
+    optin = transaction.AssetTransferTxn(
+        provider.address, suggested(market.algod), provider.address, 0, settled.nft
+    )
+    xfer = transaction.AssetTransferTxn(
+        settled.client.address, suggested(market.algod), provider.address, 1, settled.nft
+    )
+    atc = AtomicTransactionComposer()
+    atc.add_transaction(twsig(optin, provider))
+    atc.add_transaction(twsig(xfer, settled.client))
+    execute(market.algod, atc)
+    assert market.tc.pioneer(settled.cell, 0).buyer is None  # type: ignore[union-attr]
+    with fails("map_bought_by_provider"):
+        jc.deliver(provider, settled.nft)
+    assert jc.state().nft == 0 and jc.state().status == Status.FUNDED
+    assert market.asset_amount(provider.address, settled.nft) == 1  # still the robot's
+
+
+def test_pass_buy_records_the_buyer(market: Market, settled: Job) -> None:
+    """A sale writes its buyer in the pioneer box, and only the last buyer (or the pioneer)
+    passes `check_map` afterwards; the pioneer itself is unchanged."""
+    tc = market.tc
+    a, b = market.accounts(2)
+    assert settled.provider is not None
+    before = tc.pioneer(settled.cell, 0)
+    assert before is not None and before.buyer is None
+    tc.list_nft(settled.client, settled.nft, settled.cell, 0, 1_000_000)
+    tc.buy(a, settled.nft)
+    after = tc.pioneer(settled.cell, 0)
+    assert after is not None and after.buyer == a.address
+    assert (after.provider, after.asset, after.round, after.job_id) == (
+        before.provider,
+        before.asset,
+        before.round,
+        before.job_id,
+    )
+    tc.check_map(b, settled.nft, settled.cell, 0, a.address)  # the buyer may deliver it
+    tc.check_map(b, settled.nft, settled.cell, 0, settled.provider.address)  # the pioneer too
+    with fails("map_bought_by_provider"):
+        tc.check_map(b, settled.nft, settled.cell, 0, settled.client.address)  # the seller not

@@ -149,7 +149,8 @@ def test_robot_buys_the_listed_map_instead_of_making_it(
         assert withdrawn or credited - credit_before == commission
     held: Any = algod.account_asset_info(market["client2"].address, nft)
     assert held["asset-holding"]["amount"] == 1
-    assert tc.pioneer(cell_int, 0) == pioneer
+    # the pioneer is unchanged; the sale recorded its buyer (who alone may deliver it)
+    assert tc.pioneer(cell_int, 0) == pioneer.model_copy(update={"buyer": winner.address})
     # nothing stranded: the buyer closes out of the delivered map's asset, so its opt-in's
     # 0.1 Algo is free again (a pioneer buying its own mint stays in: a creator cannot leave)
     if winner.address != maker.address:
@@ -247,3 +248,62 @@ def test_crash_right_after_buying_neither_loses_nor_rebuys_the_map(
     assert [s["buyer"] for s in lineage["sales"]].count(winner.address) >= 1
     assert len(lineage["sales"]) == 2  # one per listing: nothing bought twice
     assert [d["origin"] for d in lineage["deliveries"]] == ["made", "bought", "bought"]
+
+
+def test_a_bought_map_whose_job_failed_is_reused_for_the_next_job(
+    market: dict[str, Any], localnet: LocalnetHandle
+) -> None:
+    """Nothing stranded (issue 17 item 4): the robot that bought the listed map dies before
+    delivering, its job is liquidated, and it keeps the NFT. Back up, it prices the next job
+    on the cell on the map it holds (it is the map's last buyer, so `map_bought_by_provider`
+    lets it deliver), wins, and delivers that NFT without buying anything again."""
+    import threading
+
+    tc = market["tc"]
+    algod = localnet.algod()
+    robots: dict[str, Robot] = market["robots"]
+    cell_int = int(h3.str_to_int(CELL))
+    pioneer = tc.pioneer(cell_int, 0)
+    assert pioneer is not None
+    nft = pioneer.asset
+    tc.list_nft(market["client1"], nft, cell_int, 0, LIST_PRICE)
+    for r in robots.values():
+        r.stop()
+        r.cfg = r.cfg.model_copy(update={"fault": "crash-after-buy"})
+        r.start()
+    for r in robots.values():
+        r.wait_ready()
+    buyer = Buyer(algod, tc.app_id, market["client2"], ipfs=market["ipfs"])
+    out: dict[str, Any] = {}
+    t = threading.Thread(
+        target=lambda: out.update(
+            res=buyer.run(_order(exec_window_s=12), state_dir=market["orders"] / "lost-buy")
+        )
+    )
+    t.start()
+    t.join(timeout=120)
+    first = out["res"]
+    assert first.outcome == "liquidated", first
+    holder = next(r for r in robots.values() if r.address == first.winner)
+    assert holder.proc is not None and holder.proc.poll() == 137  # died right after buying
+    assert tc.pioneer(cell_int, 0).buyer == holder.address  # type: ignore[union-attr]
+    assert asset_holding(algod, holder.address, nft) == 1  # the map is still the robot's
+    for r in robots.values():
+        r.stop()
+        r.cfg = r.cfg.model_copy(update={"fault": "none"})
+        r.start()
+    for r in robots.values():
+        r.wait_ready()
+    res = buyer.run(_order(), state_dir=market["orders"] / "reused")
+    assert res.outcome == "settled" and res.winner == holder.address, res
+    assert res.asset_id == nft and asset_holding(algod, market["client2"].address, nft) == 1
+    rec = holder.status().jobs[res.job_id]
+    assert rec.mode == "buy" and rec.buy_asset == nft and rec.buy_price == 0
+    from mob.robot_client.chain.journal import TxnJournal
+
+    journal = TxnJournal(holder.cfg.state_dir / "journal.sqlite")
+    try:  # bought once, for the failed job; nothing for the job it reused the map in
+        assert [i.key for i in journal.intents(purpose="buy")].count(f"buy:{res.job_id}") == 0
+        assert f"buy:{first.job_id}" in [i.key for i in journal.intents(purpose="buy")]
+    finally:
+        journal.close()
