@@ -145,10 +145,15 @@ def _drive(buyer: Buyer, call: Callable[[Any], Any], as_json: bool, name: str, s
         )
         raise typer.Exit(130) from None
     finally:
-        if buyer.mesh is not None:
-            buyer.mesh.close()
-        if buyer.ipfs is not None:
-            buyer.ipfs.close()
+        _close(buyer)
+
+
+def _close(buyer: Buyer) -> None:
+    """The buyer's mesh session and IPFS client, always closed."""
+    if buyer.mesh is not None:
+        buyer.mesh.close()
+    if buyer.ipfs is not None:
+        buyer.ipfs.close()
 
 
 @app.command("run")
@@ -599,10 +604,7 @@ def _region_drive(ro: Any, buyer: Any, as_json: bool) -> None:
         err_console.print(f"interrupted: continue it with `{RESUME_HINT} {ro.rec.name}`")
         raise typer.Exit(130) from None
     finally:
-        if buyer.mesh is not None:
-            buyer.mesh.close()
-        if buyer.ipfs is not None:
-            buyer.ipfs.close()
+        _close(buyer)
     emit(res, as_json, render=_render_region)
     if res.mosaic is None:
         raise typer.Exit(1)

@@ -361,28 +361,14 @@ class OrderRun:
         reserve = next_reserve(
             self.rec.retry, old.reserve_microalgo, old.collateral_received_microalgo
         )
-        summary = Attempt(
-            attempt=old.attempt,
-            job_id=old.job_id,
-            outcome=outcome,
-            winner=old.winner,
-            price_microalgo=old.price_microalgo,
-            reserve_microalgo=old.reserve_microalgo,
-            collateral_received_microalgo=old.collateral_received_microalgo,
-            job_app=old.job_app,
-            escrow=old.escrow,
-            excluded=list(old.excluded),
-            reason=old.reason,
-            timeline_s=dict(old.timeline_s),
+        # the attempt's summary: the result's fields of the same names
+        summary = Attempt.model_validate(
+            {**old.model_dump(include=set(Attempt.model_fields)), "outcome": outcome}
         )
         self.res = OrderResult(
+            **old.model_dump(include={"kind", "cell", "name", "state_dir", "resumes"}),
             job_id=0,
-            kind=old.kind,
-            cell=old.cell,
             reserve_microalgo=reserve,
-            name=old.name,
-            state_dir=old.state_dir,
-            resumes=old.resumes,
             attempt=old.attempt + 1,
             attempts=[*old.attempts, summary],
             excluded=next_excluded(old.excluded, old.winner),

@@ -36,6 +36,7 @@ from mob.robot_client.ipfs.client import IpfsClient
 from mob.robot_client.ipfs.node import NodeStatus
 from mob.robot_client.robot.record import Decision
 from tests.robot_client.robot.daemon_helpers import (
+    Robot,
     cell_near,
     cell_xy,
     make_robot,
@@ -86,6 +87,23 @@ def test_retry_policy_bounds() -> None:
         RetryPolicy(deadline_s=0)
 
 
+def _crash_and_good(
+    ln: LocalnetHandle, root: Path, app_id: int, api: str, cell_at: tuple[float, float]
+) -> tuple[Robot, Robot]:
+    """Two j100_0003 daemons, ready: `crash` on the cell (the cheapest: it wins the first
+    auction) dies once its job is funded; `good` sits 40 m away."""
+    x, y = cell_at
+    crash = make_robot(
+        ln, root, "crash", "j100_0003", app_id, api, (x - 1, y), fault="crash-after-funded"
+    )
+    good = make_robot(ln, root, "good", "j100_0003", app_id, api, (x - 40, y))
+    for r in (crash, good):
+        r.start()
+    for r in (crash, good):
+        r.wait_ready()
+    return crash, good
+
+
 @pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
 def test_killed_robot_is_reauctioned_and_another_delivers(
     localnet: LocalnetHandle, ipfs_node: NodeStatus, tmp_path: Path
@@ -97,15 +115,7 @@ def test_killed_robot_is_reauctioned_and_another_delivers(
     x, y = cell_xy(cell)
     api = str(ipfs_node.api)
     # the crasher sits on the cell (cheapest: it wins the first auction) and dies once funded
-    crash = make_robot(
-        localnet, tmp_path, "crash", "j100_0003", tc.app_id, api, (x - 1, y),
-        fault="crash-after-funded",
-    )  # fmt: skip
-    good = make_robot(localnet, tmp_path, "good", "j100_0003", tc.app_id, api, (x - 40, y))
-    for r in (crash, good):
-        r.start()
-    for r in (crash, good):
-        r.wait_ready()
+    crash, good = _crash_and_good(localnet, tmp_path, tc.app_id, api, (x, y))
     before = int(algod.account_info(client.address)["amount"])  # type: ignore[call-overload]
     sdir = tmp_path / "order"
     out: dict[str, Any] = {}
@@ -208,15 +218,7 @@ def test_reauction_survives_kill9_at_the_switch(
     key = write_key(tmp_path / "client.key", sk)
     cell = cell_near(-15.0, 15.0)
     x, y = cell_xy(cell)
-    crash = make_robot(
-        localnet, tmp_path, "crash", "j100_0003", tc.app_id, api, (x - 1, y),
-        fault="crash-after-funded",
-    )  # fmt: skip
-    good = make_robot(localnet, tmp_path, "good", "j100_0003", tc.app_id, api, (x - 40, y))
-    for r in (crash, good):
-        r.start()
-    for r in (crash, good):
-        r.wait_ready()
+    crash, good = _crash_and_good(localnet, tmp_path, tc.app_id, api, (x, y))
     cli = OrderCli(localnet, api, tmp_path / "home", key, tc.app_id)
     sdir = tmp_path / "home" / "orders" / "r1"
     windows = {"bid-window": 6, "exec-window": 12, "review-window": 5, "retries": 1}

@@ -41,6 +41,27 @@ CELL = cell_near(-10.0, 14.0)
 LIST_PRICE = 20_000_000  # 20 Algo against ~100+ Algo to drive there and map
 
 
+def _relist(market: dict[str, Any], holder: str) -> int:
+    """The cell's registered map listed again by the client holding it, every robot restarted
+    to crash right after buying; returns the map's asset id."""
+    cell_int = int(h3.str_to_int(CELL))
+    pioneer = market["tc"].pioneer(cell_int, 0)
+    assert pioneer is not None
+    market["tc"].list_nft(market[holder], pioneer.asset, cell_int, 0, LIST_PRICE)
+    _restart(market["robots"], "crash-after-buy")
+    return int(pioneer.asset)
+
+
+def _restart(robots: dict[str, Robot], fault: str) -> None:
+    """Every robot restarted with `fault` (`none`: healed), and ready."""
+    for r in robots.values():
+        r.stop()
+        r.cfg = r.cfg.model_copy(update={"fault": fault})
+        r.start()
+    for r in robots.values():
+        r.wait_ready()
+
+
 def _order(**over: Any) -> OrderRequest:
     fields: dict[str, Any] = {
         "cell": CELL,
@@ -193,17 +214,8 @@ def test_crash_right_after_buying_neither_loses_nor_rebuys_the_map(
     algod = localnet.algod()
     robots: dict[str, Robot] = market["robots"]
     cell_int = int(h3.str_to_int(CELL))
-    pioneer = tc.pioneer(cell_int, 0)
-    assert pioneer is not None
-    nft = pioneer.asset
     # the second client now holds the map: it lists it in turn
-    tc.list_nft(market["client2"], nft, cell_int, 0, LIST_PRICE)
-    for r in robots.values():
-        r.stop()
-        r.cfg = r.cfg.model_copy(update={"fault": "crash-after-buy"})
-        r.start()
-    for r in robots.values():
-        r.wait_ready()
+    nft = _relist(market, "client2")
     out: dict[str, Any] = {}
     buyer = Buyer(algod, tc.app_id, market["client1"], ipfs=market["ipfs"])
     sdir = market["orders"] / "after-crash"
@@ -263,16 +275,7 @@ def test_a_bought_map_whose_job_failed_is_reused_for_the_next_job(
     algod = localnet.algod()
     robots: dict[str, Robot] = market["robots"]
     cell_int = int(h3.str_to_int(CELL))
-    pioneer = tc.pioneer(cell_int, 0)
-    assert pioneer is not None
-    nft = pioneer.asset
-    tc.list_nft(market["client1"], nft, cell_int, 0, LIST_PRICE)
-    for r in robots.values():
-        r.stop()
-        r.cfg = r.cfg.model_copy(update={"fault": "crash-after-buy"})
-        r.start()
-    for r in robots.values():
-        r.wait_ready()
+    nft = _relist(market, "client1")
     buyer = Buyer(algod, tc.app_id, market["client2"], ipfs=market["ipfs"])
     out: dict[str, Any] = {}
     t = threading.Thread(
@@ -288,12 +291,7 @@ def test_a_bought_map_whose_job_failed_is_reused_for_the_next_job(
     assert holder.proc is not None and holder.proc.poll() == 137  # died right after buying
     assert tc.pioneer(cell_int, 0).buyer == holder.address  # type: ignore[union-attr]
     assert asset_holding(algod, holder.address, nft) == 1  # the map is still the robot's
-    for r in robots.values():
-        r.stop()
-        r.cfg = r.cfg.model_copy(update={"fault": "none"})
-        r.start()
-    for r in robots.values():
-        r.wait_ready()
+    _restart(robots, "none")
     res = buyer.run(_order(), state_dir=market["orders"] / "reused")
     assert res.outcome == "settled" and res.winner == holder.address, res
     assert res.asset_id == nft and asset_holding(algod, market["client2"].address, nft) == 1
