@@ -221,7 +221,9 @@ def test_reauction_survives_kill9_at_the_switch(
     crash, good = _crash_and_good(localnet, tmp_path, tc.app_id, api, (x, y))
     cli = OrderCli(localnet, api, tmp_path / "home", key, tc.app_id)
     sdir = tmp_path / "home" / "orders" / "r1"
-    windows = {"bid-window": 6, "exec-window": 12, "review-window": 5, "retries": 1}
+    # a request journalled by a killed process is sent by the next one: a window long enough
+    # for that restart and a bid on a loaded machine
+    windows = {"bid-window": 15, "exec-window": 12, "review-window": 5, "retries": 1}
     try:
         code, _ = cli.finish(cli.run("r1", cell, crash_at="reauction:switched", **windows))
         assert code == -signal.SIGKILL, cli.logs[-1]
