@@ -554,6 +554,7 @@ def _region(
     """`mob order run --region`: buy, order, merge (`RegionOrder`)."""
     from mob.robot_client.customer.region import REGION_FILE, RegionOrder
     from mob.robot_client.customer.review import Policy
+    from mob.robot_client.errors import OrderError
 
     if sdir.exists() and any(sdir.iterdir()) and not (sdir / REGION_FILE).is_file():
         fail(f"--state-dir: {sdir} holds something else than a region order; choose another")
@@ -561,7 +562,7 @@ def _region(
     buyer = _open_buyer(app, algod, key, ipfs_api, connect)
     try:
         buyer.preflight(order)
-    except Exception as exc:
+    except OrderError as exc:
         fail(_flagged(str(exc)))
     ro = RegionOrder.open(
         buyer,

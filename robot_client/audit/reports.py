@@ -106,13 +106,11 @@ def job_timeline(index: AuditIndex, template: int, job_id: int) -> JobTimeline:
     return tl
 
 
-def _status(index: AuditIndex, template: int, job_id: int, job_app: int | None) -> str:
-    """How a job ended (or how far it got), from its events."""
-    names = {
-        e["name"]
-        for e in _events(index, "app_id = ?", [template])
-        if e["args"].get("job_id") == job_id
-    }
+def _status(
+    index: AuditIndex, t_events: list[dict[str, Any]], job_id: int, job_app: int | None
+) -> str:
+    """How a job ended (or how far it got), from the Template's events and its Job's."""
+    names = {e["name"] for e in t_events if e["args"].get("job_id") == job_id}
     if job_app:
         names |= {e["name"] for e in _events(index, "app_id = ?", [job_app])}
     for event, status in _STATUS_BY_EVENT:
@@ -154,16 +152,14 @@ def attempts(index: AuditIndex, template: int, job_id: int) -> list[dict[str, An
     """The chain of attempts job `job_id` belongs to: every request by its client of the same
     task (kind, cell and spec hash), oldest first - a re-auction requests the same spec again
     - each with its winner, how it ended and whom its auction refused."""
-    reqs = _events(index, "app_id = ? AND name = 'JobRequested'", [template])
+    t_events = _events(index, "app_id = ?", [template])
+    reqs = [e for e in t_events if e["name"] == "JobRequested"]
     mine = next((e for e in reqs if int(e["args"]["job_id"]) == job_id), None)
     if mine is None:
         return []
     task = ("client", "kind", "cell", "spec_hash")
     same = [e for e in reqs if all(e["args"].get(k) == mine["args"].get(k) for k in task)]
-    awards = {
-        int(e["args"]["job_id"]): e["args"]
-        for e in _events(index, "app_id = ? AND name = 'JobAwarded'", [template])
-    }
+    awards = {int(e["args"]["job_id"]): e["args"] for e in t_events if e["name"] == "JobAwarded"}
     out = []
     for n, e in enumerate(same):
         j = int(e["args"]["job_id"])
@@ -180,7 +176,7 @@ def attempts(index: AuditIndex, template: int, job_id: int) -> list[dict[str, An
                 "winner": award.get("provider"),
                 "price": int(award["price"]) if award else None,
                 "job_app": app,
-                "status": _status(index, template, j, app),
+                "status": _status(index, t_events, j, app),
             }
         )
     return out

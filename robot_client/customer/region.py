@@ -42,8 +42,6 @@ log = logging.getLogger(__name__)
 
 def parse_region(text: str, field: str = "region") -> tuple[float, float, float]:
     """'LAT,LON,RADIUS_M' -> (lat, lon, radius_m), naming `field` on bad input."""
-    from mob.robot_client.errors import OrderError
-
     try:
         lat_s, lon_s, r_s = text.split(",")
         lat, lon, radius = float(lat_s), float(lon_s), float(r_s)
@@ -283,8 +281,6 @@ class RegionOrder:
         """The region order of `state_dir`: created (record written) or, when the directory
         holds the same region, reopened; another region there is refused."""
         import time
-
-        from mob.robot_client.errors import OrderError
 
         cells = region_cells(lat, lon, radius_m)
         path = state_dir / REGION_FILE

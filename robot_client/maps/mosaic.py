@@ -188,13 +188,13 @@ def build_mosaic(
         # to the region exactly when it belongs to a map), else from the grid
         best = next((d for d in dec if d.src.cell.lower() == c), None)
         if best is not None:
-            polys[c] = _in_frame(best, plane, np.asarray(best.polygon))
+            polys[c] = _in_frame(best, org, np.asarray(best.polygon))
         else:
             b = grid.boundary(c)
             polys[c] = plane.to_enu([p[0] for p in b], [p[1] for p in b])[:, :2]
     extent = np.vstack(list(polys.values()))
     for d in dec:  # maps of cells not asked for still count towards the extent
-        extent = np.vstack([extent, _in_frame(d, plane, np.asarray(d.polygon))])
+        extent = np.vstack([extent, _in_frame(d, org, np.asarray(d.polygon))])
     x_min, y_min = extent.min(axis=0)
     x_max, y_max = extent.max(axis=0)
     nx = max(1, math.ceil((x_max - x_min) / mpp))
@@ -211,7 +211,7 @@ def build_mosaic(
     owner = np.full((ny, nx), -1, dtype=np.int64)
     # paint best first; a pixel keeps the first value it gets
     for k, d in enumerate(dec):
-        sx, sy = _to_map_frame(d, plane, gx, gy)
+        sx, sy = _reframe(org, d.origin, gx, gy)
         col = np.rint((sx - d.x0) / d.mpp).astype(np.int64)
         row = np.rint((d.y0 - sy) / d.mpp).astype(np.int64)
         val = _sample(d.heights, row, col)
@@ -284,29 +284,29 @@ def _sample(
     return val
 
 
-def _in_frame(d: _Decoded, plane: Any, pts: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Points of map `d`'s frame in the mosaic's frame."""
-    from mob.goldberg import LocalTangentPlane
-
-    if d.origin == (plane.lat0, plane.lon0):
-        return pts
-    src = LocalTangentPlane(d.origin[0], d.origin[1], radius_m=MOON_RADIUS_M)
-    ll = src.from_enu(pts[:, 0], pts[:, 1])
-    return np.asarray(plane.to_enu(ll[:, 0], ll[:, 1])[:, :2])
-
-
-def _to_map_frame(
-    d: _Decoded, plane: Any, gx: NDArray[np.float64], gy: NDArray[np.float64]
+def _reframe(
+    src: tuple[float, float],
+    dst: tuple[float, float],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Mosaic pixel centres in map `d`'s frame (the same frame: unchanged)."""
+    """Points (x, y) of the local tangent plane at `src` in the plane at `dst`, through
+    selenographic coordinates (one frame: unchanged)."""
     from mob.goldberg import LocalTangentPlane
 
-    if d.origin == (plane.lat0, plane.lon0):
-        return gx, gy
-    ll = plane.from_enu(gx.ravel(), gy.ravel())
-    dst = LocalTangentPlane(d.origin[0], d.origin[1], radius_m=MOON_RADIUS_M)
-    e = dst.to_enu(ll[:, 0], ll[:, 1])
-    return e[:, 0].reshape(gx.shape), e[:, 1].reshape(gy.shape)
+    if src == dst:
+        return x, y
+    ll = LocalTangentPlane(*src, radius_m=MOON_RADIUS_M).from_enu(x.ravel(), y.ravel())
+    e = LocalTangentPlane(*dst, radius_m=MOON_RADIUS_M).to_enu(ll[:, 0], ll[:, 1])
+    return e[:, 0].reshape(x.shape), e[:, 1].reshape(y.shape)
+
+
+def _in_frame(
+    d: _Decoded, org: tuple[float, float], pts: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Points (n, 2) of map `d`'s frame in the mosaic's frame (origin `org`)."""
+    x, y = _reframe(d.origin, org, pts[:, 0], pts[:, 1])
+    return np.column_stack([x, y])
 
 
 def citation(m: Mosaic) -> str:

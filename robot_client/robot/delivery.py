@@ -269,14 +269,14 @@ class Delivery:
         ctx, market = self.ctx, self.ctx.market
         self.books.state("buying", job_id)
         key = IntentKeys.once(Purpose.BUY, job_id)
-        if ctx.journal.get(key) is None and rec.buy_price == 0:
-            # priced on a map we hold (`ChainMapRegistry._owned`): reuse it, buy nothing
-            if asset_holding(ctx.algod, ctx.me.address, rec.buy_asset) == 1:
+        if ctx.journal.get(key) is None:
+            if rec.buy_price == 0:
+                # priced on a map we hold (`ChainMapRegistry._owned`): reuse it, buy nothing
+                if asset_holding(ctx.algod, ctx.me.address, rec.buy_asset) != 1:
+                    return GONE
                 log.info("job %d: delivering map asset %d we hold", job_id, rec.buy_asset)
                 ctx.facts.set_asset(job_id, rec.buy_asset)
                 return BuyResult(purchase=Purchase.BOUGHT, asset_id=rec.buy_asset)
-            return GONE
-        if ctx.journal.get(key) is None:
             listing = ctx.tc.listing(rec.buy_asset)
             if listing is None or not listing.active or listing.seller == ctx.me.address:
                 return GONE
