@@ -140,6 +140,9 @@ JOB_BOX = BoxLayout(
         # bidders the client refuses (re-auction of a failed job): EXCLUDED_SLOTS addresses,
         # unused slots zero
         ("excluded", 32 * EXCLUDED_SLOTS, B),
+        # the one robot that may bid (a sub-job a robot awards to the robot that quoted it,
+        # issue 17 item 3); zero: an open auction
+        ("invited", 32, A),
     ],
     tail="spec_cid",
 )

@@ -42,6 +42,7 @@ class DeclineReason(StrEnum):
     NOT_ACTIVE = "not_active"
     OWN_JOB = "own_job"  # the robot is the job's client (a relay it hired itself)
     EXCLUDED = "excluded"  # the client refused it (it failed an earlier attempt of the task)
+    NOT_INVITED = "not_invited"  # a sub-job given to the robot that quoted it, not to us
 
 
 class Mode(StrEnum):

@@ -31,6 +31,11 @@ Kind = Annotated[TaskKind, BeforeValidator(_parse_kind)]
 H3Cell = Annotated[str, AfterValidator(_h3_cell)]
 
 
+#: the parts a job of each kind may be split into (SUBDIVIDE, between daemons): processing a
+#: cell's hyperspectral image needs the image first, which a robot without a camera can buy
+SPLITTABLE: dict[TaskKind, tuple[TaskKind, ...]] = {TaskKind.PROCESS: (TaskKind.IMAGE,)}
+
+
 class TaskSpec(BaseModel):
     """Quality requirements the client will verify (Table 4.5 step 8)."""
 
@@ -42,6 +47,11 @@ class TaskSpec(BaseModel):
     sensors: tuple[str, ...] = Field(default=(), description="sensors the robot must carry")
     stationary_time_s: float | None = Field(
         default=None, ge=0, description="t_task override; default from the robot's datasheet"
+    )
+    parts: tuple[Kind, ...] = Field(
+        default=(),
+        description="sub-tasks a robot may buy from another robot (Algorithm 1 SUBDIVIDE): a "
+        "process job with an image part may be won by a robot without a camera",
     )
 
 

@@ -232,6 +232,35 @@ def job(
         console.print(p)
     if len(tl.attempts) > 1:
         console.print(_attempts_table(tl.attempts, book, f"re-auction of job {job_id}:"))
+    if tl.invited:
+        part_of = f", a part of job {tl.parent}" if tl.parent else ""
+        console.print(f"sub-job: only {book.label(tl.invited)} could bid{part_of}")
+    if tl.sub_jobs:
+        console.print(_sub_jobs_table(tl.sub_jobs, book, job_id))
+
+
+def _sub_jobs_table(subs: list[dict[str, Any]], book: Any, job_id: int) -> Any:
+    """The parts the winner of `job_id` bought as sub-jobs (Algorithm 1 hybrid mode)."""
+    from mob.contracts.constants import TaskKind as ChainKind
+    from mob.scripts.common import make_table
+
+    t = make_table(
+        f"sub-jobs of job {job_id}: the parts its winner bought from another robot",
+        ("job", "round", "kind", "client", "invited", "reserve µAlgo", "price µAlgo", "end"),
+        left=("client", "invited", "end"),
+    )
+    for s in subs:
+        t.add_row(
+            str(s["job_id"]),
+            str(s["round"]),
+            ChainKind(int(s["kind"])).name.lower(),
+            book.label(s["client"]),
+            book.label(s["invited"]),
+            f"{s['reserve']:,}",
+            f"{s['price']:,}" if s["price"] is not None else "-",
+            s["status"],
+        )
+    return t
 
 
 def _attempts_table(chain: list[dict[str, Any]], book: Any, what: str) -> Any:

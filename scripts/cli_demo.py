@@ -60,16 +60,27 @@ def register(app: typer.Typer) -> None:
             "concurrent: orders 1.5 s apart while earlier jobs run (robots price from "
             "mid-drive, ids follow the interleaving).",
         ),
+        moves: bool = typer.Option(
+            False,
+            "--moves",
+            help="Then the market's other moves (about 2 more minutes): a seventh robot wins a "
+            "job and dies once it is funded, the job is liquidated and re-auctioned without it; "
+            "and a region order of two cells is merged into one GeoTIFF mosaic on IPFS.",
+        ),
         as_json: bool = JsonOpt,
     ) -> None:
         """Run the end-to-end market: localnet, IPFS, Zenoh, six robot daemons, five orders,
-        then one resale (a robot buys an existing map instead of making one)."""
+        then one resale (a robot buys an existing map instead of making one); with --moves,
+        a re-auction of a failed job and a region order's mosaic."""
         from mob.core.settings import mob_home
 
         out = err_console if as_json else console
         base = data_dir or mob_home() / "demo"
-        if (mesh or foundation) and (auction, orders) != ("once", "sequential"):
-            fail("--auction and --orders apply to the market demo, not to --mesh or --foundation")
+        if (mesh or foundation) and ((auction, orders) != ("once", "sequential") or moves):
+            fail(
+                "--auction, --orders and --moves apply to the market demo, not to --mesh or "
+                "--foundation"
+            )
         if mesh:
             _mesh_demo(base / "mesh", seed, robots, tasks, resale, time_scale, earth_delay, as_json)
             return
@@ -91,6 +102,7 @@ def register(app: typer.Typer) -> None:
                 resale=resale,
                 auction=cast("Bidding", auction),
                 orders=cast("Orders", orders),
+                moves=moves,
             )
             out.print(
                 f"[bold]mob market demo[/] (seed {seed}, time scale {time_scale:g}x, auction "
@@ -275,6 +287,8 @@ def _render_market(result: Any) -> None:
         )
     )
     # what follows depends on which bid reached the chain first, and on the fees it cost
+    if result.get("moves"):
+        _render_moves(result["moves"])
     m = result["money"]
     console.print(
         "on chain: bids per job "
@@ -325,3 +339,47 @@ def _foundation(data_dir: Path, as_json: bool) -> None:
     for k, v in result["app_global_state"].items():
         s.add_row(k, str(v))
     console.print(s)
+
+
+def _render_moves(moves: Any) -> None:
+    from mob.scripts.common import make_table
+
+    ra = moves["reauction"]
+    t = make_table(
+        f"re-auction of cell {ra['cell']}: {ra['outcome']} (excluded: "
+        f"{', '.join(ra['excluded']) or '-'})",
+        ("attempt", "job", "winner", "Algo", "collateral to client", "outcome"),
+        left=("winner", "outcome"),
+    )
+    for a in ra["attempts"]:
+        t.add_row(
+            str(a["attempt"]),
+            str(a["job"]),
+            a["winner"],
+            f"{a['price_algo']:.3f}",
+            f"{a['collateral_received_algo']:.3f}",
+            a["outcome"],
+        )
+    console.print(t)
+    rg = moves["region"]
+    t = make_table(
+        f"region {rg['centre'][0]:.6f},{rg['centre'][1]:.6f} radius {rg['radius_m']:g} m: "
+        f"{len(rg['cells'])} cells, {rg['spent_algo']:.3f} Algo",
+        ("cell", "fate", "job", "winner", "Algo", "NFT"),
+        left=("fate", "winner"),
+    )
+    for c in rg["cells"]:
+        t.add_row(
+            c["cell"], c["fate"], str(c["job"]), c["winner"], f"{c['price_algo']:.3f}",
+            str(c["asset"]),
+        )  # fmt: skip
+    console.print(t)
+    m = rg.get("mosaic")
+    if m:
+        console.print(
+            f"mosaic: {m['sources']} cell maps, {m['width_px']}x{m['height_px']} px at "
+            f"{m['metres_per_pixel']:g} m/px, {m['gap_pixels']} gap pixels; "
+            f"{m['files'].get('geotiff')} (IPFS {m['cids'].get('geotiff', '-')})"
+        )
+    else:
+        console.print(f"no mosaic: cells without a map {', '.join(rg['missing_cells'])}")

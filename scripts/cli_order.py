@@ -49,6 +49,7 @@ FLAGS = {
     "review_window_s": "--review-window",
     "metres_per_pixel": "--resolution",
     "hold_s": "--hold",
+    "parts": "--part",
 }
 RESUME_HINT = "mob order resume"
 
@@ -184,6 +185,13 @@ def run_order(
     hold: float | None = typer.Option(
         None, "--hold", help="relay / image / process: how long to stay there, simulated s."
     ),
+    part: list[str] = typer.Option(
+        [],
+        "--part",
+        help="A part of the task a robot may buy from another robot as a sub-job (Algorithm 1 "
+        "hybrid mode), repeatable: image, for a --kind process job (a robot without a camera "
+        "can then win it, buying the image from one that has).",
+    ),
     key: Path | None = typer.Option(None, "--key", dir_okay=False, help="Client's mnemonic file."),
     app_id: int | None = typer.Option(None, "--app-id", help="Template (default: deployed)."),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
@@ -286,12 +294,14 @@ def run_order(
                 review_window_s=review_window,
                 metres_per_pixel=resolution,
                 hold_s=hold,
+                parts=tuple(part),  # type: ignore[arg-type]  # names, parsed by Kind
             )
         except ValidationError as exc:
             fail(
                 "; ".join(
-                    f"{FLAGS.get(str(e['loc'][0]), str(e['loc'][0])) if e['loc'] else 'input'}: "
-                    f"{validation_message(e)}"
+                    f"{FLAGS.get(str(e['loc'][0]), str(e['loc'][0]))}: {validation_message(e)}"
+                    if e["loc"]
+                    else _flagged(validation_message(e))
                     for e in exc.errors()
                 )
             )

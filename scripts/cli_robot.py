@@ -22,6 +22,14 @@ def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
 @app.command()
 def run(
     datasheet: str = typer.Option(..., "--datasheet", help="Datasheet name, e.g. j100_0003."),
+    datasheet_file: Path | None = typer.Option(
+        None,
+        "--datasheet-file",
+        dir_okay=False,
+        help="JSON list of your own robots' datasheets (the fields and format of the shipped "
+        "engine/data/datasheets.json) to take --datasheet from; default the shipped ones "
+        "(thesis Tables 4.7 and 6.4).",
+    ),
     key: Path = typer.Option(
         ..., "--key", dir_okay=False, help="File with the owner's 25-word mnemonic."
     ),
@@ -69,6 +77,7 @@ def run(
     as_json: bool = JsonOpt,
 ) -> None:
     """Run one robot: follow jobs (chain + Zenoh), bid, execute in the simulation, deliver."""
+    from mob.engine.errors import DatasheetError, UnknownDatasheetError
     from mob.robot_client.health.failure_policy import Unhealable
     from mob.robot_client.robot.config import (
         DEFAULT_LANDER,
@@ -76,6 +85,7 @@ def run(
         DaemonConfig,
         RelayPolicy,
         parse_latlon,
+        resolve_datasheet,
     )
     from mob.robot_client.robot.daemon import RobotDaemon, exit_unhealable
     from mob.robot_client.robot.state import read_status
@@ -87,8 +97,15 @@ def run(
         if relay_reserve is not None:
             reserve_micro = algo_amount(relay_reserve, "--relay-reserve")
             relay = RelayPolicy(reserve_microalgo=reserve_micro, hold_s=relay_hold)
+        try:  # before anything else: a wrong name or file is the likelier mistake
+            resolve_datasheet(datasheet, datasheet_file)
+        except UnknownDatasheetError as exc:
+            fail(f"--datasheet: {exc}")
+        except DatasheetError as exc:
+            fail(f"--datasheet-file: {exc}")
         cfg = DaemonConfig(
             datasheet=datasheet,
+            datasheet_file=datasheet_file,
             key_file=key,
             state_dir=_state_dir(state_dir, datasheet),
             start=parse_latlon(start, "--start") if start else None,
@@ -107,7 +124,7 @@ def run(
             scenario=scenario,
             relay=relay,
         )
-        logging.getLogger("robot_client").setLevel(logging.INFO)
+        logging.getLogger("mob.robot_client").setLevel(logging.INFO)  # what the robot does
         if not logging.getLogger().handlers:
             logging.basicConfig(format="%(asctime)s %(name)s %(levelname)s %(message)s")
         daemon = RobotDaemon(cfg)
@@ -204,3 +221,13 @@ def _render(s: object) -> None:
         )
     if s.jobs:
         console.print(t)
+    for j in sorted(s.jobs.values(), key=lambda j: j.job_id):
+        for part in j.parts:  # the parts a hybrid bid bought as sub-jobs
+            sub = f"sub-job {part.sub_job_id}" if part.sub_job_id else "sub-job not requested yet"
+            end = part.outcome or part.step or "pending"
+            held = f", asset {part.asset_id}" if part.asset_id else ""
+            console.print(
+                f"  job {j.job_id}: {part.kind} part bought from {part.provider[:6]}… at "
+                f"{part.price_microalgo:,} µAlgo (signed quote kept): {sub} {end}{held}"
+                + (f" [yellow]{part.error}[/]" if part.error else "")
+            )

@@ -71,6 +71,7 @@ def test_a_demo_with_a_bad_option_names_the_flag_and_changes_nothing(
         (["--relay-reserve", "10"], "scenario"),  # relay planning needs the scenario
         (["--scenario", "/nonexistent/scenario.toml"], "--scenario"),
         (["--bidding", "sealed"], "--bidding"),
+        (["--datasheet-file", "/nonexistent/robots.json"], "--datasheet-file"),
     ],
 )
 def test_robot_run_relay_options_are_checked_before_the_daemon_starts(
@@ -235,6 +236,35 @@ def test_the_canonical_flag_names_work_beside_the_old_ones() -> None:
     ):
         out = CliRunner().invoke(app, [*cmd, "--help"]).output
         assert new in out and old in out, (cmd, out)
+
+
+@pytest.mark.parametrize(
+    "parts",
+    [
+        ["--kind", "map", "--part", "image"],
+        ["--kind", "image", "--part", "process"],
+        ["--kind", "process", "--part", "image", "--part", "image"],
+        ["--kind", "process", "--part", "bogus"],
+    ],
+)
+def test_an_order_with_a_part_it_cannot_have_is_refused(home: Path, parts: list[str]) -> None:
+    line = _one_line_refusal(["order", "run", *parts, "--cell", "8cc0d5312b055ff", "--reserve",
+                              "1"], home)  # fmt: skip
+    assert line.startswith("error: --part: "), line
+
+
+def test_a_datasheet_file_names_what_is_wrong_in_it(home: Path, tmp_path: Path) -> None:
+    f = tmp_path / "robots.json"
+    f.write_text('[{"name": "x"}]')
+    line = _one_line_refusal(
+        ["robot", "run", "--datasheet", "x", "--datasheet-file", str(f), "--key", "k"], home
+    )
+    assert "--datasheet-file" in line and "spawn_s" in line
+    f.write_text("[]")
+    line = _one_line_refusal(
+        ["robot", "run", "--datasheet", "x", "--datasheet-file", str(f), "--key", "k"], home
+    )
+    assert line.startswith("error: --datasheet: ") and "is not in" in line
 
 
 def test_an_order_for_a_coarse_cell_is_refused_before_anything(home: Path) -> None:

@@ -129,6 +129,20 @@ class JobRequest(BaseModel):
         max_length=EXCLUDED_SLOTS,
         description="addresses whose bids the job refuses (robots that failed this task)",
     )
+    invited: str = Field(
+        default="",
+        description="the only address whose bids the job takes (a sub-job given to the robot "
+        "that quoted it); empty: an open auction",
+    )
+
+    @field_validator("invited")
+    @classmethod
+    def _invited(cls, v: str) -> str:
+        from algosdk.encoding import is_valid_address
+
+        if v and not is_valid_address(v):
+            raise ValueError(f"not an Algorand address: {v!r}")
+        return v
 
     @field_validator("excluded")
     @classmethod
@@ -198,6 +212,7 @@ class JobInfo(BaseModel):
     job_app: int
     unit_name: str
     excluded: tuple[str, ...] = ()  # bidders the job refuses (`bid_not_excluded`)
+    invited: str | None = None  # the only bidder the job takes (`bid_by_invited`); None: any
 
 
 class Reputation(BaseModel):
@@ -370,6 +385,7 @@ class TemplateClient(AppClient):
         d["best_bidder"] = None if d["best_bidder"] == ZERO_ADDRESS else d["best_bidder"]
         d["unit_name"] = bytes(d["unit_name"]).rstrip(b"\x00").decode()
         d["excluded"] = excluded_addresses(bytes(d["excluded"]))
+        d["invited"] = None if d["invited"] == ZERO_ADDRESS else d["invited"]
         return JobInfo(**d)
 
     def job_exists(self, job_id: int) -> bool:
@@ -598,6 +614,7 @@ class TemplateClient(AppClient):
                 req.review_window,
                 params_version,
                 req.excluded_bytes(),
+                req.invited or ZERO_ADDRESS,
             ],
             boxes=[
                 *(job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW)),

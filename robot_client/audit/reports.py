@@ -65,6 +65,11 @@ class JobTimeline:
     payments: list[dict[str, Any]] = field(default_factory=list)
     # every request of the same task by the same client, this one included (a re-auction)
     attempts: list[dict[str, Any]] = field(default_factory=list)
+    # a sub-job: the only robot it admitted, and the job it was a part of
+    invited: str | None = None
+    parent: int | None = None
+    # the parts its winner bought as sub-jobs (Algorithm 1 hybrid mode)
+    sub_jobs: list[dict[str, Any]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return self.__dict__
@@ -103,7 +108,63 @@ def job_timeline(index: AuditIndex, template: int, job_id: int) -> JobTimeline:
     if job_app:
         tl.payments = _money_moves(index, job_app)
     tl.attempts = attempts(index, template, job_id)
+    links = sub_job_links(index, template)
+    tl.sub_jobs = [s for s in links if s["parent"] == job_id]
+    mine = next((s for s in links if s["job_id"] == job_id), None)
+    if mine is not None:
+        tl.invited, tl.parent = mine["invited"], mine["parent"]
+    else:
+        req = next(e for e in t_events if e["name"] == "JobRequested")
+        tl.invited = _invited(index, req)
     return tl
+
+
+def sub_job_links(index: AuditIndex, template: int) -> list[dict[str, Any]]:
+    """Every sub-job on the Template, from chain data alone: a request that admits one bidder
+    (`invited`), posted by the winner of another job on the same cell while that job was
+    awarded and not yet over - the part a hybrid bid bought (`robot.sub_jobs`)."""
+    t_events = _events(index, "app_id = ?", [template])
+    reqs = {int(e["args"]["job_id"]): e for e in t_events if e["name"] == "JobRequested"}
+    awards = {int(e["args"]["job_id"]): e for e in t_events if e["name"] == "JobAwarded"}
+    apps = {int(e["args"]["job_app"]): j for j, e in awards.items()}
+    ended: dict[int, int] = {}  # job -> round its Job app settled or failed
+    finals = ("Settled", "Rejected", "Liquidated", "Lapsed")
+    for app_id, j in apps.items():
+        rounds = [e["round"] for e in _events(index, "app_id = ?", [app_id]) if e["name"] in finals]
+        if rounds:
+            ended[j] = min(rounds)
+    out = []
+    for j, e in sorted(reqs.items()):
+        invited = _invited(index, e)
+        if invited is None:
+            continue
+        a = e["args"]
+        parents = [
+            p
+            for p, aw in awards.items()
+            if p != j
+            and aw["args"].get("provider") == a["client"]
+            and reqs.get(p, {}).get("args", {}).get("cell") == a["cell"]
+            and aw["round"] <= e["round"] <= ended.get(p, 2**63)
+        ]
+        award = awards.get(j)
+        app = int(award["args"]["job_app"]) if award else None
+        out.append(
+            {
+                "job_id": j,
+                "parent": max(parents) if parents else None,
+                "client": a["client"],
+                "invited": invited,
+                "kind": a["kind"],
+                "round": e["round"],
+                "reserve": int(a["reserve"]),
+                "winner": award["args"].get("provider") if award else None,
+                "price": int(award["args"]["price"]) if award else None,
+                "job_app": app,
+                "status": _status(index, t_events, j, app),
+            }
+        )
+    return out
 
 
 def _status(
@@ -133,19 +194,37 @@ _STATUS_BY_EVENT = (
 )
 
 
-def _excluded(index: AuditIndex, event: dict[str, Any]) -> list[str]:
-    """The bidders a request refused: its `request_job` call's `excluded` argument (the last
-    application argument), read from the indexed call."""
-    from mob.contracts.clients.template_client import excluded_addresses
+def _request_arg(index: AuditIndex, event: dict[str, Any], name: str) -> bytes:
+    """One argument of the indexed `request_job` call behind a `JobRequested` event, by its
+    ABI name (application argument 0 is the selector; transaction arguments take none)."""
+    from mob.contracts.clients.client_base import program
 
+    method = program("MobTemplate").method("request_job")
+    names = [str(a.name) for a in method.args if not str(a.type).startswith(("pay", "txn"))]
     rows = index.rows(
         "SELECT app_args FROM txns WHERE txid = ? AND path = ?", [event["txid"], event["path"]]
     )
-    if not rows or not rows[0]["app_args"]:
-        return []
+    if not rows or not rows[0]["app_args"] or name not in names:
+        return b""
     args = json.loads(rows[0]["app_args"])
-    raw = base64.b64decode(args[-1]) if args else b""
+    k = 1 + names.index(name)
+    return base64.b64decode(args[k]) if k < len(args) else b""
+
+
+def _excluded(index: AuditIndex, event: dict[str, Any]) -> list[str]:
+    """The bidders a request refused: its `request_job` call's `excluded` argument."""
+    from mob.contracts.clients.template_client import excluded_addresses
+
+    raw = _request_arg(index, event, "excluded")
     return list(excluded_addresses(raw)) if len(raw) % 32 == 0 else []
+
+
+def _invited(index: AuditIndex, event: dict[str, Any]) -> str | None:
+    """The only bidder a request takes (a sub-job), or None for an open auction."""
+    from algosdk.encoding import encode_address
+
+    raw = _request_arg(index, event, "invited")
+    return str(encode_address(raw)) if len(raw) == 32 and raw != bytes(32) else None
 
 
 def attempts(index: AuditIndex, template: int, job_id: int) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ import h3
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from mob.contracts.clients.template_client import JobRequest
-from mob.engine.task import H3Cell, Kind, TaskKind
+from mob.engine.task import SPLITTABLE, H3Cell, Kind, TaskKind
 from mob.robot_client.chain.market import CHAIN_KIND
 
 TASK_RESOLUTION = 12  # `MoonGrid`'s default: the cells robots cover and map
@@ -48,6 +48,24 @@ class OrderRequest(BaseModel):
         "robot's datasheet",
     )
 
+    parts: tuple[Kind, ...] = Field(
+        default=(),
+        description="parts a robot may buy from another robot as a sub-job (Algorithm 1 "
+        "SUBDIVIDE): `image` for a process job",
+    )
+    invited: str = Field(
+        default="",
+        description="a sub-job: the only robot whose bid the job takes (the one that quoted it)",
+    )
+    parent_job: int | None = Field(
+        default=None, ge=1, description="a sub-job: the job it is a part of (in the spec)"
+    )
+    quote: str = Field(
+        default="",
+        max_length=4096,
+        description="a sub-job: the invited robot's signed Zenoh quote, base64 (in the spec)",
+    )
+
     @field_validator("cell")
     @classmethod
     def _task_resolution(cls, v: str) -> str:
@@ -67,6 +85,31 @@ class OrderRequest(BaseModel):
             raise ValueError("hold_s: only for relay, image and process jobs")
         return self
 
+    @model_validator(mode="after")
+    def _parts(self) -> OrderRequest:
+        allowed = SPLITTABLE.get(self.kind, ())
+        for k in self.parts:
+            if k not in allowed:
+                can = "; ".join(f"{a.value} into {', '.join(b.value for b in p)}"
+                                for a, p in SPLITTABLE.items())  # fmt: skip
+                raise ValueError(
+                    f"parts: a {self.kind.value} job cannot be split into {k.value} "
+                    f"(splittable: {can})"
+                )
+        if len(set(self.parts)) != len(self.parts):
+            raise ValueError("parts: each part once")
+        return self
+
+    @model_validator(mode="after")
+    def _sub_job(self) -> OrderRequest:
+        from algosdk.encoding import is_valid_address
+
+        if self.invited and not is_valid_address(self.invited):
+            raise ValueError(f"invited: not an Algorand address: {self.invited!r}")
+        if (self.quote or self.parent_job is not None) and not self.invited:
+            raise ValueError("invited: a sub-job (parent_job, quote) names its invited robot")
+        return self
+
     def spec_bytes(self) -> bytes:
         """The canonical job spec robots read from IPFS and the verifier checks against."""
         spec: dict[str, Any] = {"cell": self.cell, "kind": self.kind.value}
@@ -76,6 +119,12 @@ class OrderRequest(BaseModel):
             spec["sensors"] = list(self.sensors)
         if self.hold_s is not None:
             spec["hold_s"] = self.hold_s
+        if self.parts:
+            spec["parts"] = [k.value for k in self.parts]
+        if self.parent_job is not None:
+            spec["parent_job"] = self.parent_job
+        if self.quote:
+            spec["quote"] = self.quote
         return json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()
 
     def spec_hash(self) -> bytes:
@@ -96,6 +145,7 @@ class OrderRequest(BaseModel):
             exec_deadline=now + self.bid_window_s + self.exec_window_s,
             review_window=self.review_window_s,
             excluded=excluded,
+            invited=self.invited,
         )
 
 

@@ -70,6 +70,11 @@ class MapRequest(BaseModel):
     survey_time: str = Field(
         default="", max_length=32, description="ISO-8601 UTC end of the survey (journalled)"
     )
+    inputs: tuple[int, ...] = Field(
+        default=(),
+        max_length=16,
+        description="asset ids of the NFTs this artefact was made from (a bought sub-job's)",
+    )
 
 
 class ArtifactFile(BaseModel):
@@ -301,6 +306,8 @@ def build_map(req: MapRequest) -> MapArtifact:
             "time": req.survey_time,
         },
     }
+    if req.inputs:  # lineage: only when there is one, so other artefacts keep their bytes
+        sidecar["inputs"] = [{"asset_id": a} for a in req.inputs]
     sidecar_bytes = canonical_json(sidecar)
     # Preview: a stride-decimated hillshade (nearest sampling keeps it deterministic).
     step = max(1, math.ceil(max(nx, ny) / PREVIEW_SIDE_PX))

@@ -11,6 +11,8 @@ Key expressions (one market = one Template app id):
     mob/v1/<market>/jobs/<job_id>           job announcements (client -> robots)
     mob/v1/<market>/bids/<job_id>/<robot>    bid notices (robot -> client, informational)
     mob/v1/<market>/status/<robot>           robot status
+    mob/v1/<market>/quote-asks/<job_id>      a bidder asks for quotes of a sub-job
+    mob/v1/<market>/quotes/<job_id>/<robot>  a robot's signed quote for it (to the asker)
     mob/v1/<market>/alive/<robot>            liveliness tokens
 
 A verified message is still only a hint (any key signs validly): each sender is rate limited
@@ -53,7 +55,8 @@ MAX_MESSAGE_BYTES = 64 * 1024
 MAX_CLOCK_SKEW_S = 300.0  # messages older/newer than this are replays or from a broken clock
 _DOMAIN = b"mob-zenoh-v1:"
 
-MessageKind = Literal["job", "bid", "status"]
+MessageKind = Literal["job", "bid", "status", "quote_ask", "quote"]
+PartKind = Literal["map", "image", "process", "relay"]
 
 
 # -- message bodies ------------------------------------------------------------------------
@@ -91,10 +94,39 @@ class RobotStatus(_Body):
     battery_wh: float | None = Field(default=None, ge=0)
 
 
+class QuoteAsk(_Body):
+    """A robot bidding on `job_id` asks the others to quote a part it cannot make
+    (Algorithm 1 QUOTES(subJobs)); the job must be OPEN on chain with that part in its spec."""
+
+    market: int = Field(ge=1)
+    job_id: int = Field(ge=1, description="the parent job, on chain")
+    kind: PartKind = Field(description="the part to quote")
+    cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$", description="H3 index")
+
+
+class SubJobQuote(_Body):
+    """A robot's offer to do one part of `job_id` for the robot that asked (`to`). The
+    envelope's signature makes it a commitment the asker keeps: it prices the quote into its
+    bid and, if it wins, requests the part on chain as a job only this robot may bid on, at
+    this price, before `valid_until`."""
+
+    market: int = Field(ge=1)
+    job_id: int = Field(ge=1)
+    kind: PartKind
+    cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$")
+    to: str = Field(min_length=58, max_length=58, description="the asking robot's address")
+    price_microalgo: int = Field(gt=0, le=10**15)
+    dt_s: float = Field(ge=0, le=30 * 86_400, description="simulated s the part takes")
+    risk: float = Field(ge=0, le=100)
+    valid_until: int = Field(ge=0, description="unix s: the sub-job must be requested by then")
+
+
 BODY_TYPES: dict[str, type[_Body]] = {
     "job": JobAnnouncement,
     "bid": BidNotice,
     "status": RobotStatus,
+    "quote_ask": QuoteAsk,
+    "quote": SubJobQuote,
 }
 
 
@@ -239,7 +271,13 @@ class MeshConfig(BaseModel):
 
 
 def key_expr(market: int, kind: MessageKind, *parts: str | int) -> str:
-    section = {"job": "jobs", "bid": "bids", "status": "status"}[kind]
+    section = {
+        "job": "jobs",
+        "bid": "bids",
+        "status": "status",
+        "quote_ask": "quote-asks",
+        "quote": "quotes",
+    }[kind]
     return "/".join(["mob", f"v{PROTOCOL_VERSION}", str(market), section, *map(str, parts)])
 
 
@@ -344,3 +382,9 @@ def run_router(
         if on_listening is not None:
             on_listening()
         (stop or threading.Event()).wait()
+
+
+def check_signed(data: bytes, kind: MessageKind) -> tuple[Envelope, _Body]:
+    """Schema and signature of a message kept as evidence (a signed quote read back from a
+    journal or a job spec): no clock or replay check, it is read long after it was sent."""
+    return Verifier(max_skew_s=float("inf")).verify(data, kind)

@@ -29,6 +29,7 @@ from mob.robot_client.robot.facts import IntentKeys, Purpose
 from mob.robot_client.robot.failpoints import Failpoint
 from mob.robot_client.robot.map_registry import BUY_FEES_MICROALGO, ChainMapRegistry
 from mob.robot_client.robot.record import Decision, JobRecord, Mode
+from mob.robot_client.robot.sub_jobs import SubJobs, parts_of
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +77,7 @@ class Auction:
         self.ctx = ctx
         self.books = books
         cfg = ctx.cfg
+        self.sub_jobs = SubJobs(ctx, books)  # quotes of parts over the mesh, sub-job orders
         pricing = PricingPolicy(margin=cfg.margin, usd_per_algo=cfg.usd_per_algo)
         self.bidder = MakeOrBuyBidder(
             ctx.me.address,
@@ -86,6 +88,7 @@ class Auction:
             rebid_policy=RebidPolicy(floor_margin=max(0.0, cfg.floor_margin)),
             respect_reserve=True,
             registry=ChainMapRegistry(ctx.tc, ctx.me.address, ctx.ipfs, books.reserved_maps),
+            quotes=self.sub_jobs,
         )
 
     def step(self, job: JobInfo, rec: JobRecord, now: float) -> None:
@@ -111,6 +114,10 @@ class Auction:
                 rec.decline(DeclineReason.EXCLUDED)
                 log.info("job %d: excluded by the client (failed this task before)", job.job_id)
             return
+        if job.invited is not None and job.invited != me:  # a sub-job quoted by another robot
+            if rec.decision is Decision.UNPRICED:
+                rec.decline(DeclineReason.NOT_INVITED)
+            return
         if rec.decision is Decision.UNPRICED and self._price(job, rec) is not Decision.BID:
             return
         if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:
@@ -120,17 +127,32 @@ class Auction:
             self._bid(job, rec, price)
 
     def _price(self, job: JobInfo, rec: JobRecord) -> Decision:
-        """Price the job once (Algorithm 1): the record's decision, mode, first bid and floor."""
+        """Price the job once (Algorithm 1): the record's decision, mode, first bid and floor.
+        A job whose spec lets a part be bought waits one quote window first (`sub_jobs`); a
+        sub-job we quoted is bid at the quoted price."""
+        if job.invited == self.ctx.me.address:
+            price = self.sub_jobs.honoured_price(job)
+            if price is not None:
+                rec.decision, rec.mode = Decision.BID, Mode.MAKE
+                rec.my_best_microalgo = rec.floor_microalgo = price
+                log.info("job %d: the sub-job we quoted: bidding the quote, %d µAlgo", job.job_id,
+                         price)  # fmt: skip
+                return rec.decision
         remaining = max(0.0, job.exec_deadline - chain_now(self.ctx.algod))
         task = Task(
             task_id=str(job.job_id),
             kind=KINDS[ChainKind(job.kind)],
             cell=h3.int_to_str(job.cell),
-            spec=self._spec(job),
+            spec=self.spec_of(job),
             deadline_s=remaining * self.ctx.cfg.time_scale,
             reserve_microalgo=job.reserve,
             client=job.client,
         )
+        parts = parts_of(task)
+        if parts:
+            if not self.sub_jobs.ready_to_price(job, parts):
+                return Decision.UNPRICED  # the quotes are on their way: price next tick
+            task = task.model_copy(update={"parts": parts})
         decision = self.bidder.make_or_buy_bid(task)
         if isinstance(decision, NoBid):
             rec.decline(decision.reason)
@@ -140,6 +162,10 @@ class Auction:
         rec.decision, rec.cost_usd = Decision.BID, decision.cost_usd
         main = decision.components[0]
         rec.mode = Mode(main.mode)
+        if main.mode == "make":
+            rec.parts = self.sub_jobs.bought_parts(job.job_id, decision.components[1:])
+            if rec.parts:
+                rec.mode = Mode.HYBRID
         if main.mode == "buy" and main.quote is not None and main.quote.asset_id:
             rec.buy_asset = main.quote.asset_id
             # 0: a map we hold (reused, nothing to pay); else the listing price
@@ -163,14 +189,14 @@ class Auction:
             job.job_id,
             rec.kind,
             rec.cell,
-            f"buy listed asset {rec.buy_asset}" if rec.mode is Mode.BUY else "make",
+            _plan(rec),
             decision.cost_usd,
             rec.my_best_microalgo,
             rec.floor_microalgo,
         )
         return rec.decision
 
-    def _spec(self, job: JobInfo) -> TaskSpec:
+    def spec_of(self, job: JobInfo) -> TaskSpec:
         """The client's job spec from IPFS, checked against the on-chain hash (or defaults)."""
         facts = self.ctx.facts
         cached = facts.spec(job.job_id)
@@ -187,6 +213,7 @@ class Auction:
                         resolution_m=d.get("metres_per_pixel"),
                         sensors=tuple(d.get("sensors", ())),
                         stationary_time_s=d.get("hold_s"),
+                        parts=tuple(d.get("parts", ())),
                     )
                 else:
                     log.warning("job %d: spec %s does not match its hash", job.job_id, job.spec_cid)
@@ -243,6 +270,15 @@ class Auction:
             )
         except Exception as exc:  # informational only
             log.debug("bid notice not sent: %s", exc)
+
+
+def _plan(rec: JobRecord) -> str:
+    if rec.mode is Mode.BUY:
+        return f"buy listed asset {rec.buy_asset}"
+    if rec.mode is Mode.HYBRID:
+        bought = ", ".join(f"{p.kind} from {p.provider} at {p.price_microalgo}" for p in rec.parts)
+        return f"hybrid: make it, buy the {bought}"
+    return "make"
 
 
 def next_price(job: JobInfo, rec: JobRecord, *, once: bool = False) -> int | None:

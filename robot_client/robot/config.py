@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -52,12 +52,33 @@ class RelayPolicy(BaseModel):
     )
 
 
+class SubJobPolicy(BaseModel):
+    """How a robot asks for, and places, sub-jobs (Algorithm 1 hybrid mode, `sub_jobs`)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    quote_window_s: float = Field(
+        default=2.0, gt=0, le=60, description="wall s a bidder waits for quotes after asking"
+    )
+    bid_window_s: int = Field(default=8, ge=3, le=3600, description="the sub-job's bid window")
+    exec_window_s: int = Field(
+        default=600, ge=10, le=86_400, description="longest execution window of a sub-job"
+    )
+    review_window_s: int = Field(default=30, ge=10, le=86_400)
+    answer: bool = Field(default=True, description="quote the parts others ask for")
+
+
 class DaemonConfig(BaseModel):
     """Everything a robot daemon needs; JSON-serialisable so it can be handed to a process."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     datasheet: str = Field(min_length=1, description="datasheet name, e.g. j100_0003")
+    datasheet_file: Path | None = Field(
+        default=None,
+        description="JSON list of datasheets to take `datasheet` from (default: the shipped "
+        "ones, thesis Tables 4.7 and 6.4)",
+    )
     key_file: Path = Field(description="25-word mnemonic of the robot owner's account")
     state_dir: Path = Field(description="journal, publish journal and status.json live here")
     start: tuple[float, float] | None = Field(
@@ -117,6 +138,10 @@ class DaemonConfig(BaseModel):
         description="mesh scenario file (.toml/.json): drive on its DEM (around its ridges) "
         "and, with `relay`, plan relays with its radio",
     )
+    sub_jobs: SubJobPolicy = Field(
+        default_factory=SubJobPolicy,
+        description="asking for and answering sub-job quotes over the mesh",
+    )
     relay: RelayPolicy | None = Field(
         default=None,
         description="hire a relay on the market when a won task's goal is out of reach "
@@ -137,6 +162,20 @@ class DaemonConfig(BaseModel):
         return v
 
     @model_validator(mode="after")
+    def _datasheet_known(self) -> DaemonConfig:
+        from mob.engine.errors import EngineError
+
+        try:
+            self.robot_datasheet()
+        except EngineError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+    def robot_datasheet(self) -> Any:
+        """The robot's `Datasheet`: `datasheet` among the shipped ones or `datasheet_file`'s."""
+        return resolve_datasheet(self.datasheet, self.datasheet_file)
+
+    @model_validator(mode="after")
     def _relay_needs_scenario(self) -> DaemonConfig:
         if self.relay is not None and self.scenario is None:
             raise ValueError("relay planning needs a scenario (its DEM and radio)")
@@ -154,6 +193,22 @@ class DaemonConfig(BaseModel):
         if v is not None and not (-90 <= v[0] <= 90 and -180 <= v[1] <= 180):
             raise ValueError(f"({v[0]}, {v[1]}) is not a lat, lon pair in degrees")
         return v
+
+
+def resolve_datasheet(name: str, path: Path | None = None) -> Any:
+    """Datasheet `name`, shipped or from the JSON list at `path`: `UnknownDatasheetError` when
+    the name is not there, `DatasheetError` when the file is unreadable or invalid."""
+    from mob.engine.datasheet import get_datasheet, load_datasheets
+    from mob.engine.errors import UnknownDatasheetError
+
+    if path is None:
+        return get_datasheet(name)
+    sheets = load_datasheets(path)
+    if name not in sheets:
+        raise UnknownDatasheetError(
+            f"datasheet {name!r} is not in {path}; it has: {', '.join(sorted(sheets))}"
+        )
+    return sheets[name]
 
 
 def parse_latlon(text: str, field: str = "start") -> tuple[float, float]:

@@ -11,6 +11,7 @@ live with the phase they belong to and `RobotDaemon` only wires them and loops:
     `bookkeeping`   tracked jobs and their `record`s, capacity, refunds, `status.json`
     `facts`         every journal key; `failpoints` the fault tests' misbehaviour
     `relay_hire`    before a drive, BackPropagation's reach check; a RELAY order when needed
+    `sub_jobs`      quotes of a split job's parts over Zenoh; a won part's sub-job order
 
 A kill -9 at any point is safe: on restart `settle()` finishes every recorded group with its
 identical bytes, the simulated drive result and the minted asset are journal facts, and the
@@ -42,7 +43,6 @@ from mob.contracts.constants import TaskKind as ChainKind
 from mob.contracts.errors import ContractsError, NotFoundError
 from mob.core.errors import InUseError
 from mob.core.process import hold_lock
-from mob.engine.datasheet import get_datasheet
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.chain.market import KINDS, Market, chain_now
 from mob.robot_client.errors import DaemonError, MessageRejected
@@ -64,7 +64,7 @@ class RobotDaemon:
     def __init__(self, cfg: DaemonConfig, algod: AlgodClient | None = None) -> None:
         from mob.core.keys import load_key
 
-        ds = get_datasheet(cfg.datasheet)  # first: a bad name is the likelier mistake
+        ds = cfg.robot_datasheet()  # first: a bad name is the likelier mistake
         me = load_key(cfg.key_file)
         algod = algod or _algod(cfg)
         app_id = cfg.app_id or _deployed_app(algod)
@@ -91,7 +91,8 @@ class RobotDaemon:
         self.status: RobotStatusFile = self.books.status
         self.auction = Auction(self.ctx, self.books)
         self.relays = RelayHire(self.ctx, self.status)
-        self.delivery = Delivery(self.ctx, self.books, self.relays)
+        self.sub_jobs = self.auction.sub_jobs
+        self.delivery = Delivery(self.ctx, self.books, self.relays, self.sub_jobs)
         self.wake = threading.Event()
         self._reporter: Any = None
         self._swept = time.monotonic()
@@ -112,6 +113,7 @@ class RobotDaemon:
                 log.info("settled %d pending intents after restart", len(settled))
             self._open_mesh()
             self.relays.resume_all()
+            self.sub_jobs.resume_all()
             self._report_position()
             self.books.state("idle")
             log.info(
@@ -272,6 +274,10 @@ class RobotDaemon:
             self.status.peers_heard = self.relays.peers.heard
 
         mesh.subscribe(key_expr(app_id, "status", "*"), "status", on_status)
+        # sub-job quotes (Algorithm 1 hybrid mode): answer asks, hear the quotes addressed to us
+        if cfg.sub_jobs.answer:
+            mesh.subscribe(key_expr(app_id, "quote_ask", "*"), "quote_ask", self.sub_jobs.heard_ask)
+        mesh.subscribe(key_expr(app_id, "quote", "*", "*"), "quote", self.sub_jobs.heard_quote)
         mesh.declare_alive(f"mob/v1/{app_id}/alive/{self.me.address}")
         self.status.mesh = True
 
@@ -289,6 +295,7 @@ class RobotDaemon:
         except Exception as exc:  # blocks unavailable: the box poll below still finds jobs
             log.debug("event follower: %s", exc)
         books.scanned_up_to(self.tc.job_counter())
+        self.sub_jobs.answer_asks(self.auction)
         now = chain_now(self.ctx.algod)
         for job_id in sorted(books.tracked):
             if self.stop_event.is_set():

@@ -33,7 +33,7 @@ from mob.contracts.clients.job_client import JobClient, JobState
 from mob.contracts.constants import FINAL_STATUSES, Status
 from mob.contracts.constants import TaskKind as ChainKind
 from mob.engine.make_or_buy import check_capability
-from mob.engine.task import Task, TaskKind
+from mob.engine.task import SPLITTABLE, Task, TaskKind
 from mob.robot_client.chain.market import KINDS
 from mob.robot_client.errors import DaemonError
 from mob.robot_client.health.failure_policy import Service
@@ -44,6 +44,7 @@ from mob.robot_client.robot.facts import IntentKeys, Purpose
 from mob.robot_client.robot.failpoints import Failpoint
 from mob.robot_client.robot.record import JobRecord, Mode, Outcome
 from mob.robot_client.robot.relay_hire import RelayHire
+from mob.robot_client.robot.sub_jobs import SubJobs
 
 if TYPE_CHECKING:
     from mob.robot_client.maps.publish_journal import PublishJournal
@@ -74,10 +75,17 @@ MAX_DELIVER_ATTEMPTS = 3
 
 
 class Delivery:
-    def __init__(self, ctx: RobotContext, books: Books, relays: RelayHire | None = None) -> None:
+    def __init__(
+        self,
+        ctx: RobotContext,
+        books: Books,
+        relays: RelayHire | None = None,
+        sub_jobs: SubJobs | None = None,
+    ) -> None:
         self.ctx = ctx
         self.books = books
         self.relays = relays  # the reach check before a drive (a robot with a mesh scenario)
+        self.sub_jobs = sub_jobs  # the sub-job orders of a hybrid job's bought parts
         self._pub_journal: PublishJournal | None = None
         self._deliver_failures: dict[int, int] = {}
 
@@ -155,13 +163,15 @@ class Delivery:
                 self.books.save_record(rec)
             else:
                 asset_id = bought.asset_id
+        if not asset_id and rec.mode is Mode.HYBRID and not self._parts_held(job_id, rec, st):
+            return
         if not asset_id:
             if not self._drive(job_id, cell, kind, rec):
                 return
             self.books.state("mapping", job_id)
             if not self.ctx.outages.due(Service.IPFS):
                 return  # IPFS is down: try again once its backoff has passed
-            asset_id = self._publish(job_id, cell, kind, st)
+            asset_id = self._publish(job_id, cell, kind, st, rec)
             self.ctx.outages.ok(Service.IPFS)
         rec.asset_id = asset_id
         self.books.state("delivering", job_id)
@@ -195,13 +205,39 @@ class Delivery:
             f", cid {delivered[-1]['cid']}" if delivered else "",
         )
 
+    def _parts_held(self, job_id: int, rec: JobRecord, st: JobState) -> bool:
+        """Whether every part a hybrid bid bought is held (its sub-job settled); while an order
+        runs, False. A part that cannot be had is made instead when the robot can make it,
+        else the job is given up (the client liquidates it at the deadline)."""
+        if self.sub_jobs is None:
+            return True
+        self.books.state("buying", job_id)
+        ready = self.sub_jobs.parts_ready(job_id, rec, st.exec_deadline)
+        self.books.save_record(rec)
+        if ready is None:
+            failed = [p for p in rec.parts if p.outcome and not p.asset_id]
+            cannot = [
+                p.kind
+                for p in failed
+                if check_capability(self.ctx.ds, Task(task_id="p", kind=TaskKind(p.kind)))
+            ]
+            why = "; ".join(f"{p.kind} sub-job {p.outcome} {p.error}".strip() for p in failed)
+            if cannot:
+                self._give_up(job_id, f"{why}, and {self.ctx.ds.name} cannot make it")
+                return False
+            log.warning("job %d: %s: making the part itself", job_id, why)
+            rec.mode, rec.parts = Mode.MAKE, [p for p in rec.parts if p.asset_id]
+            self.books.save_record(rec)
+            return True
+        return ready
+
     def _deliverable(self, job_id: int, rec: JobRecord, asset_id: int) -> bool:
         """Whether we hold `asset_id` to deliver; if not, re-plan (mint this job's own map) or
         give up - never sign a delivery the ledger must refuse."""
         ctx = self.ctx
         if asset_holding(ctx.algod, ctx.me.address, asset_id) == 1:
             return True
-        if rec.mode is Mode.MAKE and ctx.facts.minted(job_id) != asset_id:
+        if rec.mode in (Mode.MAKE, Mode.HYBRID) and ctx.facts.minted(job_id) != asset_id:
             # not the NFT minted for this job (a fact from before maps were minted per job):
             # forget it, the next look mints the job's own map
             log.warning(
@@ -214,7 +250,7 @@ class Delivery:
             rec.asset_id = 0
             self.books.save_record(rec)
             return False
-        what = "minted for" if rec.mode is Mode.MAKE else "bought for"
+        what = "bought for" if rec.mode is Mode.BUY else "minted for"
         self._give_up(job_id, f"asset {asset_id} {what} this job is no longer held")
         return False
 
@@ -242,22 +278,36 @@ class Delivery:
                 if not self.relays.ready(job_id):
                     return False  # its relay is not paid for yet: look again next tick
                 terrain = self.relays.terrain  # drive on the DEM the radio sees
-            log.info("job %d funded: driving to %s (%s)", job_id, cell, kind.value)
-            done = execute_task(
-                ctx.ds,
-                ctx.frame,
-                pos,
+            spec = ctx.facts.spec(job_id)
+            # parts the robot makes itself (a split job it did not buy a part of) come first:
+            # the image a processing job processes
+            made = [] if rec.mode is Mode.HYBRID or spec is None else list(spec.parts)
+            kinds = [k for k in made if k in SPLITTABLE.get(kind, ())] + [kind]
+            log.info(
+                "job %d funded: driving to %s (%s)",
+                job_id,
                 cell,
-                kind,
-                time_scale=ctx.cfg.time_scale,
-                terrain_seed=ctx.cfg.terrain_seed,
-                terrain=terrain,
-                on_progress=lambda s, p: self.books.moving(s, p, job_id),
-                stop=ctx.stop_event.is_set,
-                spec=ctx.facts.spec(job_id),
+                " + ".join(k.value for k in kinds),
             )
-            if ctx.stop_event.is_set():
-                return False
+            for k in kinds:
+                step = execute_task(
+                    ctx.ds,
+                    ctx.frame,
+                    pos,
+                    cell,
+                    k,
+                    time_scale=ctx.cfg.time_scale,
+                    terrain_seed=ctx.cfg.terrain_seed,
+                    terrain=terrain,
+                    on_progress=lambda s, p: self.books.moving(s, p, job_id),
+                    stop=ctx.stop_event.is_set,
+                    spec=spec,
+                )
+                if ctx.stop_event.is_set():
+                    return False
+                done = step if done is None else done.then(step)
+                pos = step.end
+            assert done is not None
             ctx.facts.set_drive(job_id, done)
             self.books.moved_to(done.end, done.distance_m)
         rec.distance_m = done.distance_m
@@ -312,7 +362,7 @@ class Delivery:
         ctx.facts.set_asset(job_id, rec.buy_asset)
         return BuyResult(purchase=Purchase.BOUGHT, asset_id=rec.buy_asset)
 
-    def _publish(self, job_id: int, cell: str, kind: TaskKind, st: JobState) -> int:
+    def _publish(self, job_id: int, cell: str, kind: TaskKind, st: JobState, rec: JobRecord) -> int:
         """Build, pin and mint the job's own map, once (the asset is a journal fact; the
         publish journal keys on the job, so a restart reuses what it pinned or minted for it)."""
         ctx = self.ctx
@@ -336,6 +386,7 @@ class Delivery:
             job_app_id=st.app_id,
             provider=ctx.me.address,
             survey_time=drive.survey_time() if drive is not None else "",
+            inputs=tuple(p.asset_id for p in rec.parts if p.asset_id),
         )
         res = publish_map(
             art,

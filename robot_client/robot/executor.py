@@ -53,6 +53,19 @@ class DriveResult(BaseModel):
     #: so the map artefact's survey time is the same after a restart
     ended_at: float = 0.0
 
+    def then(self, nxt: DriveResult) -> DriveResult:
+        """This execution followed by `nxt` (a made part, then the task itself)."""
+        return DriveResult(
+            distance_m=self.distance_m + nxt.distance_m,
+            time_s=self.time_s + nxt.time_s,
+            energy_j=self.energy_j + nxt.energy_j,
+            stationary_s=self.stationary_s + nxt.stationary_s,
+            start=self.start,
+            end=nxt.end,
+            simulated=self.simulated and nxt.simulated,
+            ended_at=nxt.ended_at,
+        )
+
     def survey_time(self) -> str:
         """The survey's end as ISO-8601 UTC ('' when not recorded)."""
         if not self.ended_at:
@@ -238,10 +251,11 @@ def build_artifact(
     job_app_id: int = 0,
     provider: str = "",
     survey_time: str = "",
+    inputs: tuple[int, ...] = (),
 ) -> MapArtifact:
     """The deliverable of the task for the job `job_app_id`, surveyed by `provider` at
     `survey_time` (deterministic: a restart rebuilds the same bytes; another job of the same
-    cell gets its own artefact)."""
+    cell gets its own artefact); `inputs`: the NFTs it was made from (a sub-job's image)."""
     from mob.robot_client.maps.artifact import MapRequest, build_map
 
     art_kind = kind.value if kind.value in ("map", "image", "process", "relay") else "map"
@@ -255,5 +269,6 @@ def build_artifact(
             job_app_id=job_app_id,
             provider=provider,
             survey_time=survey_time,
+            inputs=inputs,
         )
     )

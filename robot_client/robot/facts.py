@@ -16,7 +16,7 @@ from typing import Any, Literal
 from mob.engine.task import TaskSpec
 from mob.robot_client.chain.journal import TxnJournal
 from mob.robot_client.robot.executor import DriveResult
-from mob.robot_client.robot.record import JobRecord, RelayHireState
+from mob.robot_client.robot.record import JobRecord, RelayHireState, SubJobState
 
 #: award / claim / liquidate keys carry a bucket of the clock this many seconds wide: the
 #: contract refuses them until the chain's clock (the previous block's timestamp) passes the
@@ -190,6 +190,24 @@ class Facts:
             if st is not None:
                 out[int(j)] = st
         return out
+
+    # -- sub-jobs (`sub_jobs`) -----------------------------------------------------------------
+    def quote(self, client: str, cell: str, kind: str) -> dict[str, Any] | None:
+        """The last quote we sent `client` for a `kind` part on `cell` (a `SubJobQuote` body):
+        the price we bid when it requests that sub-job from us."""
+        d = self._get(f"quote:{client}:{cell}:{kind}")
+        return None if d is None else dict(d)
+
+    def set_quote(self, client: str, cell: str, kind: str, body: dict[str, Any]) -> None:
+        self._set(f"quote:{client}:{cell}:{kind}", body)
+
+    def sub_job(self, job_id: int, kind: str) -> SubJobState | None:
+        """A part of won job `job_id` bought as a sub-job, and how its order goes."""
+        d = self._get(f"sub_job:{job_id}:{kind}")
+        return None if d is None else SubJobState.model_validate(d)
+
+    def set_sub_job(self, job_id: int, st: SubJobState) -> None:
+        self._set(f"sub_job:{job_id}:{st.kind}", st.model_dump(mode="json"))
 
     # -- fault injection ----------------------------------------------------------------------
     def failpoint_fired(self, once_key: str) -> bool:

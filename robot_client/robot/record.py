@@ -4,7 +4,8 @@ A job's record goes through three independent answers, each an enum so a misspel
 type error instead of a silently dead branch:
 
     decision  UNPRICED -> BID | DECLINED (+ a `DeclineReason`) ; BID -> AT_FLOOR | WON | LOST
-    mode      how the bid was priced: MAKE it, or BUY a listed registered map
+    mode      how the bid was priced: MAKE it, BUY a listed registered map, or HYBRID (make
+              it, buy a part as a sub-job from the robot that quoted it)
     outcome   OPEN until the job ends: SETTLED | REJECTED | LIQUIDATED | LAPSED (the Job app's
               final status), LOST (a rival won) or CLOSED (gone before the robot looked)
 
@@ -42,6 +43,7 @@ class Mode(StrEnum):
     UNPRICED = ""
     MAKE = "make"  # drive there, cover the cell, mint the map
     BUY = "buy"  # buy the listed registered map `JobRecord.buy_asset` and deliver it
+    HYBRID = "hybrid"  # make the task, buy its parts (`JobRecord.parts`) as sub-jobs
 
 
 class Outcome(StrEnum):
@@ -59,6 +61,25 @@ class Outcome(StrEnum):
     def of_status(cls, status: int) -> Outcome:
         """The outcome a final Job app status means."""
         return cls(Status(status).name.lower())
+
+
+class SubJobState(BaseModel):
+    """One part of a won job bought from another robot (Algorithm 1 hybrid mode): the signed
+    quote it was priced on, and the sub-job order placed on chain when the job was funded."""
+
+    kind: str
+    provider: str  # the quoting robot: the sub-job's only admissible bidder
+    price_microalgo: int
+    dt_s: float = 0.0
+    valid_until: int = 0
+    quote: str = ""  # the signed Zenoh envelope of the quote (evidence, re-verifiable)
+    order: str = ""  # the sub-job order's name (its journal under state_dir/orders)
+    step: str = ""  # its last step: requested, awarded, funded, delivered, settled ...
+    sub_job_id: int = 0
+    job_app: int = 0
+    asset_id: int = 0  # the part's NFT, once the order settled (held by this robot)
+    outcome: str = ""  # the order's end ('' while it runs)
+    error: str = ""
 
 
 class JobRecord(BaseModel):
@@ -83,6 +104,7 @@ class JobRecord(BaseModel):
     asset_id: int = 0
     distance_m: float = 0.0
     price_microalgo: int = 0
+    parts: list[SubJobState] = Field(default_factory=list)  # HYBRID: the parts bought
 
     @property
     def done_bidding(self) -> bool:

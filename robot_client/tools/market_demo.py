@@ -106,6 +106,11 @@ class DemoOptions(BaseModel):
         "descending (re-bid under the best rival down to the floor)",
     )
     orders: Orders = Field(default="sequential", description="sequential or concurrent orders")
+    moves: bool = Field(
+        default=False,
+        description="then the market's other moves (`market_moves`): a robot that dies "
+        "mid-task and its job re-auctioned, and a region order merged into one mosaic",
+    )
 
     @property
     def repeatable(self) -> bool:
@@ -123,6 +128,27 @@ def repeatable_view(summary: dict[str, Any]) -> dict[str, Any]:
         "resale": {k: v for k, v in rs.items() if k not in ("asset", "commission_algo")},
         "nfts_minted": summary["nfts_minted"],
         "settled": summary["settled"],
+        "moves": _repeatable_moves(summary.get("moves")),
+    }
+
+
+def _repeatable_moves(moves: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What a seed fixes of `--moves`: the cells, who won each attempt and cell at what price,
+    how each ended, and the mosaic's size (not job or asset ids, nor collateral net of fees)."""
+    if not moves:
+        return None
+    ra, rg = moves["reauction"], moves["region"]
+    m = rg.get("mosaic") or {}
+    return {
+        "reauction": {
+            "cell": ra["cell"],
+            "attempts": [(a["winner"], a["price_algo"], a["outcome"]) for a in ra["attempts"]],
+            "excluded": ra["excluded"],
+        },
+        "region": {
+            "cells": [(c["cell"], c["winner"], c["price_algo"], c["fate"]) for c in rg["cells"]],
+            "mosaic": [m.get(k) for k in ("width_px", "height_px", "gap_pixels", "sources")],
+        },
     }
 
 
@@ -141,17 +167,17 @@ def seeded_account(seed: int, i: int) -> tuple[str, str]:
 
 
 def fund_accounts(
-    algod: AlgodClient, disp: Signer, amounts: list[int], seed: int | None = None
+    algod: AlgodClient, disp: Signer, amounts: list[int], seed: int | None = None, first: int = 0
 ) -> list[Signer]:
     """Accounts, one per amount, funded by `disp` in one group: new random ones, or with
-    `seed` the same ones every run (`seeded_account`)."""
+    `seed` the same ones every run (`seeded_account`, numbered from `first`)."""
     out: list[Signer] = []
     atc = AtomicTransactionComposer()
     for i, amount in enumerate(amounts):
         if seed is None:
             sk, addr = account.generate_account()  # type: ignore[no-untyped-call]
         else:
-            sk, addr = seeded_account(seed, i)
+            sk, addr = seeded_account(seed, first + i)
         out.append(Signer(str(addr), str(sk)))
         pay = transaction.PaymentTxn(disp.address, suggested(algod), addr, amount)
         atc.add_transaction(twsig(pay, disp))
@@ -250,8 +276,11 @@ class MarketDemo:
         self.mesh = MeshTransport(MeshConfig(connect=[router]), private_key)
         return self.mesh
 
-    def fund(self, algod: AlgodClient, disp: Signer, amounts: list[int]) -> list[Signer]:
-        return fund_accounts(algod, disp, amounts, self.opts.seed if self.opts.repeatable else None)
+    def fund(
+        self, algod: AlgodClient, disp: Signer, amounts: list[int], first: int = 0
+    ) -> list[Signer]:
+        seed = self.opts.seed if self.opts.repeatable else None
+        return fund_accounts(algod, disp, amounts, seed, first)
 
     def start_robots(
         self, algod: AlgodClient, app_id: int, owners: list[Signer], ipfs_api: str, router: str
@@ -493,12 +522,29 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
         resale = _resale(demo, algod, tc, buyer, client2, router, results, request, progress, opts)
         if resale is not None:
             results.append(resale.pop("result"))
+    moves: dict[str, Any] | None = None
+    if opts.moves:
+        from mob.robot_client.tools.market_moves import run_moves
+
+        demo.wait_idle(dirs)
+        (lost,) = demo.fund(algod, disp, [ROBOT_FUNDS], first=len(people))
+        parties.append(lost.address)
+        before[lost.address] = ROBOT_FUNDS
+        used = {r.cell for r in results}
+        moves = run_moves(
+            demo, algod, tc, buyer, lost, ipfs_api, router, dirs, used, progress, opts
+        )
     time.sleep(opts.bid_window_s / 2 + 1)  # robots withdraw their refunds
+    if moves is not None:  # the robot that died is one of the fleet (its collateral is gone)
+        from mob.robot_client.tools.market_moves import LOST_ROBOT
+
+        dirs = [*dirs, demo.root / "robots" / LOST_ROBOT]
     robots = [read_status(d) for d in dirs]
     after = _balances(algod, parties)
     clients = [client.address, client2.address]
     summary = _summary(demo, algod, tc, results, robots, before, after, clients)
     summary["resale"] = resale
+    summary["moves"] = moves
     summary["elapsed_s"] = round(time.monotonic() - t0, 1)
     summary["seed"] = opts.seed
     summary["auction"] = opts.auction
@@ -628,7 +674,7 @@ def _summary(
         rep = tc.reputation(s.address)
         fleet.append(
             {
-                "robot": s.robot,
+                "robot": names.get(s.address, s.robot),
                 "bids": s.bids_placed,
                 "offers": sum(1 for j in s.jobs.values() if j.decision in OFFERED),
                 "won": sum(1 for j in s.jobs.values() if j.decision == "won"),

@@ -230,6 +230,7 @@ def _request_args(market: Market, pay: TransactionWithSigner, **over: Any) -> li
         "review_window": 60,
         "params_version": market.tc.params_version(),
         "excluded": bytes(32 * EXCLUDED_SLOTS),
+        "invited": bytes(32),
     }
     fields.update(over)
     return [pay, *fields.values()]

@@ -207,6 +207,7 @@ def _request_args(market: Market, who: Signer, cell: int, spec_hash: bytes) -> l
         u64.encode(REVIEW),
         u64.encode(market.tc.params_version()),
         bytes(32 * EXCLUDED_SLOTS),
+        bytes(32),  # invited: none
     ]
 
 

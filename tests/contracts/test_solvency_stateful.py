@@ -452,6 +452,7 @@ class Solvency(RuleBasedStateMachine):
             "review_window": (REVIEW).to_bytes(8, "big"),
             "params_version": m.tc.params_version().to_bytes(8, "big"),
             "excluded": bytes(32 * EXCLUDED_SLOTS),
+            "invited": bytes(32),
         }
         for arg in sel.args:
             if str(arg.type) != "pay":

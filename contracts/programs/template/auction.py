@@ -80,7 +80,7 @@ if 32 * EXCLUDED_SLOTS != 128:  # pragma: no cover
 #   [0] pay   client -> Template        MBR of the new boxes (surplus credited back)
 #   [1] appl  request_job(mbr, kind, cell, spec_hash, spec_cid, unit_name, reserve,
 #             min_price, bid_deadline, exec_deadline, review_window, params_version,
-#             excluded) -> job id
+#             excluded, invited) -> job id
 #             boxes: job (job_counter + 1), client rep, pioneer (cell, kind)
 # rules: pay_type pay_receiver pay_sender pay_rekey_to_zero pay_close_to_zero params_current
 #   kind_valid
@@ -101,6 +101,7 @@ def request_job(
     review_window: abi.Uint64,
     params_version: abi.Uint64,
     excluded: abi.StaticBytes[Literal[128]],
+    invited: abi.Address,
     *,
     output: abi.Uint64,
 ) -> Expr:
@@ -114,7 +115,8 @@ def request_job(
     deadline or too far; review window outside [min, max]; empty/too long CID; empty
     spec hash or unit name. `excluded` holds up to EXCLUDED_SLOTS addresses (zero bytes for
     unused slots) whose bids the job refuses (`bid_not_excluded`): the robots that failed
-    earlier attempts of the same task."""
+    earlier attempts of the same task. `invited` (zero: anyone) is the only address whose bids
+    the job takes (`bid_by_invited`): a sub-job a robot gives to the robot that quoted it."""
     p = mbr.get()
     job_id = ScratchVar(TealType.uint64)
     before = ScratchVar(TealType.uint64)
@@ -135,6 +137,7 @@ def request_job(
         "collateral_bps": Itob(state.collateral_bps.get()),
         "unit_name": unit_name.get(),
         "excluded": excluded.get(),
+        "invited": invited.get(),
     }
     parts: list[Expr] = []
     for f in JOB_BOX.fields.values():
@@ -200,7 +203,8 @@ def request_job(
 # bid ---------------------------------------------------------------------------------------
 #   [0] pay   bidder -> Template        collateral (+ bidder rep box MBR if new)
 #   [1] appl  bid(collateral, job_id, price)      boxes: job, bidder rep, previous best rep
-# rules: job_exists job_open bid_before_deadline bid_not_client bid_not_excluded bid_min_price
+# rules: job_exists job_open bid_before_deadline bid_not_client bid_not_excluded bid_by_invited
+#   bid_min_price
 #   bid_within_reserve bid_step collateral_type collateral_receiver collateral_sender
 #   collateral_rekey_to_zero collateral_close_to_zero collateral_amount
 @sized
@@ -209,7 +213,7 @@ def bid(collateral: abi.PaymentTransaction, job_id: abi.Uint64, price: abi.Uint6
            appl bid(collateral, job_id, price)]; boxes: job, bidder rep, previous best rep.
     The previous best bidder's collateral is credited to it (pull over push, see module).
     Should fail if: no such job; job not OPEN; at/after the bid deadline; bidder is the
-    client or one the client excluded; price below the job's min price or above the reserve; price not below best minus
+    client or one the client excluded, or not the invited robot of a sub-job; price below the job's min price or above the reserve; price not below best minus
     max(step_floor, best*step_bps/1e4); payment of another type / from someone else / to
     another receiver / rekey or close set; amount below
     max(ceil(price*ratio/1e4), Global.min_balance) + MBR."""
@@ -237,6 +241,15 @@ def bid(collateral: abi.PaymentTransaction, job_id: abi.Uint64, price: abi.Uint6
                 )
             ),
             "bid_not_excluded",
+        ),
+        # a sub-job names the robot whose signed quote its client priced in: a third robot
+        # must not take the work (and the collateral) the quote was for
+        rule(
+            Or(
+                get_bytes(b, JOB_BOX, "invited") == Global.zero_address(),
+                get_bytes(b, JOB_BOX, "invited") == Txn.sender(),
+            ),
+            "bid_by_invited",
         ),
         rule(price.get() >= get_u64(b, JOB_BOX, "min_price"), "bid_min_price"),
         rule(price.get() <= get_u64(b, JOB_BOX, "reserve"), "bid_within_reserve"),

@@ -278,3 +278,32 @@ def test_pass_bid_beside_an_exclusion(market: Market, deltas) -> None:  # type: 
     assert d() == {good.address: -c - rep_mbr - 2 * MIN_FEE, tc.address: c + rep_mbr}
     info = tc.job(job.job_id)
     assert (info.best_bidder, info.best_price, info.bid_count) == (good.address, 6_000_000, 1)
+
+
+def test_fail_bid_by_invited(market: Market) -> None:
+    """A sub-job names the robot whose quote it was priced on (`request_job(invited)`): any
+    other bidder is refused and pays nothing, the invited one bids as usual."""
+    tc = market.tc
+    client, invited, other = market.accounts(3)
+    job = market.request(client, invited=invited.address)
+    assert tc.job(job.job_id).invited == invited.address
+    with fails("bid_by_invited"):
+        tc.bid(other, job.job_id, 5_000_000)
+    assert tc.job(job.job_id).bid_count == 0
+    tc.bid(invited, job.job_id, 5_000_000)
+    info = tc.job(job.job_id)
+    assert (info.best_bidder, info.bid_count) == (invited.address, 1)
+
+
+def test_pass_bid_on_an_invitation(market: Market, deltas) -> None:  # type: ignore[no-untyped-def]
+    """The invited robot's bid takes the same collateral and MBR as an open auction's, and an
+    open job (no invitation) reads back `invited=None`."""
+    tc = market.tc
+    client, invited = market.accounts(2)
+    assert tc.job(market.request(client).job_id).invited is None
+    job = market.request(client, invited=invited.address)
+    rep_mbr = box_mbr(rep_box_name(invited.address), REP_BOX.fixed_size)
+    d = deltas(invited.address, tc.address)
+    tc.bid(invited, job.job_id, 6_000_000)
+    c = collateral_for(6_000_000, 2_000)
+    assert d() == {invited.address: -c - rep_mbr - 2 * MIN_FEE, tc.address: c + rep_mbr}

@@ -12,7 +12,7 @@ from algosdk.error import AlgodHTTPError
 
 from mob.contracts.clients.client_base import Signer, execute, map_error, suggested
 from mob.contracts.clients.nft import cell_unit_name
-from mob.contracts.clients.template_client import JobRequest
+from mob.contracts.clients.template_client import ZERO_ADDRESS, JobRequest
 from mob.contracts.constants import (
     JOB_BOX,
     MAX_PRICE,
@@ -98,6 +98,7 @@ def _raw_request(market: Market, c, *, pay: int = 1_000_000, reserve: int = 1_00
             BID_WINDOW,
             tc.params_version(),
             bytes(128),  # excluded: nobody
+            ZERO_ADDRESS,  # invited: anyone
         ],
         boxes=[job_box_name(tc.job_counter() + 1), rep_box_name(c.address), pioneer_box_name(7, 0)],
     )
@@ -183,6 +184,7 @@ def _raw_request_min_price(market: Market, who: Signer, **over: Any) -> None:
         u64.encode(REVIEW),
         u64.encode(fields.get("params_version", tc.params_version())),
         bytes(128),  # excluded: nobody
+        bytes(32),  # invited: anyone
     ]
     sp = suggested(market.algod)
     first = tc.job_counter() + 1
@@ -320,3 +322,6 @@ def test_request_excluded_is_checked_before_sending() -> None:
         JobRequest(**base, excluded=tuple(addrs))
     with pytest.raises(ValueError, match="not Algorand addresses"):
         JobRequest(**base, excluded=("NOTANADDRESS",))
+    with pytest.raises(ValueError, match="invited"):
+        JobRequest(**base, invited="NOTANADDRESS")
+    assert JobRequest(**base, invited=addrs[0]).invited == addrs[0]

@@ -41,7 +41,7 @@ def _demo(home: Path, *args: str) -> tuple[subprocess.CompletedProcess[str], dic
         env=env,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=600,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     return out, json.loads(out.stdout)
@@ -49,8 +49,9 @@ def _demo(home: Path, *args: str) -> tuple[subprocess.CompletedProcess[str], dic
 
 @embedded_only
 def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
-    out, result = _demo(tmp_path, *SMALL)
+    out, result = _demo(tmp_path, *SMALL, "--moves")
     _FIRST.update(result)
+    _check_moves(result["moves"])
     assert result["auction"] == "once" and result["orders"] == "sequential"
     assert result["repeatable"] is True and result["seed"] == 7
     assert [j["outcome"] for j in result["jobs"]] == ["settled"] * 3
@@ -87,16 +88,35 @@ def test_market_demo_small_runs_and_cleans_up(tmp_path: Path) -> None:
             os.kill(pid, 0)
 
 
+def _check_moves(moves: dict[str, Any]) -> None:
+    """`--moves`: one re-auctioned job and one region order finished as a mosaic."""
+    ra = moves["reauction"]
+    first, second = ra["attempts"]
+    # the seventh robot was the nearest, won, died once funded and was liquidated
+    assert (first["winner"], first["outcome"]) == ("lost_robot", "liquidated")
+    assert first["collateral_received_algo"] > 0 and ra["lost_robot_exit"] is not None
+    # the re-auction refused it on chain and another robot delivered
+    assert ra["excluded"] == ["lost_robot"]
+    assert second["outcome"] == ra["outcome"] == "settled" and ra["verified"]
+    assert second["winner"] not in ("lost_robot", "-") and second["job"] > first["job"]
+    rg = moves["region"]
+    assert [c["fate"] for c in rg["cells"]] == ["settled", "settled"]
+    assert all(c["winner"] and c["asset"] for c in rg["cells"]) and rg["missing_cells"] == []
+    m = rg["mosaic"]
+    assert m is not None and m["sources"] == 2 and m["gap_pixels"] == 0
+    assert Path(m["files"]["geotiff"]).is_file() and m["cids"]["geotiff"]
+
+
 @embedded_only
 def test_market_demo_is_the_same_for_the_same_seed(tmp_path: Path) -> None:
     """Algorithm 1's single bids and one order after another: a second run of the seed gives
     the same winners, prices, offers, distances, NFT ids and earnings (what depends on which
     bid reached the chain first - bids on chain, fees - is outside `repeatable_view`)."""
     if not _FIRST:
-        _, first = _demo(tmp_path / "a", *SMALL)
+        _, first = _demo(tmp_path / "a", *SMALL, "--moves")
     else:
         first = dict(_FIRST)
-    _, again = _demo(tmp_path / "b", *SMALL)
+    _, again = _demo(tmp_path / "b", *SMALL, "--moves")
     assert repeatable_view(again) == repeatable_view(first)
     # every robot priced every job under the reserve, and each job had several offers
     assert all(j["offers"] >= 2 for j in again["jobs"])
