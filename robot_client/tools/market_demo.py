@@ -532,7 +532,7 @@ def _run(demo: MarketDemo, opts: DemoOptions, t0: float) -> dict[str, Any]:
         before[lost.address] = ROBOT_FUNDS
         used = {r.cell for r in results}
         moves = run_moves(
-            demo, algod, tc, buyer, lost, ipfs_api, router, dirs, used, progress, opts
+            demo, algod, tc, buyer, lost, ipfs_api, router, dirs, used, progress, opts, RESERVE
         )
     time.sleep(opts.bid_window_s / 2 + 1)  # robots withdraw their refunds
     if moves is not None:  # the robot that died is one of the fleet (its collateral is gone)

@@ -22,7 +22,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 from algosdk.v2client.algod import AlgodClient
 
@@ -33,8 +33,11 @@ from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy, 
 from mob.robot_client.robot.config import DaemonConfig
 from mob.robot_client.robot.state import read_status
 
-if TYPE_CHECKING:
-    from mob.robot_client.tools.market_demo import DemoOptions, MarketDemo
+#: `demo` below is the running `market_demo.MarketDemo` (its processes, names, scratch root and
+#: `say`), `opts` its `DemoOptions`: duck-typed, so that this module does not import the demo
+#: that imports it
+MarketDemo = Any
+DemoOptions = Any
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +138,7 @@ def run_moves(
     used: set[str],
     progress: Any,
     opts: DemoOptions,
+    reserve: int,
 ) -> dict[str, Any]:
     """Both moves, one after the other; returns what the summary shows of them."""
     say, name = demo.say, demo.names.get
@@ -147,7 +151,7 @@ def run_moves(
     order = OrderRequest(
         kind=TaskKind.MAP,
         cell=lost_cell,
-        reserve_microalgo=_reserve(),
+        reserve_microalgo=reserve,
         bid_window_s=opts.bid_window_s,
         exec_window_s=REAUCTION_EXEC_WINDOW_S,
         review_window_s=opts.review_window_s,
@@ -201,17 +205,13 @@ def run_moves(
 
     # -- 2. a region order, merged into one mosaic ---------------------------------------------
     demo.wait_idle(dirs)
-    region = _region(demo, buyer, c1, c2, opts)
+    region = _region(demo, buyer, c1, c2, opts, reserve)
     return {"reauction": reauction, "region": region}
 
 
-def _reserve() -> int:
-    from mob.robot_client.tools.market_demo import RESERVE
-
-    return RESERVE
-
-
-def _region(demo: MarketDemo, buyer: Buyer, c1: str, c2: str, opts: DemoOptions) -> dict[str, Any]:
+def _region(
+    demo: MarketDemo, buyer: Buyer, c1: str, c2: str, opts: DemoOptions, reserve: int
+) -> dict[str, Any]:
     from mob.goldberg import MoonGrid
     from mob.robot_client.customer.region import RegionOrder
 
@@ -222,7 +222,7 @@ def _region(demo: MarketDemo, buyer: Buyer, c1: str, c2: str, opts: DemoOptions)
     order = OrderRequest(
         kind=TaskKind.MAP,
         cell=c1,
-        reserve_microalgo=_reserve(),
+        reserve_microalgo=reserve,
         bid_window_s=opts.bid_window_s,
         exec_window_s=opts.exec_window_s,
         review_window_s=opts.review_window_s,
