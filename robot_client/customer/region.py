@@ -341,9 +341,12 @@ class RegionOrder:
         rule: Rule = "finest",
         publish: bool = True,
         progress: Callable[[str, str], None] | None = None,
+        before_order: Callable[[str], None] | None = None,
     ) -> RegionResult:
         """Buy, order, then merge; returns every cell's fate and the mosaic (None while a
-        cell has no verified map)."""
+        cell has no verified map). `before_order(cell)` runs before each cell's order is placed
+        or resumed (the demo waits there for idle robots, so that one cell after the other, a
+        seed fixes who wins which)."""
         from concurrent.futures import ThreadPoolExecutor
 
         say = progress or (lambda cell, what: None)
@@ -355,6 +358,8 @@ class RegionOrder:
         todo = [c for c in self.rec.cells if c not in fates]
 
         def one(cell: str) -> CellResult:
+            if before_order is not None:
+                before_order(cell)
             res = self._order_cell(cell, self.rec.policy, self.rec.retry, say)
             say(cell, res.fate)
             return res

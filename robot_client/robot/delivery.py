@@ -212,8 +212,10 @@ class Delivery:
         if self.sub_jobs is None:
             return True
         self.books.state("buying", job_id)
+        before = [p.model_dump() for p in rec.parts]
         ready = self.sub_jobs.parts_ready(job_id, rec, st.exec_deadline)
-        self.books.save_record(rec)
+        if [p.model_dump() for p in rec.parts] != before:
+            self.books.save_record(rec)
         if ready is None:
             failed = [p for p in rec.parts if p.outcome and not p.asset_id]
             cannot = [

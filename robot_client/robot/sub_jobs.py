@@ -81,6 +81,7 @@ class SubJobs:
         self._asked: dict[int, float] = {}  # job -> monotonic time of our ask
         # (job, kind) -> provider -> (quote body, signed envelope)
         self._heard: dict[tuple[int, str], dict[str, tuple[Any, str]]] = {}
+        self._priced: dict[tuple[int, str], dict[str, tuple[Any, str]]] = {}  # at pricing
         self._asks: deque[tuple[str, Any]] = deque(maxlen=MAX_ASKS)
         self._threads: dict[tuple[int, str], threading.Thread] = {}
         self.asks_dropped = 0
@@ -132,6 +133,8 @@ class SubJobs:
             raise MessageRejected("hint: a quote from ourselves")
         if body.valid_until <= time.time():
             raise MessageRejected(f"hint: quote from {env.sender} expired")
+        if body.job_id not in self._asked:  # kept only for asks of ours: bounded memory
+            raise MessageRejected(f"hint: quote from {env.sender} for a job we did not ask about")
         with self._lock:
             self._heard.setdefault((body.job_id, body.kind), {})[env.sender] = (
                 body,
@@ -153,6 +156,9 @@ class SubJobs:
         job_id = int(task.task_id.split("/", 1)[0])
         with self._lock:
             heard = dict(self._heard.get((job_id, task.kind.value), {}))
+            # what this pricing saw: `bought_parts` keeps these very quotes, even if a robot
+            # sends a newer one meanwhile
+            self._priced[(job_id, task.kind.value)] = heard
         now = time.time()
         return [
             Quote(
@@ -173,7 +179,7 @@ class SubJobs:
             if c.mode != "buy" or c.quote is None or "/" not in c.task_id:
                 continue
             with self._lock:
-                body, evidence = self._heard[(job_id, c.kind.value)][c.quote.provider]
+                body, evidence = self._priced[(job_id, c.kind.value)][c.quote.provider]
             out.append(
                 SubJobState(
                     kind=c.kind.value,

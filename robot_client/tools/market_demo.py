@@ -312,19 +312,25 @@ class MarketDemo:
                 terrain_seed=self.opts.seed,
                 bidding=self.opts.auction,
             )
-            (d / "config.json").write_text(cfg.model_dump_json(indent=1))
-            log_fh = open(d / "daemon.log", "ab")  # noqa: SIM115 - the child owns it
-            self.procs[ds.name] = subprocess.Popen(
-                [sys.executable, "-m", "mob.robot_client.robot", str(d / "config.json")],
-                stdout=log_fh,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-            log_fh.close()
-            self.names[owner.address] = ds.name
+            self.spawn(ds.name, cfg, owner.address)
             dirs.append(d)
         return dirs
+
+    def spawn(self, name: str, cfg: DaemonConfig, address: str) -> None:
+        """Start robot daemon `name` as its own process on `cfg` (written to its state
+        directory), logging to `daemon.log` there; `close` stops it."""
+        d = cfg.state_dir
+        (d / "config.json").write_text(cfg.model_dump_json(indent=1))
+        log_fh = open(d / "daemon.log", "ab")  # noqa: SIM115 - the child owns it
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, "-m", "mob.robot_client.robot", str(d / "config.json")],
+            stdout=log_fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        log_fh.close()
+        self.names[address] = name
 
     def wait_robots(self, dirs: list[Path], timeout_s: float = 60.0) -> list[RobotStatusFile]:
         deadline = time.monotonic() + timeout_s
@@ -669,6 +675,9 @@ def _summary(
                 "verified": r.verify_ok,
             }
         )
+    awarded: dict[str, int] = {}
+    for e in _template_events(demo, algod, tc, "JobAwarded"):
+        awarded[e["provider"]] = awarded.get(e["provider"], 0) + 1
     fleet = []
     for s in robots:
         rep = tc.reputation(s.address)
@@ -677,7 +686,8 @@ def _summary(
                 "robot": names.get(s.address, s.robot),
                 "bids": s.bids_placed,
                 "offers": sum(1 for j in s.jobs.values() if j.decision in OFFERED),
-                "won": sum(1 for j in s.jobs.values() if j.decision == "won"),
+                # from the chain, not the status: a robot that died may not have written it
+                "won": awarded.get(s.address, 0),
                 "distance_m": round(s.distance_m, 1),
                 "completed": rep.completed if rep else 0,
                 "earned_algo": (rep.earned if rep else 0) / 1e6,

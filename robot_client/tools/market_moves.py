@@ -6,7 +6,8 @@
    `retries=1` - requests the same task again with the dead robot excluded on chain; the
    nearest of the others wins it and delivers.
 2. **A region order.** The client orders the region around a point between two cells: every
-   task cell whose centre lies within the radius is ordered (two, at once), and once each map
+   task cell whose centre lies within the radius is ordered (two, one after the other, as the
+   demo's orders are), and once each map
    is delivered and verified they are merged into one georeferenced mosaic (GeoTIFF, PNG
    preview, manifest citing the cell NFTs), pinned on IPFS.
 
@@ -18,8 +19,6 @@ from __future__ import annotations
 
 import logging
 import math
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, cast
@@ -112,17 +111,7 @@ def start_lost_robot(
         margin=0.0,
         fault="crash-after-funded",
     )
-    (d / "config.json").write_text(cfg.model_dump_json(indent=1))
-    log_fh = open(d / "daemon.log", "ab")  # noqa: SIM115 - the child owns it
-    demo.procs[LOST_ROBOT] = subprocess.Popen(
-        [sys.executable, "-m", "mob.robot_client.robot", str(d / "config.json")],
-        stdout=log_fh,
-        stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    log_fh.close()
-    demo.names[owner.address] = LOST_ROBOT
+    demo.spawn(LOST_ROBOT, cfg, owner.address)
     return d
 
 
@@ -205,12 +194,18 @@ def run_moves(
 
     # -- 2. a region order, merged into one mosaic ---------------------------------------------
     demo.wait_idle(dirs)
-    region = _region(demo, buyer, c1, c2, opts, reserve)
+    region = _region(demo, buyer, c1, c2, opts, reserve, dirs)
     return {"reauction": reauction, "region": region}
 
 
 def _region(
-    demo: MarketDemo, buyer: Buyer, c1: str, c2: str, opts: DemoOptions, reserve: int
+    demo: MarketDemo,
+    buyer: Buyer,
+    c1: str,
+    c2: str,
+    opts: DemoOptions,
+    reserve: int,
+    dirs: list[Path],
 ) -> dict[str, Any]:
     from mob.goldberg import MoonGrid
     from mob.robot_client.customer.region import RegionOrder
@@ -237,9 +232,14 @@ def _region(
         lon=lon,
         radius_m=REGION_RADIUS_M,
         order=order,
-        parallel=2,
+        # one cell after the other, each once every robot is idle (as the demo's orders): which
+        # robot takes which cell is then a function of the seed, not of who priced first
+        parallel=1,
     )
-    out = ro.run(progress=lambda cell, what: say(f"region cell {cell}: {what}"))
+    out = ro.run(
+        progress=lambda cell, what: say(f"region cell {cell}: {what}"),
+        before_order=lambda cell: demo.wait_idle(dirs),
+    )
     m = out.mosaic
     cells = [
         {

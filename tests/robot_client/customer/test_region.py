@@ -67,7 +67,8 @@ def test_region_order_buys_orders_and_merges(
             ro = RegionOrder.open(
                 buyer, sdir, name="r", lat=lat, lon=lon, radius_m=RADIUS_M, order=order
             )
-            res = ro.run()
+            hooked: list[str] = []
+            res = ro.run(before_order=hooked.append)
             again = RegionOrder.open(
                 buyer, sdir, name="r", lat=lat, lon=lon, radius_m=RADIUS_M, order=order
             ).run()
@@ -75,6 +76,8 @@ def test_region_order_buys_orders_and_merges(
         for r in robots:
             r.stop()
     fates = {c.cell: c for c in res.cells}
+    # the hook ran once before each cell's order, never for the cell bought
+    assert sorted(hooked) == sorted(cells[1:])
     assert fates[cells[0]].fate == "bought" and fates[cells[0]].asset_id == first.asset_id
     assert fates[cells[0]].price_microalgo == 20_000_000
     for c in cells[1:]:

@@ -115,6 +115,9 @@ def test_only_quotes_for_us_in_this_market_and_still_valid_are_kept(tmp_path: Pa
         env, b = Verifier().verify(sign_message("quote", body, sender_sk), "quote")
         sj.heard_quote(env, b)
 
+    with pytest.raises(MessageRejected, match="did not ask"):
+        hear(_quote(me))  # no ask of ours for job 7 yet
+    sj._asked[7] = time.monotonic()
     with pytest.raises(MessageRejected, match="market"):
         hear(_quote(me, market=APP + 1))
     with pytest.raises(MessageRejected, match="expired"):
