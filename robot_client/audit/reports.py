@@ -111,11 +111,8 @@ def job_timeline(index: AuditIndex, template: int, job_id: int) -> JobTimeline:
     links = sub_job_links(index, template)
     tl.sub_jobs = [s for s in links if s["parent"] == job_id]
     mine = next((s for s in links if s["job_id"] == job_id), None)
-    if mine is not None:
+    if mine is not None:  # every request with an invitation is a link
         tl.invited, tl.parent = mine["invited"], mine["parent"]
-    else:
-        req = next(e for e in t_events if e["name"] == "JobRequested")
-        tl.invited = _invited(index, req)
     return tl
 
 
@@ -126,13 +123,14 @@ def sub_job_links(index: AuditIndex, template: int) -> list[dict[str, Any]]:
     t_events = _events(index, "app_id = ?", [template])
     reqs = {int(e["args"]["job_id"]): e for e in t_events if e["name"] == "JobRequested"}
     awards = {int(e["args"]["job_id"]): e for e in t_events if e["name"] == "JobAwarded"}
-    apps = {int(e["args"]["job_app"]): j for j, e in awards.items()}
-    ended: dict[int, int] = {}  # job -> round its Job app settled or failed
     finals = ("Settled", "Rejected", "Liquidated", "Lapsed")
-    for app_id, j in apps.items():
-        rounds = [e["round"] for e in _events(index, "app_id = ?", [app_id]) if e["name"] in finals]
-        if rounds:
-            ended[j] = min(rounds)
+
+    def ended(job: int) -> int:
+        """The round job `job`'s Job app settled or failed (far future while it runs)."""
+        app = int(awards[job]["args"]["job_app"])
+        rounds = [e["round"] for e in _events(index, "app_id = ?", [app]) if e["name"] in finals]
+        return min(rounds, default=2**63)
+
     out = []
     for j, e in sorted(reqs.items()):
         invited = _invited(index, e)
@@ -145,7 +143,7 @@ def sub_job_links(index: AuditIndex, template: int) -> list[dict[str, Any]]:
             if p != j
             and aw["args"].get("provider") == a["client"]
             and reqs.get(p, {}).get("args", {}).get("cell") == a["cell"]
-            and aw["round"] <= e["round"] <= ended.get(p, 2**63)
+            and aw["round"] <= e["round"] <= ended(p)
         ]
         award = awards.get(j)
         app = int(award["args"]["job_app"]) if award else None

@@ -56,7 +56,7 @@ MAX_CLOCK_SKEW_S = 300.0  # messages older/newer than this are replays or from a
 _DOMAIN = b"mob-zenoh-v1:"
 
 MessageKind = Literal["job", "bid", "status", "quote_ask", "quote"]
-PartKind = Literal["map", "image", "process", "relay"]
+KindName = Literal["map", "image", "process", "relay"]  # `TaskKind` values
 
 
 # -- message bodies ------------------------------------------------------------------------
@@ -69,7 +69,7 @@ class JobAnnouncement(_Body):
 
     market: int = Field(ge=1, description="Template app id")
     job_id: int = Field(ge=0)
-    kind: Literal["map", "image", "process", "relay"]
+    kind: KindName
     cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$", description="H3 index")
     reserve_microalgo: int = Field(ge=0)
     bid_deadline: int = Field(ge=0, description="unix seconds")
@@ -100,7 +100,7 @@ class QuoteAsk(_Body):
 
     market: int = Field(ge=1)
     job_id: int = Field(ge=1, description="the parent job, on chain")
-    kind: PartKind = Field(description="the part to quote")
+    kind: KindName = Field(description="the part to quote")
     cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$", description="H3 index")
 
 
@@ -112,7 +112,7 @@ class SubJobQuote(_Body):
 
     market: int = Field(ge=1)
     job_id: int = Field(ge=1)
-    kind: PartKind
+    kind: KindName
     cell: str = Field(min_length=15, max_length=16, pattern=r"^[0-9a-f]+$")
     to: str = Field(min_length=58, max_length=58, description="the asking robot's address")
     price_microalgo: int = Field(gt=0, le=10**15)

@@ -25,11 +25,11 @@ import threading
 import time
 from dataclasses import dataclass
 from functools import cached_property, partial
-from pathlib import Path
 from typing import Any
 
 from mob.engine.task import TaskKind
 from mob.robot_client.robot.executor import Frame
+from mob.robot_client.robot.own_orders import OwnOrders
 from mob.robot_client.robot.record import RelayHireState
 
 log = logging.getLogger(__name__)
@@ -77,7 +77,7 @@ class RelayHire:
         self.ctx = ctx
         self.status = status  # RobotStatusFile: `relays` shows the decisions and the orders
         self.peers = Peers(ctx.frame, ctx.me.address)
-        self._threads: dict[int, threading.Thread] = {}
+        self.orders = OwnOrders(ctx)  # the RELAY orders, journalled in state_dir/orders
         self._waiting: dict[int, float] = {}  # job -> when the drive first waited for its relay
         self._said_waiting: set[int] = set()
 
@@ -234,29 +234,13 @@ class RelayHire:
                 self._start(st)
 
     def _start(self, st: RelayHireState) -> None:
-        t = self._threads.get(st.job_id)
-        if t is not None and t.is_alive():
-            return
-        t = threading.Thread(target=self._order, args=(st,), name=f"relay-{st.job_id}", daemon=True)
-        self._threads[st.job_id] = t
-        t.start()
-
-    def orders_dir(self) -> Path:
-        return self.ctx.cfg.state_dir / "orders"
+        self.orders.start(st.order, self._order, st)
 
     def _order(self, st: RelayHireState) -> None:
-        from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
+        from mob.robot_client.customer import OrderRequest, OrderResult
 
         pol = self.ctx.cfg.relay
         ctx = self.ctx
-        buyer = Buyer(
-            ctx.algod,
-            ctx.tc.app_id,
-            ctx.me,
-            ipfs=ctx.ipfs(),
-            mesh=ctx.mesh,
-            orders_dir=self.orders_dir(),
-        )
 
         def progress(step: str, r: OrderResult) -> None:
             cur = self.status.relays.get(st.job_id, st)
@@ -267,46 +251,37 @@ class RelayHire:
             self.status.relays[st.job_id] = new
             ctx.facts.set_relay(st.job_id, new)  # a restart knows the relay is funded
 
-        state_dir = self.orders_dir() / st.order
-        delay = 2.0
-        while not ctx.stop_event.is_set():
-            try:
-                if (state_dir / "journal.sqlite").is_file():
-                    res = buyer.resume(state_dir, policy=Policy.VERIFY, progress=progress)
-                else:
-                    req = OrderRequest(
-                        kind=TaskKind.RELAY,
-                        cell=st.cell,
-                        reserve_microalgo=pol.reserve_microalgo,
-                        bid_window_s=pol.bid_window_s,
-                        exec_window_s=pol.exec_window_s,
-                        review_window_s=pol.review_window_s,
-                        hold_s=pol.hold_s,
-                    )
-                    res = buyer.run(req, policy=Policy.VERIFY, progress=progress, name=st.order)
-            except Exception as exc:  # an outage mid-order: the journal resumes it
-                if ctx.stop_event.is_set():
-                    return
-                log.warning("relay order %s: %s; resuming in %.0f s", st.order, exc, delay)
-                cur = self.status.relays.get(st.job_id, st)
-                self.status.relays[st.job_id] = cur.model_copy(update={"error": str(exc)[:200]})
-                ctx.stop_event.wait(delay)
-                delay = min(30.0, delay * 2)
-                continue
-            done = self.status.relays.get(st.job_id, st).model_copy(
-                update={
-                    "outcome": res.outcome,
-                    "relay_job_id": res.job_id,
-                    "winner": res.winner or "",
-                    "price_microalgo": res.price_microalgo,
-                    "verify_ok": res.verify_ok,
-                    "error": "",
-                }
+        def error(text: str) -> None:
+            cur = self.status.relays.get(st.job_id, st)
+            self.status.relays[st.job_id] = cur.model_copy(update={"error": text})
+
+        def request() -> OrderRequest:
+            return OrderRequest(
+                kind=TaskKind.RELAY,
+                cell=st.cell,
+                reserve_microalgo=pol.reserve_microalgo,
+                bid_window_s=pol.bid_window_s,
+                exec_window_s=pol.exec_window_s,
+                review_window_s=pol.review_window_s,
+                hold_s=pol.hold_s,
             )
-            self.status.relays[st.job_id] = done
-            ctx.facts.set_relay(st.job_id, done)
-            log.info("relay order %s ended: %s", st.order, res.outcome)
+
+        res = self.orders.drive(st.order, request, progress, error)
+        if res is None:  # stopped: the next start resumes it
             return
+        done = self.status.relays.get(st.job_id, st).model_copy(
+            update={
+                "outcome": res.outcome,
+                "relay_job_id": res.job_id,
+                "winner": res.winner or "",
+                "price_microalgo": res.price_microalgo,
+                "verify_ok": res.verify_ok,
+                "error": "",
+            }
+        )
+        self.status.relays[st.job_id] = done
+        ctx.facts.set_relay(st.job_id, done)
+        log.info("relay order %s ended: %s", st.order, res.outcome)
 
 
 def _moving(books: Any, job_id: int, state: str, pos: tuple[float, float]) -> None:

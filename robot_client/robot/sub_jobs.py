@@ -46,6 +46,7 @@ from mob.engine.make_or_buy import Quote
 from mob.engine.task import SPLITTABLE, Task, TaskKind
 from mob.robot_client.chain.market import KINDS, chain_now
 from mob.robot_client.errors import MessageRejected
+from mob.robot_client.robot.own_orders import OwnOrders
 from mob.robot_client.robot.record import JobRecord, SubJobState
 
 log = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ class SubJobs:
         self._heard: dict[tuple[int, str], dict[str, tuple[Any, str]]] = {}
         self._priced: dict[tuple[int, str], dict[str, tuple[Any, str]]] = {}  # at pricing
         self._asks: deque[tuple[str, Any]] = deque(maxlen=MAX_ASKS)
-        self._threads: dict[tuple[int, str], threading.Thread] = {}
+        self.orders = OwnOrders(ctx)  # the sub-job orders, journalled in state_dir/orders
         self.asks_dropped = 0
 
     @property
@@ -316,18 +317,7 @@ class SubJobs:
                     self._start(rec.job_id, rec, st, 0)
 
     def _start(self, job_id: int, rec: JobRecord, st: SubJobState, exec_deadline: int) -> None:
-        key = (job_id, st.kind)
-        t = self._threads.get(key)
-        if t is not None and t.is_alive():
-            return
-        t = threading.Thread(
-            target=self._order,
-            args=(job_id, rec.cell, st, exec_deadline),
-            name=f"sub-{job_id}-{st.kind}",
-            daemon=True,
-        )
-        self._threads[key] = t
-        t.start()
+        self.orders.start(st.order, self._order, job_id, rec.cell, st, exec_deadline)
 
     def windows(self, exec_deadline: int, dt_s: float) -> tuple[int, int] | None:
         """(bid window, execution window) of a sub-job that leaves the parent's own part and
@@ -346,68 +336,44 @@ class SubJobs:
         return (ds.processing_time_s + ds.picture_time_s) / self.ctx.cfg.time_scale + 5.0
 
     def _order(self, job_id: int, cell: str, st: SubJobState, exec_deadline: int) -> None:
-        from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
+        from mob.robot_client.customer import OrderRequest, OrderResult
 
-        ctx, pol = self.ctx, self.policy
-        facts = ctx.facts
-        orders = ctx.cfg.state_dir / "orders"
-        buyer = Buyer(ctx.algod, ctx.tc.app_id, ctx.me, ipfs=ctx.ipfs(), mesh=ctx.mesh,
-                      orders_dir=orders)  # fmt: skip
+        facts = self.ctx.facts
 
-        def save(**upd: Any) -> SubJobState:
+        def save(**upd: Any) -> None:
             cur = facts.sub_job(job_id, st.kind) or st
-            new = cur.model_copy(update=upd)
-            facts.set_sub_job(job_id, new)
-            return new
+            facts.set_sub_job(job_id, cur.model_copy(update=upd))
 
         def progress(step: str, r: OrderResult) -> None:
-            save(step=step, sub_job_id=r.job_id, job_app=r.job_app or 0)
+            save(step=step, sub_job_id=r.job_id, job_app=r.job_app)
 
-        state_dir = orders / st.order
-        delay = 2.0
-        while not ctx.stop_event.is_set():
-            try:
-                if (state_dir / "journal.sqlite").is_file():
-                    res = buyer.resume(state_dir, policy=Policy.VERIFY, progress=progress)
-                elif not exec_deadline:
-                    return  # a restart's resume of an order never placed: the tick places it
-                else:
-                    if st.valid_until and time.time() > st.valid_until:
-                        save(outcome="quote_expired", error="the quote expired before the order")
-                        return
-                    win = self.windows(exec_deadline, st.dt_s)
-                    if win is None:
-                        save(outcome="no_time", error="the parent's deadline leaves no room")
-                        return
-                    bid_w, exec_w = win
-                    req = OrderRequest(
-                        kind=TaskKind(st.kind),
-                        cell=cell,
-                        reserve_microalgo=st.price_microalgo,
-                        bid_window_s=bid_w,
-                        exec_window_s=exec_w,
-                        review_window_s=pol.review_window_s,
-                        invited=st.provider,
-                        parent_job=job_id,
-                        quote=base64.b64encode(st.quote.encode()).decode(),
-                    )
-                    save(step="requesting")
-                    res = buyer.run(req, policy=Policy.VERIFY, progress=progress, name=st.order)
-            except Exception as exc:  # an outage mid-order: its journal resumes it
-                if ctx.stop_event.is_set():
-                    return
-                log.warning("sub-job order %s: %s; resuming in %.0f s", st.order, exc, delay)
-                save(error=str(exc)[:200])
-                ctx.stop_event.wait(delay)
-                delay = min(30.0, delay * 2)
-                continue
-            asset = res.asset_id if res.outcome in PART_HELD else 0
-            save(
-                outcome=res.outcome,
-                sub_job_id=res.job_id,
-                job_app=res.job_app or 0,
-                asset_id=asset,
-                error="",
+        def request() -> OrderRequest | None:
+            if not exec_deadline:
+                return None  # a restart's resume of an order never placed: the tick places it
+            if st.valid_until and time.time() > st.valid_until:
+                save(outcome="quote_expired", error="the quote expired before the order")
+                return None
+            win = self.windows(exec_deadline, st.dt_s)
+            if win is None:
+                save(outcome="no_time", error="the parent's deadline leaves no room")
+                return None
+            save(step="requesting")
+            return OrderRequest(
+                kind=TaskKind(st.kind),
+                cell=cell,
+                reserve_microalgo=st.price_microalgo,
+                bid_window_s=win[0],
+                exec_window_s=win[1],
+                review_window_s=self.policy.review_window_s,
+                invited=st.provider,
+                parent_job=job_id,
+                quote=base64.b64encode(st.quote.encode()).decode(),
             )
-            log.info("sub-job order %s ended: %s (asset %d)", st.order, res.outcome, asset)
+
+        res = self.orders.drive(st.order, request, progress, lambda text: save(error=text))
+        if res is None:  # stopped, or nothing placed (`request` said why)
             return
+        asset = res.asset_id if res.outcome in PART_HELD else 0
+        save(outcome=res.outcome, sub_job_id=res.job_id, job_app=res.job_app, asset_id=asset,
+             error="")  # fmt: skip
+        log.info("sub-job order %s ended: %s (asset %d)", st.order, res.outcome, asset)

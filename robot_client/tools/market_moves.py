@@ -75,10 +75,9 @@ def pick_cells(demo: MarketDemo, dirs: list[Path], used: set[str]) -> tuple[str,
         return min(math.hypot(x - rx, y - ry) for rx, ry in robots)
 
     lost = max(ring, key=lambda c: (round(clearance(c), 3), c))
-    lx, ly = _xy(demo, lost)
+    at = _xy(demo, lost)
     far = [c for c in ring if c != lost and c not in g.ring(lost, 1)]
-    first = max(far, key=lambda c: (round(math.hypot(*(a - b for a, b in
-                zip(_xy(demo, c), (lx, ly), strict=True))), 3), c))  # fmt: skip
+    first = max(far, key=lambda c: (round(math.dist(_xy(demo, c), at), 3), c))
     second = min(c for c in g.ring(first, 1) if c not in used and c != lost)
     return lost, (first, second)
 
