@@ -24,6 +24,7 @@ import msgpack
 
 from mob.localnet import httpapi
 from mob.localnet.convert import b64_to_bytes
+from mob.localnet.disassemble import disassemble
 from mob.localnet.errors import BadRequestError
 from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, box_name, uint
 from mob.localnet.node import LocalnetNode
@@ -132,6 +133,7 @@ def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None)
     )
     r.add("GET", "/v2/ledger/supply", lambda q: node.supply())
     r.add("POST", "/v2/teal/compile", lambda q: node.compile(q.body))
+    r.add("POST", "/v2/teal/disassemble", lambda q: {"result": disassemble(q.body)})
     r.add("POST", "/v2/transactions/simulate", lambda q: _simulate(node, q))
     r.add(
         "POST",
@@ -151,7 +153,6 @@ def _refuse_unserved(r: Routes) -> None:
     nf = HTTPStatus.NOT_FOUND
     for method, pattern, why in [
         ("POST", "/v2/teal/dryrun", "dryrun is " + NOT_SERVED + "; use /v2/transactions/simulate"),
-        ("POST", "/v2/teal/disassemble", "disassemble is " + NOT_SERVED),
         (
             "GET",
             "/v2/blocks/{round}/transactions/{txid}/proof",

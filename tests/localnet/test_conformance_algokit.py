@@ -214,11 +214,27 @@ def test_pending_for_account_and_supply(algod: AlgodClient, funded) -> None:  # 
     assert supply["current_round"] > 0
 
 
+def test_disassemble_round_trips_through_compile(algod: AlgodClient) -> None:
+    source = (
+        '#pragma version 8\nint 7\nint 7\nbyte "hi"\nbyte "hi"\nconcat\npop\n'
+        "loop:\nint 1\nbnz done\nb loop\ndone:\nint 7\nreturn\n"
+    )
+    program = base64.b64decode(algod.compile(source)["result"])
+    text = algod.disassemble(program)["result"]
+    # algod's conventions: constants annotated, labels numbered by first reference
+    assert text.startswith("#pragma version 8\nintcblock 7\nbytecblock 0x6869\n")
+    assert "intc_0 // 7\n" in text and 'bytec_0 // "hi"\n' in text
+    assert re.search(r"\nlabel2:\n[^\n]+\nbnz label1\nb label2\nlabel1:\n", text)
+    assert base64.b64decode(algod.compile(text)["result"]) == program
+    with pytest.raises(AlgodHTTPError) as bad:
+        algod.disassemble(bytes([8, 0xFF]))
+    assert bad.value.code == 400
+
+
 @pytest.mark.parametrize(
     "method,path",
     [
         ("POST", "/v2/teal/dryrun"),
-        ("POST", "/v2/teal/disassemble"),
         ("GET", "/v2/deltas/1"),
         ("GET", "/v2/stateproofs/1"),
         ("GET", "/v2/blocks/1/lightheader/proof"),
