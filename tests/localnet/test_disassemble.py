@@ -6,6 +6,7 @@ programs. Hostile bytes get algod's 400, never a crash."""
 from __future__ import annotations
 
 import functools
+import re
 from pathlib import Path
 
 import pytest
@@ -30,13 +31,12 @@ from mob.localnet.disassemble import (
     OpSpec,
     disassemble,
 )
-from mob.localnet.errors import BadRequestError, RejectedError
+from mob.localnet.errors import BadRequestError
 from mob.localnet.evaluator import Evaluator
 
 ROOT = Path(__file__).resolve().parents[2]
-# Constants the sample lines may refer to; a label after an unconditional branch leaves the
-# assembler's stack types unknown, so any opcode type-checks after it.
-HEADER = "intcblock 5 6 7 8 9 10\nbytecblock 0x01 0x02 0x03 0x04 0x05 0x06\nb l\nl:\n"
+# Constants the sample lines may refer to (`intc 5`, `bytec 5`).
+BLOCKS = "intcblock 5 6 7 8 9 10\nbytecblock 0x01 0x02 0x03 0x04 0x05 0x06"
 
 
 @functools.cache
@@ -85,60 +85,92 @@ def sample(spec: OpSpec, field: int = -1) -> str:
     return " ".join([spec.name, *args])
 
 
+def _labelled(lines: list[str]) -> list[str]:
+    """Each line behind its own label `l<i>`: the assembler knows no stack types after a label
+    reached only by a jump, so every opcode type-checks, and `l` in a line names its own."""
+    out = []
+    for i, line in enumerate(lines):
+        out += [f"b l{i}", f"l{i}:", line.replace(" l", f" l{i}")]
+    return out
+
+
+def _errors(ev: Evaluator, text: str) -> str:
+    proc = ev._run("compile", "-", stdin=text.encode())  # every error, not algod's first 10
+    return "" if proc.returncode == 0 else (proc.stdout + proc.stderr).decode()
+
+
 def test_every_opcode_matches_the_assembler(asm: Evaluator) -> None:
-    header = assemble(asm, f"#pragma version {MAX_VERSION}\n{HEADER}")
-    for spec in OPS.values():
-        line = sample(spec)
-        program = assemble(asm, f"#pragma version {MAX_VERSION}\n{HEADER}{line}\n")
-        assert program[len(header)] == spec.code, (line, program.hex())
-        text = disassemble(program)
-        assert text.splitlines()[-1].split(" //")[0] == line.replace(" l", " label1"), text
-        assert assemble(asm, text) == program, line
+    # One program holding every opcode: a wrong byte in the map would disassemble as another
+    # opcode (or none), a wrong immediate layout would shift everything after it.
+    # the constant blocks last: a second intcblock/bytecblock replaces the header's constants
+    specs = sorted(OPS.values(), key=lambda s: s.name in ("intcblock", "bytecblock"))
+    lines = [sample(spec) for spec in specs]
+    program = assemble(
+        asm, "\n".join([f"#pragma version {MAX_VERSION}", BLOCKS, *_labelled(lines)])
+    )
+    text = disassemble(program)
+    got = [ln.split(" //")[0] for ln in text.splitlines()[3:]]  # after pragma and both blocks
+    # labels are numbered by first reference: label<i+1> is the one before opcode i
+    want = []
+    for i, line in enumerate(lines):
+        want += [f"b label{i + 1}", f"label{i + 1}:", line.replace(" l", f" label{i + 1}")]
+    assert got == want
+    assert assemble(asm, text) == program
 
 
 def test_first_versions_match_the_assembler(asm: Evaluator) -> None:
+    by_version: dict[int, list[OpSpec]] = {}
     for spec in OPS.values():
-        line = sample(spec, field=0)  # field 0 of every list is as old as its opcode
-        if LABEL in spec.immediates or LABELS in spec.immediates:
-            line = line.replace(" l", " m") + "\nm:"  # v1-3 branch forward only
-        for version in (spec.version, spec.version - 1):
-            if version < 1:
-                continue
-            try:
-                assemble(asm, f"#pragma version {version}\nint 1\nbnz l\nl:\n{line}\n")
-                accepted = True
-            except RejectedError as e:
-                # a stack error (the v1 prefix has no unconditional branch) is not a version one
-                accepted = "was introduced in" not in str(e)
-            assert accepted == (version == spec.version), (line, version)
+        by_version.setdefault(spec.version, []).append(spec)
+    for version, specs in sorted(by_version.items()):
+        lines = []
+        for spec in specs:
+            line = sample(spec, field=0)  # field 0 of every list is as old as its opcode
+            if LABEL in spec.immediates or LABELS in spec.immediates:
+                line = line.replace(" l", " m") + "\nm:"  # v1-3 branch forward only
+            lines.append(line)
+        # at its own version no opcode is refused as too new (v1 has no unconditional branch,
+        # so stack errors may remain there); one version earlier every one of them is
+        body = "\n".join(["int 1", "bnz l", "l:", *lines])
+        assert "was introduced in" not in _errors(asm, f"#pragma version {version}\n{body}")
+        if version > 1:
+            errors = _errors(asm, f"#pragma version {version - 1}\n{body}")
+            for spec in specs:
+                # ("gtxns opcode with 1 immediate was introduced in v3": gtxn is older)
+                assert re.search(
+                    rf"\b{re.escape(spec.name)} opcode.* was introduced in v{version}", errors
+                ), spec.name
+
+
+ARRAY_TXN_FIELDS = {
+    "ApplicationArgs", "Accounts", "Assets", "Applications", "Logs", "ApprovalProgramPages",
+    "ClearStateProgramPages",
+}  # fmt: skip
+FIELD_OPS = {
+    "txn": "txn", "global": "global", "asset_holding": "asset_holding_get",
+    "asset_params": "asset_params_get", "app_params": "app_params_get",
+    "acct_params": "acct_params_get", "ecdsa": "ecdsa_verify", "base64": "base64_decode",
+    "json_ref": "json_ref", "vrf": "vrf_verify", "block": "block",
+}  # fmt: skip
 
 
 def test_field_indexes_match_the_assembler(asm: Evaluator) -> None:
-    op_of = {
-        "txn": "txn",
-        "global": "global",
-        "asset_holding": "asset_holding_get",
-        "asset_params": "asset_params_get",
-        "app_params": "app_params_get",
-        "acct_params": "acct_params_get",
-        "ecdsa": "ecdsa_verify",
-        "base64": "base64_decode",
-        "json_ref": "json_ref",
-        "vrf": "vrf_verify",
-        "block": "block",
-    }
-    base = len(assemble(asm, f"#pragma version {MAX_VERSION}\nb l\nl:\n"))
+    # Every field name through the real assembler, in list order: the disassembly names them
+    # back from our lists, so one index out of place shows as another name.
+    lines = []
     for kind, names in FIELDS.items():
-        for index, name in enumerate(names):
-            line = f"{op_of[kind]} {name}"
-            try:
-                program = assemble(asm, f"#pragma version {MAX_VERSION}\nb l\nl:\n{line}")
-            except RejectedError:  # an array field of txn needs txna
-                program = assemble(asm, f"#pragma version {MAX_VERSION}\nb l\nl:\ntxna {name} 0")
-            assert program[base + 1] == index, (kind, name)
-        # and the next index is not a field the assembler knows
+        for name in names:
+            lines.append(
+                f"txna {name} 0" if name in ARRAY_TXN_FIELDS else f"{FIELD_OPS[kind]} {name}"
+            )
+    program = assemble(asm, "\n".join([f"#pragma version {MAX_VERSION}", *_labelled(lines)]))
+    got = disassemble(program).splitlines()[3::3]
+    assert got == lines
+    # and the index after each list is no field
+    for kind, names in FIELDS.items():
+        op = next(s.code for s in OPS.values() if s.name == FIELD_OPS[kind])
         with pytest.raises(BadRequestError, match="invalid immediate"):
-            disassemble(program[: base + 1] + bytes([len(names)]))
+            disassemble(bytes([MAX_VERSION, op, len(names)]))
 
 
 def test_the_contracts_round_trip(asm: Evaluator) -> None:
@@ -203,9 +235,6 @@ _ROUND_TRIP_OPS = [s for s in OPS.values() if s.name not in ("proto", "intcblock
 )
 @given(st.lists(st.sampled_from(_ROUND_TRIP_OPS), min_size=1, max_size=12))
 def test_generated_programs_round_trip(asm: Evaluator, ops: list[OpSpec]) -> None:
-    # each opcode behind its own label: every jump target exists, and no type check can fail
-    lines = [f"#pragma version {MAX_VERSION}", HEADER.rstrip()]
-    for i, spec in enumerate(ops):
-        lines += [f"b l{i}", f"l{i}:", sample(spec).replace(" l", f" l{i}")]
+    lines = [f"#pragma version {MAX_VERSION}", BLOCKS, *_labelled([sample(s) for s in ops])]
     program = assemble(asm, "\n".join(lines) + "\n")
     assert assemble(asm, disassemble(program)) == program
