@@ -8,9 +8,20 @@ from typing import cast
 
 import typer
 
-from mob.scripts.common import JsonOpt, algo_amount, cli_errors, console, emit, fail
+from mob.scripts.common import (
+    JsonOpt,
+    algo_amount,
+    cli_errors,
+    console,
+    emit,
+    fail,
+    validation_message,
+)
 
-app = typer.Typer(help="Robot bidder daemons (one robot per process).", no_args_is_help=True)
+app = typer.Typer(
+    help="Robot bidder daemons (one robot per process, or a fleet of agents in one).",
+    no_args_is_help=True,
+)
 
 
 def _state_dir(state_dir: Path | None, datasheet: str) -> Path:
@@ -138,6 +149,94 @@ def run(
         except Unhealable as exc:  # disk full, corrupt journal: for a supervisor to restart
             raise typer.Exit(exit_unhealable(exc)) from None
         emit(read_status(cfg.state_dir), as_json, render=_render)
+
+
+@app.command()
+def fleet(
+    config: Path = typer.Option(
+        ...,
+        "--config",
+        dir_okay=False,
+        help='JSON file {"robots": [...]}: one `mob robot run` configuration per agent (the '
+        "fields of DaemonConfig: datasheet, key_file, state_dir, start, app_id, ipfs_api, "
+        "mesh_connect, ...); each needs a key and a state directory of its own.",
+    ),
+    as_json: bool = JsonOpt,
+) -> None:
+    """Run many robot agents in one process, each exactly as `mob robot run` would run it.
+
+    For market benchmarks, where one interpreter per robot does not fit the cores: every agent
+    has its own key, journal, status and lock (a second daemon or fleet on its state directory
+    is refused) and survives a kill -9 of the process as a daemon does. Ctrl-C stops them all.
+    """
+    import json
+
+    from pydantic import ValidationError
+
+    from mob.robot_client.robot.fleet import Fleet, FleetConfig
+    from mob.robot_client.robot.state import read_status
+
+    with cli_errors():
+        try:
+            raw = json.loads(config.read_text())
+        except FileNotFoundError:
+            fail(f"--config: no such file {config}")
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            fail(f"--config: not a JSON file ({exc})")
+        try:
+            cfg = FleetConfig.model_validate(raw)
+        except ValidationError as exc:
+            e = exc.errors()[0]
+            where = ".".join(str(p) for p in e["loc"])
+            fail(f"--config: {where + ': ' if where else ''}{validation_message(e)}")
+        for i, robot in enumerate(cfg.robots):
+            if not robot.key_file.is_file():
+                fail(f"--config: robots.{i}.key_file: no such file {robot.key_file}")
+        logging.getLogger("mob.robot_client").setLevel(logging.INFO)
+        if not logging.getLogger().handlers:
+            logging.basicConfig(
+                format="%(asctime)s %(threadName)s %(name)s %(levelname)s %(message)s"
+            )
+        agents = Fleet(cfg)
+        if not as_json:
+            console.print(
+                f"fleet of {len(agents.daemons)} robots on Template "
+                f"{agents.daemons[0].tc.app_id} (Ctrl-C to stop)"
+            )
+        codes = agents.run()
+    rows = [
+        {"agent": name, "exit": codes.get(name, 0), **_brief(read_status(d.cfg.state_dir))}
+        for name, d in zip(agents.names, agents.daemons, strict=True)
+    ]
+    emit(rows, as_json, render=_render_fleet)
+    worst = max(codes.values(), default=0)
+    if worst:
+        raise typer.Exit(worst)
+
+
+def _brief(s: object) -> dict[str, object]:
+    from mob.robot_client.robot.state import RobotStatusFile
+
+    assert isinstance(s, RobotStatusFile)
+    outcomes = [r.outcome for r in s.jobs.values() if r.outcome]
+    return {
+        "robot": s.robot,
+        "address": s.address,
+        "bids": s.bids_placed,
+        "won": sum(1 for o in outcomes if o == "settled"),
+        "distance_m": round(s.distance_m, 1),
+    }
+
+
+def _render_fleet(rows: object) -> None:
+    from mob.scripts.common import make_table
+
+    assert isinstance(rows, list)
+    cols = ["agent", "robot", "address", "bids", "won", "distance_m", "exit"]
+    t = make_table("fleet", cols, left=("agent", "robot", "address"))
+    for r in rows:
+        t.add_row(*(str(r[c]) for c in cols))
+    console.print(t)
 
 
 @app.command()

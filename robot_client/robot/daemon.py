@@ -69,6 +69,7 @@ class RobotDaemon:
         algod = algod or _algod(cfg)
         app_id = cfg.app_id or _deployed_app(algod)
         cfg.state_dir.mkdir(parents=True, exist_ok=True)
+        self._lock_fd: int | None = None
         try:
             self._lock_fd = hold_lock(cfg.state_dir / LOCK_FILE)
         except InUseError as exc:
@@ -102,8 +103,9 @@ class RobotDaemon:
 
     # -- lifecycle -----------------------------------------------------------------------------
     def run(self) -> None:
-        signal.signal(signal.SIGTERM, lambda *_: self.stop_event.set())
-        signal.signal(signal.SIGINT, lambda *_: self.stop_event.set())
+        if threading.current_thread() is threading.main_thread():  # an agent of a fleet: not
+            signal.signal(signal.SIGTERM, lambda *_: self.stop_event.set())
+            signal.signal(signal.SIGINT, lambda *_: self.stop_event.set())
         try:
             settled = self._until_reachable(lambda: self.journal.settle(self.ctx.algod))
             for i in settled or []:
@@ -160,8 +162,14 @@ class RobotDaemon:
             log.debug("last status not written: %s", exc)
         if self.ctx.mesh is not None:
             self.ctx.mesh.close()
+        self.release()
+
+    def release(self) -> None:
+        """Close the journal and free the state directory (also for a daemon never run)."""
         self.journal.close()
-        os.close(self._lock_fd)  # the next daemon on this state may start
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # the next daemon on this state may start
+            self._lock_fd = None
 
     def _until_reachable(self, call: Any) -> Any:
         """`call()`, retried with the failure policy's backoff while algod is unreachable

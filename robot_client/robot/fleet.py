@@ -1,0 +1,126 @@
+"""Many robot agents in one OS process (`mob robot fleet`, issue 19).
+
+A hundred interpreters do not fit two cores, so a market benchmark runs its robots as agents of
+one process. Each agent is a `RobotDaemon` - the class `mob robot run` runs, on the same code
+path - with its own key, state directory (journal, status, lock) and datasheet, in a thread of
+its own. Per agent the guarantees stay those of a daemon: a kill -9 of the process is a kill -9
+of every agent, and each resumes from its journal on the next start; a second daemon or fleet on
+one of the state directories is refused. What is shared is only what an OS process shares: the
+interpreter, and the algod client's connection pool.
+
+An agent that stops for good (an unhealable fault: disk full, corrupt journal) stops alone; its
+exit code is reported with the others when the fleet ends. Failpoints that exit the process
+(the fault tests' `crash-*`) would take every agent with them, so a fleet refuses them.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from mob.robot_client.robot.config import DaemonConfig
+
+log = logging.getLogger(__name__)
+
+MAX_AGENTS = 1000
+
+
+class FleetConfig(BaseModel):
+    """What `mob robot fleet --config FILE` reads: the agents, each a `mob robot run` config."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robots: list[DaemonConfig] = Field(min_length=1, max_length=MAX_AGENTS)
+
+    @model_validator(mode="after")
+    def _distinct(self) -> FleetConfig:
+        for field in ("state_dir", "key_file"):
+            seen: dict[Path, int] = {}
+            for i, cfg in enumerate(self.robots):
+                path = Path(getattr(cfg, field)).resolve()
+                if path in seen:
+                    raise ValueError(
+                        f"robots[{i}].{field}: the same as robots[{seen[path]}]'s "
+                        "(one state and one key per agent)"
+                    )
+                seen[path] = i
+        for i, cfg in enumerate(self.robots):
+            if cfg.fault != "none":
+                raise ValueError(
+                    f"robots[{i}].fault: {cfg.fault!r} exits the process, i.e. every agent; "
+                    "run that robot as its own daemon"
+                )
+        return self
+
+
+def agent_name(i: int, cfg: DaemonConfig) -> str:
+    return f"{i:03d}-{cfg.datasheet}"
+
+
+class Fleet:
+    """The agents of one process: built (keys loaded, state locked) up front, then run."""
+
+    def __init__(self, fleet: FleetConfig, algod: Any = None) -> None:
+        from mob.robot_client.robot.daemon import RobotDaemon
+
+        self.config = fleet
+        self.stop_event = threading.Event()
+        self.daemons: list[RobotDaemon] = []
+        self.exit_codes: dict[str, int] = {}
+        try:
+            for cfg in fleet.robots:
+                # one algod client for all: its connections are pooled, its calls thread-safe
+                d = RobotDaemon(cfg, algod=algod)
+                algod = algod or d.ctx.algod
+                self.daemons.append(d)
+        except BaseException:
+            for d in self.daemons:
+                d.release()  # the state directories locked so far are free again
+            raise
+
+    @property
+    def names(self) -> list[str]:
+        return [agent_name(i, d.cfg) for i, d in enumerate(self.daemons)]
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        for d in self.daemons:
+            d.stop_event.set()
+
+    def run(self) -> dict[str, int]:
+        """Run every agent until `stop()` (or SIGTERM/SIGINT in the main thread); returns each
+        agent's exit code (0, or the daemon's unhealable code, or 1 for a crash)."""
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, lambda *_: self.stop())
+            signal.signal(signal.SIGINT, lambda *_: self.stop())
+        threads = [
+            threading.Thread(target=self._agent, args=(name, d), name=name, daemon=True)
+            for name, d in zip(self.names, self.daemons, strict=True)
+        ]
+        for t in threads:
+            t.start()
+        log.info("fleet of %d agents running", len(threads))
+        while any(t.is_alive() for t in threads) and not self.stop_event.is_set():
+            self.stop_event.wait(0.5)
+        self.stop()
+        for t in threads:
+            t.join(timeout=30)
+        return dict(self.exit_codes)
+
+    def _agent(self, name: str, daemon: Any) -> None:
+        from mob.robot_client.health.failure_policy import Unhealable
+        from mob.robot_client.robot.daemon import exit_unhealable
+
+        try:
+            daemon.run()
+            self.exit_codes[name] = 0
+        except Unhealable as exc:
+            self.exit_codes[name] = exit_unhealable(exc)
+        except Exception:
+            log.exception("agent %s crashed", name)
+            self.exit_codes[name] = 1
