@@ -450,11 +450,29 @@ def bench_market(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of message contents and notes."),
     messages: int = typer.Option(300, "--messages", min=10, help="Messages per mesh row."),
     payments: int = typer.Option(30, "--payments", min=3, help="Payments per journal row."),
+    robots: int | None = typer.Option(
+        None,
+        "--robots",
+        min=1,
+        max=1000,
+        help="The market at scale instead: N robot agents (one `mob robot fleet` process), "
+        "--jobs M concurrent orders from --clients K clients, after a 10/10/2 baseline row.",
+    ),
+    jobs: int = typer.Option(10, "--jobs", min=1, max=1000, help="With --robots: orders."),
+    clients: int = typer.Option(2, "--clients", min=1, max=100, help="With --robots: clients."),
+    baseline: bool = typer.Option(
+        True, "--baseline/--no-baseline", help="With --robots: the 10/10/2 row first."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
     """Cost of the market's safety layers: signed Zenoh messages vs raw puts, journalled vs
-    direct payments (each against its baseline measured in the same run)."""
+    direct payments (each against its baseline measured in the same run). With --robots: the
+    whole market at scale (wall time, auctions/s, txns/s, settlement p50/p95, CPU and RSS)."""
     from rich.progress import Progress, SpinnerColumn, TextColumn
+
+    if robots is not None:
+        _bench_market_scale(robots, jobs, clients, seed, baseline, as_json)
+        return
 
     from mob.robot_client.tools.market_bench import run_market_bench
     from mob.scripts.common import console, err_console, make_table, print_json
@@ -485,6 +503,70 @@ def bench_market(
         )
     console.print(table)
     console.print(f"reproduce: {cmd}")
+
+
+def _bench_market_scale(
+    robots: int, jobs: int, clients: int, seed: int, baseline: bool, as_json: bool
+) -> None:
+    import tempfile
+    from pathlib import Path
+
+    from pydantic import ValidationError
+
+    from mob.robot_client.tools.market_scale import ScaleOptions, run_scale_row
+    from mob.scripts.common import (
+        cli_errors,
+        console,
+        err_console,
+        fail,
+        make_table,
+        print_json,
+        validation_message,
+    )
+
+    try:
+        rows_opts = [ScaleOptions(robots=robots, jobs=jobs, clients=clients, seed=seed)]
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        msg = validation_message(e)
+        field = "clients" if msg.startswith("clients:") else ".".join(map(str, e["loc"]))
+        fail(f"--{field}: {msg.removeprefix('clients: ')}")
+    if baseline and (robots, jobs, clients) != (10, 10, 2):
+        rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed))
+    cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
+    rows = []
+    with cli_errors():
+        for o in rows_opts:
+            root = Path(tempfile.mkdtemp(prefix=f"mob-market-{o.robots}-"))
+            label = f"{o.robots} robots / {o.jobs} jobs / {o.clients} clients"
+
+            def say(m: str, lb: str = label) -> None:
+                err_console.print(f"[{lb}] {m}", markup=False)
+
+            rows.append(run_scale_row(o, root, say))
+    if as_json:
+        print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})
+        return
+    cols = ("robots", "jobs", "clients", "settled", "wall s", "auctions/s", "txns", "txns/s",
+            "blocks", "p50 s", "p95 s", "audit", "fleet CPU s", "fleet RSS MB", "MB/agent",
+            "localnet CPU s")  # fmt: skip
+    t = make_table(f"the market at scale (seed {seed})", cols)
+    for r in rows:
+        use = {u.role: u for u in r.processes}
+        fl, ln = use.get("fleet"), use.get("localnet")
+        t.add_row(str(r.robots), str(r.jobs), str(r.clients), f"{r.settled}/{r.jobs}",
+                  f"{r.wall_s:.1f}", f"{r.auctions_per_s:.3f}", str(r.txns), f"{r.txns_per_s:.1f}",
+                  str(r.blocks), str(r.p50_settle_s), str(r.p95_settle_s),
+                  "balanced" if r.audit_balanced else str(r.audit_balanced),
+                  f"{fl.cpu_s:.0f}" if fl else "-", f"{fl.peak_rss_mb:.0f}" if fl else "-",
+                  str(r.rss_per_agent_mb), f"{ln.cpu_s:.0f}" if ln else "-")  # fmt: skip
+    console.print(t)
+    for r in rows:
+        if not r.all_final or r.audit_balanced is False:
+            console.print(f"[red]{r.robots} robots: outcomes {r.outcomes}[/]")
+    console.print(f"reproduce: {cmd}")
+    if any(not r.all_final or r.audit_balanced is False for r in rows):
+        raise typer.Exit(1)
 
 
 def _subset(option: str, text: str | None, allowed: tuple[str, ...]) -> tuple[str, ...]:
@@ -690,7 +772,14 @@ def bench_mesh(
     """Emulated mesh: set-up time, ns-3 CPU and real-time lag for 4/8/16 hosts; delay, jitter,
     throughput and Zenoh message delay of one and three hops (and of the demo's relay path)
     against loopback measured in the same run (as root)."""
-    from mob.scripts.common import cli_errors, console, err_console, fail, make_table, print_json
+    from mob.scripts.common import (
+        cli_errors,
+        console,
+        err_console,
+        fail,
+        make_table,
+        print_json,
+    )
     from mob.simulation.emulation.bench import run_mesh_bench
 
     try:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ from mob.robot_client.robot.config import DaemonConfig
 log = logging.getLogger(__name__)
 
 MAX_AGENTS = 1000
+STOP_TIMEOUT_S = 30.0
 
 
 class FleetConfig(BaseModel):
@@ -108,8 +110,13 @@ class Fleet:
         while any(t.is_alive() for t in threads) and not self.stop_event.is_set():
             self.stop_event.wait(0.5)
         self.stop()
+        deadline = time.monotonic() + STOP_TIMEOUT_S  # for all agents, not each
         for t in threads:
-            t.join(timeout=30)
+            t.join(timeout=max(0.0, deadline - time.monotonic()))
+        stuck = [t.name for t in threads if t.is_alive()]
+        if stuck:  # e.g. a call to a node that went away: the process exits without them
+            log.warning("%d agents did not stop in %.0f s: %s", len(stuck), STOP_TIMEOUT_S,
+                        ", ".join(stuck[:10]))  # fmt: skip
         return dict(self.exit_codes)
 
     def _agent(self, name: str, daemon: Any) -> None:

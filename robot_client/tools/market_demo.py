@@ -242,7 +242,7 @@ class MarketDemo:
         return self._index
 
     # -- infrastructure ------------------------------------------------------------------------
-    def start_infra(self) -> tuple[AlgodClient, Signer, str, str]:
+    def start_infra(self, block_interval_s: float = 0.0) -> tuple[AlgodClient, Signer, str, str]:
         from mob.localnet.funding import dispenser_key
         from mob.localnet.process import start as start_localnet
         from mob.robot_client.ipfs.client import IpfsClient
@@ -251,7 +251,13 @@ class MarketDemo:
 
         # no KMD or indexer: the demo signs with its own keys, and their fixed AlgoKit ports
         # would keep a second demo (or a running `mob localnet start`) from starting
-        st = start_localnet(self.localnet_dir, port=free_port(), kmd_port=None, indexer_port=None)
+        st = start_localnet(
+            self.localnet_dir,
+            port=free_port(),
+            kmd_port=None,
+            indexer_port=None,
+            block_interval_s=block_interval_s,
+        )
         self.say(f"localnet up on {st.algod_server} (round {st.round})")
         node = start_ipfs(self.ipfs_dir, api_port=None, swarm_port=None)
         assert node.api

@@ -1,0 +1,323 @@
+"""`mob bench market --robots N --jobs M --clients K` (issue 19): the whole market at scale.
+
+One embedded localnet, one IPFS node and one Zenoh router (`MarketDemo`'s), N robots of the
+Table 4.7 datasheets spread on rings around the lander, all agents of one `mob robot fleet`
+process (the daemon's code path), and K clients - each its own account and journal - ordering M
+jobs on distinct cells at once. Every job must reach a final state; the audit must balance to
+the µAlgo. The report: wall time from the first order to the last final state, auctions/s,
+txns/s and blocks over that span, p50/p95 from request to settlement, and CPU and peak RSS of
+the fleet, the localnet and the clients' process (from /proc, so Linux only).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from mob.robot_client.errors import DemoError
+
+ROBOT_FUNDS = 1_000_000_000
+CLIENT_FUNDS = 20_000_000_000
+RESERVE = 400_000_000
+
+
+class ScaleOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    robots: int = Field(ge=1, le=1000)
+    jobs: int = Field(ge=1, le=1000)
+    clients: int = Field(ge=1, le=100)
+    seed: int = Field(default=0, ge=0)
+    time_scale: float = Field(default=60.0, gt=0, le=10_000)
+    bid_window_s: int = Field(default=20, ge=3, le=3600)
+    exec_window_s: int = Field(default=300, ge=10, le=86_400)
+    review_window_s: int = Field(default=10, ge=3, le=86_400)
+    poll_s: float = Field(default=1.0, gt=0, le=30)
+    capacity: int = Field(
+        default=2, ge=1, le=100, description="auctions led + jobs won at once, per robot"
+    )
+    stagger_s: float = Field(default=0.2, ge=0, le=60, description="between one order and the next")
+    timeout_s: float = Field(default=1800.0, gt=0, le=86_400)
+    block_interval_s: float = Field(
+        default=0.5,
+        ge=0,
+        le=10,
+        description="the localnet's batching: one block of every group queued in this many s "
+        "(0: dev mode, a block per group - one evaluator run of ~0.2 s each)",
+    )
+
+    @model_validator(mode="after")
+    def _clients_have_jobs(self) -> ScaleOptions:
+        if self.clients > self.jobs:
+            raise ValueError(f"clients: {self.clients} clients for {self.jobs} jobs")
+        return self
+
+
+class ProcessUse(BaseModel):
+    role: str
+    pid: int
+    cpu_s: float
+    peak_rss_mb: float
+
+
+class ScaleRow(BaseModel):
+    robots: int
+    jobs: int
+    clients: int
+    seed: int
+    wall_s: float
+    outcomes: dict[str, int]
+    all_final: bool
+    settled: int
+    auctions_per_s: float
+    txns: int
+    txns_per_s: float
+    blocks: int
+    p50_settle_s: float | None
+    p95_settle_s: float | None
+    audit_balanced: bool | None
+    processes: list[ProcessUse]
+    rss_per_agent_mb: float | None
+    startup_s: float
+
+
+def _proc_use(role: str, pid: int) -> ProcessUse | None:
+    """CPU seconds (user + system, children not included) and peak RSS of a live process."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        ticks = os.sysconf("SC_CLK_TCK")
+        cpu = (int(stat[11]) + int(stat[12])) / ticks
+        status = Path(f"/proc/{pid}/status").read_text()
+        hwm = next(int(ln.split()[1]) for ln in status.splitlines() if ln.startswith("VmHWM"))
+    except (OSError, StopIteration, IndexError, ValueError):
+        return None
+    return ProcessUse(role=role, pid=pid, cpu_s=round(cpu, 2), peak_rss_mb=round(hwm / 1024, 1))
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    if not values:
+        return None
+    xs = sorted(values)
+    return round(xs[min(len(xs) - 1, math.ceil(q * len(xs)) - 1)], 2)
+
+
+def _cells(seed: int, n: int) -> list[str]:
+    """n distinct cells on rings 3.. around the lander's cell, seeded."""
+    from mob.goldberg import MoonGrid
+    from mob.robot_client.robot.config import DEFAULT_LANDER
+
+    g = MoonGrid()
+    home = g.cell(*DEFAULT_LANDER)
+    pool: list[str] = []
+    k = 3
+    while len(pool) < 2 * n:
+        pool += list(g.ring(home, k))
+        k += 1
+    return random.Random(seed).sample(pool, n)
+
+
+def _starts(seed: int, n: int) -> list[tuple[float, float]]:
+    """Robots on rings 6 m .. 6 + 2 sqrt(n) m around the lander, seeded."""
+    from mob.goldberg import LocalTangentPlane
+    from mob.robot_client.maps.artifact import MOON_RADIUS_M
+    from mob.robot_client.robot.config import DEFAULT_LANDER
+
+    rng = random.Random(seed + 1)
+    plane = LocalTangentPlane(DEFAULT_LANDER[0], DEFAULT_LANDER[1], radius_m=MOON_RADIUS_M)
+    out = []
+    for i in range(n):
+        a = 2 * math.pi * i / n + rng.uniform(-0.2, 0.2)
+        r = rng.uniform(6.0, 6.0 + 2.0 * math.sqrt(n))
+        ll = plane.from_enu([r * math.cos(a)], [r * math.sin(a)])[0]
+        out.append((round(float(ll[0]), 7), round(float(ll[1]), 7)))
+    return out
+
+
+def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) -> ScaleRow:
+    """One row of the benchmark under `root` (wiped first)."""
+    from mob.contracts.clients.template_client import TemplateClient, TemplateParams
+    from mob.core.keys import write_key
+    from mob.engine.datasheet import table_4_7
+    from mob.engine.task import TaskKind
+    from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
+    from mob.robot_client.robot.config import DaemonConfig
+    from mob.robot_client.robot.fleet import FleetConfig
+    from mob.robot_client.robot.state import read_status
+    from mob.robot_client.tools.market_demo import DemoOptions, MarketDemo, _audit_balance
+
+    if root.exists():
+        shutil.rmtree(root)
+    root.mkdir(parents=True)
+    t0 = time.monotonic()
+    demo = MarketDemo(root, DemoOptions(seed=opts.seed, auction="descending"), say)
+    try:
+        algod, disp, ipfs_api, router = demo.start_infra(opts.block_interval_s)
+        tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
+        amounts = [ROBOT_FUNDS] * opts.robots + [CLIENT_FUNDS] * opts.clients
+        accounts = [  # a group holds at most 16 transactions
+            a
+            for i in range(0, len(amounts), 16)
+            for a in demo.fund(algod, disp, amounts[i : i + 16], first=i)
+        ]
+        people, buyers_keys = accounts[: opts.robots], accounts[opts.robots :]
+        sheets = table_4_7()
+        robots = []
+        for i, (owner, start) in enumerate(
+            zip(people, _starts(opts.seed, opts.robots), strict=True)
+        ):
+            ds = sheets[i % len(sheets)]
+            d = root / "robots" / f"r{i:03d}"
+            d.mkdir(parents=True)
+            robots.append(
+                DaemonConfig(
+                    datasheet=ds.name,
+                    key_file=write_key(d / "owner.key", owner.private_key),
+                    state_dir=d,
+                    start=start,
+                    app_id=tc.app_id,
+                    algod_server=str(algod.algod_address),
+                    algod_token=str(algod.algod_token),
+                    ipfs_api=ipfs_api,
+                    mesh_connect=[router],
+                    time_scale=opts.time_scale,
+                    terrain_seed=opts.seed,
+                    poll_s=opts.poll_s,
+                    capacity=opts.capacity,
+                )
+            )
+        cfg_path = root / "fleet.json"
+        cfg_path.write_text(FleetConfig(robots=robots).model_dump_json())
+        log_fh = open(root / "fleet.log", "ab")  # noqa: SIM115 - the child owns it
+        fleet = subprocess.Popen(
+            [sys.executable, "-m", "mob", "robot", "fleet", "--config", str(cfg_path)],
+            stdout=log_fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        log_fh.close()
+        demo.procs["fleet"] = fleet
+        say(f"fleet of {opts.robots} robot agents started (pid {fleet.pid})")
+        deadline = time.monotonic() + max(120.0, 2.0 * opts.robots)
+        while True:
+            if fleet.poll() is not None:
+                tail = (root / "fleet.log").read_text(errors="replace")[-2000:]
+                raise DemoError(f"the fleet exited with {fleet.returncode}:\n{tail}")
+            try:
+                ready = sum(
+                    1 for r in robots if read_status(r.state_dir).state not in ("starting",)
+                )
+            except Exception:
+                ready = 0
+            if ready == len(robots):
+                break
+            if time.monotonic() > deadline:
+                raise DemoError(f"only {ready}/{len(robots)} agents ready")
+            time.sleep(0.5)
+        startup = time.monotonic() - t0
+        say(f"all {opts.robots} agents follow the market ({startup:.1f} s)")
+        buyers = [
+            Buyer(
+                algod,
+                tc.app_id,
+                c,
+                ipfs=demo.ipfs,
+                mesh=None,
+                orders_dir=root / "orders" / f"client{k}",
+            )
+            for k, c in enumerate(buyers_keys)
+        ]
+        kinds = [TaskKind.MAP, TaskKind.IMAGE]
+        cells = _cells(opts.seed, opts.jobs)
+        first_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
+        settle_s: list[float] = []
+        lock = threading.Lock()
+        done = 0
+
+        def order(j: int) -> OrderResult:
+            nonlocal done
+            time.sleep(opts.stagger_s * j)
+            req = OrderRequest(
+                kind=kinds[j % 2],
+                cell=cells[j],
+                reserve_microalgo=RESERVE,
+                bid_window_s=opts.bid_window_s,
+                exec_window_s=opts.exec_window_s,
+                review_window_s=opts.review_window_s,
+            )
+            t = time.monotonic()
+            res = buyers[j % opts.clients].run(req, policy=Policy.VERIFY, name=f"order-{j}")
+            with lock:
+                done += 1
+                if res.outcome == "settled":
+                    settle_s.append(time.monotonic() - t)
+                say(f"{done}/{opts.jobs} final: order {j} {res.outcome}")
+            return res
+
+        t_start = time.monotonic()
+        with ThreadPoolExecutor(max_workers=opts.jobs) as pool:
+            futures = [pool.submit(order, j) for j in range(opts.jobs)]
+            results = [f.result(timeout=opts.timeout_s) for f in futures]
+        wall = time.monotonic() - t_start
+        last_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
+        txns = 0
+        for rnd in range(first_round + 1, last_round + 1):
+            block: Any = algod.block_info(rnd)
+            txns += len(block["block"].get("txns") or [])
+        uses = [
+            u
+            for u in (
+                _proc_use("fleet", fleet.pid),
+                _proc_use("localnet", _localnet_pid(demo.localnet_dir)),
+                _proc_use("clients", os.getpid()),
+            )
+            if u is not None
+        ]
+        outcomes: dict[str, int] = {}
+        for r in results:
+            outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
+        time.sleep(2.0)  # robots withdraw their refunds before the audit reads the chain
+        audit = _audit_balance(demo, algod)
+        fleet_use = next((u for u in uses if u.role == "fleet"), None)
+        final = {"settled", "rejected", "liquidated", "no_bids", "lapsed", "closed", "expired"}
+        return ScaleRow(
+            robots=opts.robots,
+            jobs=opts.jobs,
+            clients=opts.clients,
+            seed=opts.seed,
+            wall_s=round(wall, 1),
+            outcomes=outcomes,
+            all_final=all(r.outcome in final for r in results),
+            settled=outcomes.get("settled", 0),
+            auctions_per_s=round(opts.jobs / wall, 3),
+            txns=txns,
+            txns_per_s=round(txns / wall, 1),
+            blocks=last_round - first_round,
+            p50_settle_s=_pct(settle_s, 0.5),
+            p95_settle_s=_pct(settle_s, 0.95),
+            audit_balanced=audit.get("audit_balanced"),
+            processes=uses,
+            rss_per_agent_mb=round(fleet_use.peak_rss_mb / opts.robots, 1) if fleet_use else None,
+            startup_s=round(startup, 1),
+        )
+    finally:
+        demo.close()
+
+
+def _localnet_pid(data_dir: Path) -> int:
+    try:
+        return int((data_dir / "localnet.pid").read_text().strip())
+    except (OSError, ValueError):
+        return -1
