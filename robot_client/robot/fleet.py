@@ -6,7 +6,7 @@ path - with its own key, state directory (journal, status, lock) and datasheet, 
 its own. Per agent the guarantees stay those of a daemon: a kill -9 of the process is a kill -9
 of every agent, and each resumes from its journal on the next start; a second daemon or fleet on
 one of the state directories is refused. What is shared is only what an OS process shares: the
-interpreter, and the algod client's connection pool.
+interpreter, and one algod client per node the agents name.
 
 An agent that stops for good (an unhealable fault: disk full, corrupt journal) stops alone; its
 exit code is reported with the others when the fleet ends. Failpoints that exit the process
@@ -74,11 +74,13 @@ class Fleet:
         self.stop_event = threading.Event()
         self.daemons: list[RobotDaemon] = []
         self.exit_codes: dict[str, int] = {}
+        clients: dict[tuple[str | None, str | None], Any] = {}
         try:
             for cfg in fleet.robots:
-                # one algod client for all: its connections are pooled, its calls thread-safe
-                d = RobotDaemon(cfg, algod=algod)
-                algod = algod or d.ctx.algod
+                # one algod client per node the agents name (its calls are thread-safe)
+                node = (cfg.algod_server, cfg.algod_token)
+                d = RobotDaemon(cfg, algod=algod or clients.get(node))
+                clients.setdefault(node, d.ctx.algod)
                 self.daemons.append(d)
         except BaseException:
             for d in self.daemons:
