@@ -28,7 +28,8 @@ def test_clients_beyond_jobs_is_one_line_naming_clients() -> None:
 @pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
 def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     said: list[str] = []
-    row = run_scale_row(ScaleOptions(robots=3, jobs=2, clients=2, seed=1), tmp_path, said.append)
+    opts = ScaleOptions(robots=3, jobs=2, clients=2, seed=1, bid_window_s=10, review_window_s=3)
+    row = run_scale_row(opts, tmp_path, said.append)
     assert row.all_final and row.settled == 2, (row.outcomes, said[-5:])
     assert row.audit_balanced is True
     # each job is at least request, bids, award, funding, delivery, payment on chain
