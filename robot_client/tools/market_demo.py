@@ -198,8 +198,11 @@ def task_plan(opts: DemoOptions) -> list[tuple[TaskKind, str]]:
     return [(kinds[i % len(kinds)], c) for i, c in enumerate(cells)]
 
 
-def robot_starts(opts: DemoOptions, n: int) -> list[tuple[float, float]]:
-    """Robots on a ring of 6-20 m around the lander, seeded."""
+def robot_starts(
+    opts: DemoOptions, n: int, outer_m: float = 20.0, jitter: float = 0.3
+) -> list[tuple[float, float]]:
+    """Robots on a ring of 6-`outer_m` m around the lander, evenly spread in angle give or
+    take `jitter` rad, seeded."""
     from mob.goldberg import LocalTangentPlane
     from mob.robot_client.maps.artifact import MOON_RADIUS_M
 
@@ -207,8 +210,8 @@ def robot_starts(opts: DemoOptions, n: int) -> list[tuple[float, float]]:
     plane = LocalTangentPlane(opts.lander[0], opts.lander[1], radius_m=MOON_RADIUS_M)
     out = []
     for i in range(n):
-        a = 2 * math.pi * i / n + rng.uniform(-0.3, 0.3)
-        r = rng.uniform(6.0, 20.0)
+        a = 2 * math.pi * i / n + rng.uniform(-jitter, jitter)
+        r = rng.uniform(6.0, outer_m)
         ll = plane.from_enu([r * math.cos(a)], [r * math.sin(a)])[0]
         out.append((round(float(ll[0]), 7), round(float(ll[1]), 7)))
     return out
@@ -229,6 +232,7 @@ class MarketDemo:
         self.mesh: Any = None
         self.ipfs: Any = None
         self.names: dict[str, str] = {}
+        self.logs: dict[str, Path] = {}  # process name -> its log
         self._index: Any = None
 
     def audit_index(self) -> Any:
@@ -327,16 +331,28 @@ class MarketDemo:
         directory), logging to `daemon.log` there; `close` stops it."""
         d = cfg.state_dir
         (d / "config.json").write_text(cfg.model_dump_json(indent=1))
-        log_fh = open(d / "daemon.log", "ab")  # noqa: SIM115 - the child owns it
-        self.procs[name] = subprocess.Popen(
-            [sys.executable, "-m", "mob.robot_client.robot", str(d / "config.json")],
-            stdout=log_fh,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
+        self._popen(
+            name, ["-m", "mob.robot_client.robot", str(d / "config.json")], d / "daemon.log"
         )
-        log_fh.close()
         self.names[address] = name
+
+    def spawn_fleet(self, name: str, config: Path) -> subprocess.Popen[bytes]:
+        """Start `mob robot fleet --config config` (every agent in one process), logging to
+        `<name>.log` beside the config; `close` stops it."""
+        log_path = config.with_name(f"{name}.log")
+        return self._popen(name, ["-m", "mob", "robot", "fleet", "--config", str(config)], log_path)
+
+    def _popen(self, name: str, args: list[str], log_path: Path) -> subprocess.Popen[bytes]:
+        with open(log_path, "ab") as log_fh:  # the child keeps its own copy of the descriptor
+            proc = subprocess.Popen(
+                [sys.executable, *args],
+                stdout=log_fh,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        self.procs[name], self.logs[name] = proc, log_path
+        return proc
 
     def wait_robots(self, dirs: list[Path], timeout_s: float = 60.0) -> list[RobotStatusFile]:
         deadline = time.monotonic() + timeout_s
@@ -353,7 +369,7 @@ class MarketDemo:
                 return ready
             for name, p in self.procs.items():
                 if p.poll() is not None:
-                    tail = (self.root / "robots" / name / "daemon.log").read_text()[-1500:]
+                    tail = self.logs[name].read_text(errors="replace")[-1500:]
                     raise DemoError(f"robot {name} exited with {p.returncode}:\n{tail}")
             if time.monotonic() > deadline:
                 raise DemoError(f"only {len(ready)}/{len(dirs)} robots ready in {timeout_s:g}s")

@@ -15,18 +15,13 @@ import math
 import os
 import random
 import shutil
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-
-from mob.robot_client.errors import DemoError
 
 ROBOT_FUNDS = 1_000_000_000
 CLIENT_FUNDS = 20_000_000_000
@@ -113,6 +108,11 @@ def _pct(values: list[float], q: float) -> float | None:
     return round(xs[min(len(xs) - 1, math.ceil(q * len(xs)) - 1)], 2)
 
 
+def _ring(n: int) -> tuple[float, float]:
+    """(outer radius m, angle jitter rad) of n robots' ring: wider as the fleet grows."""
+    return 6.0 + 2.0 * math.sqrt(n), 0.2
+
+
 def _cells(seed: int, n: int) -> list[str]:
     """n distinct cells on rings 3.. around the lander's cell, seeded."""
     from mob.goldberg import MoonGrid
@@ -128,23 +128,6 @@ def _cells(seed: int, n: int) -> list[str]:
     return random.Random(seed).sample(pool, n)
 
 
-def _starts(seed: int, n: int) -> list[tuple[float, float]]:
-    """Robots on rings 6 m .. 6 + 2 sqrt(n) m around the lander, seeded."""
-    from mob.goldberg import LocalTangentPlane
-    from mob.robot_client.maps.artifact import MOON_RADIUS_M
-    from mob.robot_client.robot.config import DEFAULT_LANDER
-
-    rng = random.Random(seed + 1)
-    plane = LocalTangentPlane(DEFAULT_LANDER[0], DEFAULT_LANDER[1], radius_m=MOON_RADIUS_M)
-    out = []
-    for i in range(n):
-        a = 2 * math.pi * i / n + rng.uniform(-0.2, 0.2)
-        r = rng.uniform(6.0, 6.0 + 2.0 * math.sqrt(n))
-        ll = plane.from_enu([r * math.cos(a)], [r * math.sin(a)])[0]
-        out.append((round(float(ll[0]), 7), round(float(ll[1]), 7)))
-    return out
-
-
 def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) -> ScaleRow:
     """One row of the benchmark under `root` (wiped first)."""
     from mob.contracts.clients.template_client import TemplateClient, TemplateParams
@@ -154,8 +137,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
     from mob.robot_client.robot.config import DaemonConfig
     from mob.robot_client.robot.fleet import FleetConfig
-    from mob.robot_client.robot.state import read_status
-    from mob.robot_client.tools.market_demo import DemoOptions, MarketDemo, _audit_balance
+    from mob.robot_client.tools.market_demo import (
+        DemoOptions,
+        MarketDemo,
+        _audit_balance,
+        robot_starts,
+    )
 
     if root.exists():
         shutil.rmtree(root)
@@ -175,7 +162,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         sheets = table_4_7()
         robots = []
         for i, (owner, start) in enumerate(
-            zip(people, _starts(opts.seed, opts.robots), strict=True)
+            zip(people, robot_starts(demo.opts, opts.robots, *_ring(opts.robots)), strict=True)
         ):
             ds = sheets[i % len(sheets)]
             d = root / "robots" / f"r{i:03d}"
@@ -199,33 +186,9 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             )
         cfg_path = root / "fleet.json"
         cfg_path.write_text(FleetConfig(robots=robots).model_dump_json())
-        log_fh = open(root / "fleet.log", "ab")  # noqa: SIM115 - the child owns it
-        fleet = subprocess.Popen(
-            [sys.executable, "-m", "mob", "robot", "fleet", "--config", str(cfg_path)],
-            stdout=log_fh,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        log_fh.close()
-        demo.procs["fleet"] = fleet
+        fleet = demo.spawn_fleet("fleet", cfg_path)
         say(f"fleet of {opts.robots} robot agents started (pid {fleet.pid})")
-        deadline = time.monotonic() + max(120.0, 2.0 * opts.robots)
-        while True:
-            if fleet.poll() is not None:
-                tail = (root / "fleet.log").read_text(errors="replace")[-2000:]
-                raise DemoError(f"the fleet exited with {fleet.returncode}:\n{tail}")
-            try:
-                ready = sum(
-                    1 for r in robots if read_status(r.state_dir).state not in ("starting",)
-                )
-            except Exception:
-                ready = 0
-            if ready == len(robots):
-                break
-            if time.monotonic() > deadline:
-                raise DemoError(f"only {ready}/{len(robots)} agents ready")
-            time.sleep(0.5)
+        demo.wait_robots([r.state_dir for r in robots], timeout_s=max(120.0, 2.0 * opts.robots))
         startup = time.monotonic() - t0
         say(f"all {opts.robots} agents follow the market ({startup:.1f} s)")
         buyers = [
@@ -272,10 +235,6 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             results = [f.result(timeout=opts.timeout_s) for f in futures]
         wall = time.monotonic() - t_start
         last_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
-        txns = 0
-        for rnd in range(first_round + 1, last_round + 1):
-            block: Any = algod.block_info(rnd)
-            txns += len(block["block"].get("txns") or [])
         uses = [
             u
             for u in (
@@ -289,6 +248,13 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         for r in results:
             outcomes[r.outcome] = outcomes.get(r.outcome, 0) + 1
         time.sleep(2.0)  # robots withdraw their refunds before the audit reads the chain
+        index = demo.audit_index()
+        index.sync(algod)  # every block once; the audit below reads the same index
+        (span,) = index.rows(
+            "SELECT COALESCE(SUM(txns), 0) AS txns FROM blocks WHERE round > ? AND round <= ?",
+            [first_round, last_round],
+        )
+        txns = int(span["txns"])
         audit = _audit_balance(demo, algod)
         fleet_use = next((u for u in uses if u.role == "fleet"), None)
         final = {"settled", "rejected", "liquidated", "no_bids", "lapsed", "closed", "expired"}

@@ -5,7 +5,6 @@ programs. Hostile bytes get algod's 400, never a crash."""
 
 from __future__ import annotations
 
-import functools
 import re
 from pathlib import Path
 
@@ -39,14 +38,9 @@ ROOT = Path(__file__).resolve().parents[2]
 BLOCKS = "intcblock 5 6 7 8 9 10\nbytecblock 0x01 0x02 0x03 0x04 0x05 0x06"
 
 
-@functools.cache
-def _evaluator(tmp: str) -> Evaluator:
-    return Evaluator(Path(tmp))
-
-
 @pytest.fixture(scope="module")
 def asm(tmp_path_factory: pytest.TempPathFactory) -> Evaluator:
-    return _evaluator(str(tmp_path_factory.mktemp("asm")))
+    return Evaluator(tmp_path_factory.mktemp("asm"))
 
 
 def assemble(ev: Evaluator, text: str) -> bytes:
