@@ -333,6 +333,8 @@ class RobotDaemon:
                 self.delivery.follow(job_id, rec, now)
                 if rec.outcome is Outcome.OPEN:
                     return
+            if rec.outcome is Outcome.OPEN:  # never won: say it ended, unseen (no bids, expired)
+                rec.outcome = Outcome.CLOSED
             books.finish(job_id, rec)
             return
         rec.client = job.client
@@ -351,7 +353,9 @@ class RobotDaemon:
                 books.finish(job_id, rec)
         else:
             if rec.decision is Decision.BID:
-                rec.decision, rec.outcome = Decision.LOST, Outcome.LOST
+                rec.decision = Decision.LOST
+            if rec.outcome is Outcome.OPEN:  # a rival was awarded it (declined or outbid alike)
+                rec.outcome = Outcome.LOST
             books.finish(job_id, rec)
         books.save_record(rec)
 

@@ -54,42 +54,55 @@ def test_kill9_at_random_points_loses_and_duplicates_nothing(
             mesh_connect=[router],
         )
         robot.start()
-        robot.wait_ready()
-        out: dict[str, Any] = {}
-        with IpfsClient(ipfs_node.api) as ipfs:
-            buyer = Buyer(
-                localnet.algod(), tc.app_id, client, ipfs=ipfs, orders_dir=tmp_path / "orders"
-            )
-            order = OrderRequest(
-                cell=cell,
-                reserve_microalgo=300_000_000,
-                bid_window_s=12,  # restarts take 1.5-2.5 s each: leave room to bid between kills
-                exec_window_s=150,
-                review_window_s=6,
-            )
+        try:
+            robot.wait_ready()
+            out: dict[str, Any] = {}
+            with IpfsClient(ipfs_node.api) as ipfs:
+                buyer = Buyer(
+                    localnet.algod(), tc.app_id, client, ipfs=ipfs, orders_dir=tmp_path / "orders"
+                )
+                order = OrderRequest(
+                    cell=cell,
+                    reserve_microalgo=300_000_000,
+                    bid_window_s=12,  # restarts take 1.5-5 s each: leave room to bid between kills
+                    exec_window_s=150,
+                    review_window_s=6,
+                )
 
-            def run() -> None:
-                out["res"] = buyer.run(order, policy=Policy.VERIFY, tidy=False)
+                def run() -> None:
+                    out["res"] = buyer.run(order, policy=Policy.VERIFY, tidy=False)
 
-            t = threading.Thread(target=run)
-            t.start()
-            rng = random.Random(SEED)
-            while t.is_alive() and robot.kills < 8:
-                t.join(timeout=rng.uniform(0.4, 3.5))
-                if t.is_alive():
-                    robot.kill9()
-                    robot.start()
-            t.join(timeout=150)
-            assert not t.is_alive(), "the order did not finish"
-        robot.wait_ready()
-        if "res" in out:
-            job = out["res"].job_id
-            wait_until(lambda: robot.status().jobs[job].outcome, 60, "robot to see the outcome")
-        status = robot.status()
-        robot.stop()
-    res: OrderResult = out["res"]
+                t = threading.Thread(target=run)
+                t.start()
+                rng = random.Random(SEED)
+                while t.is_alive() and robot.kills < 8:
+                    # every third kill lands during start-up (journal replay, sweep); the others
+                    # at a random point of a life that got as far as ready. Timing kills from the
+                    # start alone let a loaded machine (CI: start-ups of 4-5 s) kill the robot
+                    # before it ever bid, and the order ended without bids.
+                    if robot.kills % 3 == 2:
+                        t.join(timeout=rng.uniform(0.1, 1.0))
+                    else:
+                        robot.wait_ready()
+                        t.join(timeout=rng.uniform(0.4, 3.5))
+                    if t.is_alive():
+                        robot.kill9()
+                        robot.start()
+                t.join(timeout=150)
+                assert not t.is_alive(), "the order did not finish"
+            robot.wait_ready()
+            res: OrderResult = out["res"]
+            assert res.outcome == "settled", (res, robot.log_text()[-3000:])
+            wait_until(
+                lambda: robot.status().jobs[res.job_id].outcome,
+                60,
+                "robot to see the outcome",
+                detail=lambda: robot.log_text()[-3000:],
+            )
+            status = robot.status()
+        finally:
+            robot.stop()
     assert robot.kills >= 3, f"only {robot.kills} kills landed"
-    assert res.outcome == "settled", (res, robot.log_text()[-3000:])
     assert res.winner == robot.address and res.verify_ok
     # exactly one NFT minted, held by the client; paid exactly once
     assert len(created_assets(localnet, robot.address)) == 1

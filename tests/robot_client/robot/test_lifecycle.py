@@ -131,6 +131,8 @@ def test_three_robots_compete_lowest_floor_wins_and_job_settles(
     assert near.status().distance_m > 5.0
     # outbid robots withdraw the collateral the Template credited them
     wait_until(lambda: tc.reputation(rival.address).refundable == 0, 15, "refund withdrawn")  # type: ignore[union-attr]
+    # and their record of the job ends too: outbid is "lost", not open for ever
+    wait_until(lambda: rival.status().jobs[res.job_id].outcome == "lost", 15, "rival lost")
     # closing the job deletes the Job app and credits the client the minimum balances
     with buyer.reopen(str(res.state_dir)) as run:
         run.tidy(res.job_id)
