@@ -274,8 +274,13 @@ class LocalnetNode:
             self._evaluate([])
             prev_ts = self.latest_timestamp()
         probes = self._probe_targets(stxns)
-        with self.phases.timed("evaluate"):
-            result = self.evaluator.eval(stxns + self._probe_txns(sorted(probes)))
+        t0 = time.perf_counter()
+        try:
+            with self.phases.timed("evaluate"):
+                result = self.evaluator.eval(stxns + self._probe_txns(sorted(probes)))
+        except RejectedError:
+            self.phases.add("rejected", time.perf_counter() - t0)
+            raise
         self.phases.add_txns(len(stxns))
         rnd = int(result.block.get("rnd", 0))
         ts = max(prev_ts, self._now())

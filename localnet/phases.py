@@ -4,7 +4,9 @@ summed since start and served on `/metrics` (`mob_localnet_phase_seconds_total{p
 Phases of one `POST /v2/transactions`: `submit` (the whole call inside the node), `decode`
 (msgpack checks and re-encoding), `queue` (batching mode: waiting for the block to start).
 Phases of one block: `block` (all of it), `evaluate` (the go-algorand evaluator binary),
-`index` (the ledger index of the new block). What a client measures beyond `submit` is HTTP:
+`index` (the ledger index of the new block). `rejected` counts the evaluator runs that refused
+their block (in batching mode a refused group is taken out and the rest evaluated again, so each
+refused group costs one whole run; they are in `evaluate` too). What a client measures beyond `submit` is HTTP:
 its own request, the server's parsing and the socket.
 """
 
@@ -15,7 +17,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-PHASES = ("submit", "decode", "queue", "block", "evaluate", "index")
+PHASES = ("submit", "decode", "queue", "block", "evaluate", "index", "rejected")
 
 
 class PhaseClock:

@@ -463,6 +463,18 @@ def bench_market(
     baseline: bool = typer.Option(
         True, "--baseline/--no-baseline", help="With --robots: the 10/10/2 row first."
     ),
+    shared_reads: bool = typer.Option(
+        True,
+        "--shared-reads/--no-shared-reads",
+        help="With --robots: the fleet's agents share each round's reads (one cached client); "
+        "--no-shared-reads sends every agent's reads to the node, for comparison.",
+    ),
+    poll_s: float = typer.Option(
+        1.0, "--poll-s", min=0.05, max=30.0, help="With --robots: each agent's poll period, s."
+    ),
+    bid_window_s: int = typer.Option(
+        20, "--bid-window-s", min=3, max=3600, help="With --robots: each order's bid window, s."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
     """Cost of the market's safety layers: signed Zenoh messages vs raw puts, journalled vs
@@ -471,7 +483,8 @@ def bench_market(
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
     if robots is not None:
-        _bench_market_scale(robots, jobs, clients, seed, baseline, as_json)
+        tuning = {"shared_reads": shared_reads, "poll_s": poll_s, "bid_window_s": bid_window_s}
+        _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
         return
 
     from mob.robot_client.tools.market_bench import run_market_bench
@@ -506,7 +519,13 @@ def bench_market(
 
 
 def _bench_market_scale(
-    robots: int, jobs: int, clients: int, seed: int, baseline: bool, as_json: bool
+    robots: int,
+    jobs: int,
+    clients: int,
+    seed: int,
+    baseline: bool,
+    as_json: bool,
+    tuning: dict[str, Any],
 ) -> None:
     import tempfile
     from pathlib import Path
@@ -525,15 +544,20 @@ def _bench_market_scale(
     )
 
     try:
-        rows_opts = [ScaleOptions(robots=robots, jobs=jobs, clients=clients, seed=seed)]
+        rows_opts = [ScaleOptions(robots=robots, jobs=jobs, clients=clients, seed=seed, **tuning)]
     except ValidationError as exc:
         e = exc.errors()[0]
         msg = validation_message(e)
         field = "clients" if msg.startswith("clients:") else ".".join(map(str, e["loc"]))
         fail(f"--{field}: {msg.removeprefix('clients: ')}")
     if baseline and (robots, jobs, clients) != (10, 10, 2):
-        rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed))
+        rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **tuning))
     cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
+    defaults = {"shared_reads": True, "poll_s": 1.0, "bid_window_s": 20}
+    for k, v in tuning.items():
+        if v != defaults[k]:
+            flag = k.replace("_", "-")
+            cmd += f" --{flag} {v}" if not isinstance(v, bool) else f" --{'' if v else 'no-'}{flag}"
     rows = []
     with cli_errors():
         for o in rows_opts:
@@ -549,7 +573,7 @@ def _bench_market_scale(
         return
     cols = ("robots", "jobs", "clients", "settled", "wall s", "auctions/s", "txns", "txns/s",
             "blocks", "p50 s", "p95 s", "audit", "fleet CPU s", "fleet RSS MB", "MB/agent",
-            "localnet CPU s")  # fmt: skip
+            "localnet CPU s", "reads shared", "eval runs", "refused runs")  # fmt: skip
     t = make_table(f"the market at scale (seed {seed})", cols)
     for r in rows:
         use = {u.role: u for u in r.processes}
@@ -559,14 +583,29 @@ def _bench_market_scale(
                   str(r.blocks), str(r.p50_settle_s), str(r.p95_settle_s),
                   "balanced" if r.audit_balanced else str(r.audit_balanced),
                   f"{fl.cpu_s:.0f}" if fl else "-", f"{fl.peak_rss_mb:.0f}" if fl else "-",
-                  str(r.rss_per_agent_mb), f"{ln.cpu_s:.0f}" if ln else "-")  # fmt: skip
+                  str(r.rss_per_agent_mb), f"{ln.cpu_s:.0f}" if ln else "-",
+                  _shared(r.node_requests, r.read_hits), f"{r.eval_runs} ({r.eval_s:.0f} s)",
+                  f"{r.rejected_runs} ({r.rejected_s:.0f} s)")  # fmt: skip
     console.print(t)
     for r in rows:
         if not r.all_final or r.audit_balanced is False:
             console.print(f"[red]{r.robots} robots: outcomes {r.outcomes}[/]")
+        if r.rejected_s > 0.5 * r.wall_s:
+            console.print(
+                f"{r.robots} robots: the localnet's evaluator spent {r.rejected_s:.0f} s of the "
+                f"{r.wall_s:.0f} s on {r.rejected_runs} refused blocks (each refused group, a "
+                "losing bid mostly, costs one whole evaluator run): that saturates first"
+            )
     console.print(f"reproduce: {cmd}")
     if any(not r.all_final or r.audit_balanced is False for r in rows):
         raise typer.Exit(1)
+
+
+def _shared(requests: int | None, hits: int | None) -> str:
+    """Share of the fleet's reads answered without a request to the node."""
+    if requests is None or hits is None or requests + hits == 0:
+        return "off" if requests is None else "-"
+    return f"{100 * hits / (requests + hits):.0f} %"
 
 
 def _subset(option: str, text: str | None, allowed: tuple[str, ...]) -> tuple[str, ...]:

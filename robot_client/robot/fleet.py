@@ -6,7 +6,10 @@ path - with its own key, state directory (journal, status, lock) and datasheet, 
 its own. Per agent the guarantees stay those of a daemon: a kill -9 of the process is a kill -9
 of every agent, and each resumes from its journal on the next start; a second daemon or fleet on
 one of the state directories is refused. What is shared is only what an OS process shares: the
-interpreter, and one algod client per node the agents name.
+interpreter, and one algod client per node the agents name - by default a `RoundCachedAlgod`,
+which answers a read already made in the same round from memory, so a hundred agents polling
+one Template cost the node about one agent's reads (`shared_reads: false` turns it off, for
+comparison). Its counters go to `reads_file` every few seconds when one is named.
 
 An agent that stops for good (an unhealable fault: disk full, corrupt journal) stops alone; its
 exit code is reported with the others when the fleet ends. Failpoints that exit the process
@@ -15,6 +18,7 @@ exit code is reported with the others when the fleet ends. Failpoints that exit 
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 import threading
@@ -30,6 +34,7 @@ log = logging.getLogger(__name__)
 
 MAX_AGENTS = 1000
 STOP_TIMEOUT_S = 30.0
+READS_EVERY_S = 5.0
 
 
 class FleetConfig(BaseModel):
@@ -38,6 +43,14 @@ class FleetConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     robots: list[DaemonConfig] = Field(min_length=1, max_length=MAX_AGENTS)
+    shared_reads: bool = Field(
+        default=True,
+        description="share reads of the same round between agents (one RoundCachedAlgod "
+        "per node); false: one plain client per node, every agent's reads go to the node",
+    )
+    reads_file: Path | None = Field(
+        default=None, description="JSON file the shared-read counters are written to"
+    )
 
     @model_validator(mode="after")
     def _distinct(self) -> FleetConfig:
@@ -60,6 +73,17 @@ class FleetConfig(BaseModel):
         return self
 
 
+def _shared_client(cfg: DaemonConfig) -> Any:
+    from mob.robot_client.chain.shared_reads import RoundCachedAlgod
+
+    if cfg.algod_server:
+        return RoundCachedAlgod(cfg.algod_token or "", cfg.algod_server)
+    from mob.localnet.settings import algod_client
+
+    base = algod_client()  # the embedded localnet's address and token
+    return RoundCachedAlgod(base.algod_token, base.algod_address)
+
+
 def agent_name(i: int, cfg: DaemonConfig) -> str:
     return f"{i:03d}-{cfg.datasheet}"
 
@@ -74,18 +98,42 @@ class Fleet:
         self.stop_event = threading.Event()
         self.daemons: list[RobotDaemon] = []
         self.exit_codes: dict[str, int] = {}
-        clients: dict[tuple[str | None, str | None], Any] = {}
+        self.clients: dict[tuple[str | None, str | None], Any] = {}
         try:
             for cfg in fleet.robots:
                 # one algod client per node the agents name (its calls are thread-safe)
                 node = (cfg.algod_server, cfg.algod_token)
-                d = RobotDaemon(cfg, algod=algod or clients.get(node))
-                clients.setdefault(node, d.ctx.algod)
+                if algod is None and fleet.shared_reads and node not in self.clients:
+                    self.clients[node] = _shared_client(cfg)
+                d = RobotDaemon(cfg, algod=algod or self.clients.get(node))
+                self.clients.setdefault(node, d.ctx.algod)
                 self.daemons.append(d)
         except BaseException:
             for d in self.daemons:
                 d.release()  # the state directories locked so far are free again
             raise
+
+    def read_stats(self) -> dict[str, int]:
+        """The shared clients' counters, summed: requests sent to a node, reads answered from
+        the round cache, rounds seen (all 0 without shared reads)."""
+        from mob.robot_client.chain.shared_reads import RoundCachedAlgod
+
+        out = {"requests": 0, "hits": 0, "rounds": 0}
+        for c in self.clients.values():
+            if isinstance(c, RoundCachedAlgod):
+                for k, v in c.stats.model_dump().items():
+                    out[k] += v
+        return out
+
+    def _write_reads(self) -> None:
+        if self.config.reads_file is None:
+            return
+        tmp = self.config.reads_file.with_suffix(".tmp")
+        try:
+            tmp.write_text(json.dumps(self.read_stats()))
+            tmp.replace(self.config.reads_file)
+        except OSError as exc:  # a counter file is not worth stopping robots for
+            log.warning("reads_file: %s", exc)
 
     @property
     def names(self) -> list[str]:
@@ -109,8 +157,12 @@ class Fleet:
         for t in threads:
             t.start()
         log.info("fleet of %d agents running", len(threads))
+        last_write = 0.0
         while any(t.is_alive() for t in threads) and not self.stop_event.is_set():
             self.stop_event.wait(0.5)
+            if time.monotonic() - last_write >= READS_EVERY_S:
+                self._write_reads()
+                last_write = time.monotonic()
         self.stop()
         deadline = time.monotonic() + STOP_TIMEOUT_S  # for all agents, not each
         for t in threads:
@@ -119,6 +171,11 @@ class Fleet:
         if stuck:  # e.g. a call to a node that went away: the process exits without them
             log.warning("%d agents did not stop in %.0f s: %s", len(stuck), STOP_TIMEOUT_S,
                         ", ".join(stuck[:10]))  # fmt: skip
+        self._write_reads()
+        stats = self.read_stats()
+        if stats["requests"]:
+            log.info("shared reads: %(requests)d requests to the node, %(hits)d answered from "
+                     "the round cache, %(rounds)d rounds", stats)  # fmt: skip
         return dict(self.exit_codes)
 
     def _agent(self, name: str, daemon: Any) -> None:

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -51,6 +52,10 @@ class ScaleOptions(BaseModel):
         le=10,
         description="the localnet's batching: one block of every group queued in this many s "
         "(0: dev mode, a block per group - one evaluator run of ~0.2 s each)",
+    )
+
+    shared_reads: bool = Field(
+        default=True, description="the fleet's agents share their reads of a round"
     )
 
     @model_validator(mode="after")
@@ -86,6 +91,14 @@ class ScaleRow(BaseModel):
     processes: list[ProcessUse]
     rss_per_agent_mb: float | None
     startup_s: float
+    shared_reads: bool = True
+    node_requests: int | None = None  # the fleet's reads sent to the node (shared reads only)
+    read_hits: int | None = None  # ... and those answered from the round cache
+    # the localnet's evaluator over the span (its /metrics): where a saturated node's time goes
+    eval_runs: int = 0
+    eval_s: float = 0.0
+    rejected_runs: int = 0  # runs whose block go-algorand refused (a group taken out, re-run)
+    rejected_s: float = 0.0
 
 
 def _proc_use(role: str, pid: int) -> ProcessUse | None:
@@ -185,7 +198,11 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 )
             )
         cfg_path = root / "fleet.json"
-        cfg_path.write_text(FleetConfig(robots=robots).model_dump_json())
+        reads_path = root / "fleet-reads.json"
+        fleet_cfg = FleetConfig(
+            robots=robots, shared_reads=opts.shared_reads, reads_file=reads_path
+        )
+        cfg_path.write_text(fleet_cfg.model_dump_json())
         fleet = demo.spawn_fleet("fleet", cfg_path)
         say(f"fleet of {opts.robots} robot agents started (pid {fleet.pid})")
         demo.wait_robots([r.state_dir for r in robots], timeout_s=max(120.0, 2.0 * opts.robots))
@@ -205,6 +222,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         kinds = [TaskKind.MAP, TaskKind.IMAGE]
         cells = _cells(opts.seed, opts.jobs)
         first_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
+        phases_before = _node_phases(algod)
         settle_s: list[float] = []
         lock = threading.Lock()
         done = 0
@@ -221,7 +239,19 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 review_window_s=opts.review_window_s,
             )
             t = time.monotonic()
-            res = buyers[j % opts.clients].run(req, policy=Policy.VERIFY, name=f"order-{j}")
+            try:
+                res = buyers[j % opts.clients].run(req, policy=Policy.VERIFY, name=f"order-{j}")
+            except Exception as exc:  # one failed order is a row's finding, not its end
+                say(f"order {j} failed: {type(exc).__name__}: {exc}")
+                res = OrderResult(
+                    job_id=0,
+                    kind=str(req.kind),
+                    cell=req.cell,
+                    reserve_microalgo=req.reserve_microalgo,
+                    name=f"order-{j}",
+                    outcome=f"error:{type(exc).__name__}",
+                    reason=str(exc)[:300],
+                )
             with lock:
                 done += 1
                 if res.outcome == "settled":
@@ -235,6 +265,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             results = [f.result(timeout=opts.timeout_s) for f in futures]
         wall = time.monotonic() - t_start
         last_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
+        phases = _node_phases(algod)
+        spent = {
+            k: (phases[k][0] - phases_before.get(k, (0, 0.0))[0],
+                phases[k][1] - phases_before.get(k, (0, 0.0))[1])
+            for k in ("evaluate", "rejected") if k in phases
+        }  # fmt: skip
         uses = [
             u
             for u in (
@@ -256,6 +292,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         )
         txns = int(span["txns"])
         audit = _audit_balance(demo, algod)
+        fleet.terminate()  # its last counters are written on the way out
+        try:
+            fleet.wait(timeout=40)
+        except Exception:
+            fleet.kill()
+        reads = _read_json(reads_path)
         fleet_use = next((u for u in uses if u.role == "fleet"), None)
         final = {"settled", "rejected", "liquidated", "no_bids", "lapsed", "closed", "expired"}
         return ScaleRow(
@@ -263,7 +305,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             jobs=opts.jobs,
             clients=opts.clients,
             seed=opts.seed,
-            wall_s=round(wall, 1),
+            wall_s=round(wall, 2),  # the precision of the p50/p95 it bounds
             outcomes=outcomes,
             all_final=all(r.outcome in final for r in results),
             settled=outcomes.get("settled", 0),
@@ -277,9 +319,36 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             processes=uses,
             rss_per_agent_mb=round(fleet_use.peak_rss_mb / opts.robots, 1) if fleet_use else None,
             startup_s=round(startup, 1),
+            shared_reads=opts.shared_reads,
+            node_requests=reads.get("requests") if opts.shared_reads else None,
+            read_hits=reads.get("hits") if opts.shared_reads else None,
+            eval_runs=spent.get("evaluate", (0, 0.0))[0],
+            eval_s=round(spent.get("evaluate", (0, 0.0))[1], 1),
+            rejected_runs=spent.get("rejected", (0, 0.0))[0],
+            rejected_s=round(spent.get("rejected", (0, 0.0))[1], 1),
         )
     finally:
         demo.close()
+
+
+def _node_phases(algod: Any) -> dict[str, tuple[int, float]]:
+    """The localnet's phase sums (`/metrics`); empty when the node does not serve them."""
+    from mob.localnet.phases import parse_prometheus
+
+    try:
+        raw = algod.algod_request("GET", "/metrics", response_format="text")
+    except Exception:
+        return {}
+    return parse_prometheus(raw.decode() if isinstance(raw, bytes) else str(raw))
+
+
+def _read_json(path: Path) -> dict[str, int]:
+    import json
+
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, ValueError):
+        return {}
 
 
 def _localnet_pid(data_dir: Path) -> int:

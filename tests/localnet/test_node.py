@@ -21,6 +21,7 @@ from algosdk.v2client.algod import AlgodClient
 
 from mob.localnet import process
 from mob.localnet.accounts import genesis_accounts
+from mob.localnet.phases import parse_prometheus
 from mob.localnet.testing import embedded
 
 pytestmark = [
@@ -196,6 +197,11 @@ def test_batching_mode_shares_blocks_and_isolates_a_failing_group(tmp_path: Path
         }
         assert len(rounds) < 5  # concurrent groups shared blocks
         assert client.account_info(target)["amount"] == 5 * 200_000
+        # the refused group cost an evaluator run of its own, and /metrics says so
+        raw = client.algod_request("GET", "/metrics", response_format="text")
+        phases = parse_prometheus(raw.decode())
+        assert phases["rejected"][0] >= 1 and phases["rejected"][1] > 0
+        assert phases["evaluate"][0] >= len(rounds) + phases["rejected"][0]
 
 
 def test_cli_start_status_stop(tmp_path: Path) -> None:

@@ -38,9 +38,9 @@ from tests.robot_client.robot.daemon_helpers import (
 CELL = cell_xy(cell_near(-14.0, 9.0))
 
 
-def _config(tmp_path: Path, robots: list[dict[str, Any]]) -> Path:
+def _config(tmp_path: Path, robots: list[dict[str, Any]], **extra: Any) -> Path:
     path = tmp_path / "fleet.json"
-    path.write_text(json.dumps({"robots": robots}))
+    path.write_text(json.dumps({"robots": robots, **extra}))
     return path
 
 
@@ -125,7 +125,8 @@ def market(
     }
     cfgs = [json.loads(r.cfg.model_dump_json()) for r in robots.values()]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    fleet = FleetProcess(_config(tmp_path, cfgs), env, tmp_path)
+    reads = str(tmp_path / "reads.json")
+    fleet = FleetProcess(_config(tmp_path, cfgs, reads_file=reads), env, tmp_path)
     ipfs = IpfsClient(ipfs_node.api)
     buyer = Buyer(localnet.algod(), tc.app_id, client, ipfs=ipfs, orders_dir=tmp_path / "orders")
     try:
@@ -209,3 +210,6 @@ def test_three_agents_of_one_process_compete_and_survive_kill9(
     )
     fleet.stop()
     assert fleet.proc.returncode == 0, fleet.log_text()[-3000:]
+    # the agents shared their reads: some were answered without a request to the node
+    reads = json.loads((tmp_path / "reads.json").read_text())
+    assert reads["rounds"] > 0 and reads["hits"] > 0 and reads["requests"] > 0, reads

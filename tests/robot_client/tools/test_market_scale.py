@@ -40,4 +40,8 @@ def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     assert {"fleet", "localnet", "clients"} <= set(roles)
     assert all(u.cpu_s > 0 and u.peak_rss_mb > 0 for u in row.processes)
     assert any("fleet of 3 robot agents" in m for m in said)
+    # the fleet's agents shared reads; the node's evaluator ran at least once per block
+    assert row.shared_reads and (row.node_requests or 0) > 0 and (row.read_hits or 0) > 0
+    assert row.eval_runs >= row.blocks and row.eval_s > 0
+    assert 0 <= row.rejected_runs <= row.eval_runs
     assert not any(Path(tmp_path).glob("localnet/localnet.pid"))  # everything stopped
