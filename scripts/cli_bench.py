@@ -475,6 +475,13 @@ def bench_market(
     bid_window_s: int = typer.Option(
         20, "--bid-window-s", min=3, max=3600, help="With --robots: each order's bid window, s."
     ),
+    contention: str = typer.Option(
+        "listen",
+        "--contention",
+        help="With --robots: listen (each robot announces its bid on the mesh and holds one an "
+        "announced rival would make the chain refuse; our variant) or none (the thesis: every "
+        "robot bids at once, most of those bids refused).",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
     """Cost of the market's safety layers: signed Zenoh messages vs raw puts, journalled vs
@@ -483,7 +490,16 @@ def bench_market(
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
     if robots is not None:
-        tuning = {"shared_reads": shared_reads, "poll_s": poll_s, "bid_window_s": bid_window_s}
+        if contention not in ("none", "listen"):
+            from mob.scripts.common import fail
+
+            fail(f"--contention: {contention!r} is not one of none, listen")
+        tuning = {
+            "shared_reads": shared_reads,
+            "poll_s": poll_s,
+            "bid_window_s": bid_window_s,
+            "contention": contention,
+        }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
         return
 
@@ -553,7 +569,7 @@ def _bench_market_scale(
     if baseline and (robots, jobs, clients) != (10, 10, 2):
         rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **tuning))
     cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
-    defaults = {"shared_reads": True, "poll_s": 1.0, "bid_window_s": 20}
+    defaults = {"shared_reads": True, "poll_s": 1.0, "bid_window_s": 20, "contention": "listen"}
     for k, v in tuning.items():
         if v != defaults[k]:
             flag = k.replace("_", "-")
@@ -568,8 +584,13 @@ def _bench_market_scale(
                 err_console.print(f"[{lb}] {m}", markup=False)
 
             rows.append(run_scale_row(o, root, say))
+    failed = [r for r in rows if not r.all_final or r.audit_balanced is False or r.fleet_exit]
     if as_json:
         print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})
+        if failed:  # stdout stays one document; the verdict goes to stderr
+            err_console.print(f"{len(failed)} row(s) failed: not every job final, the audit "
+                              "unbalanced or the fleet exited non-zero")  # fmt: skip
+            raise typer.Exit(1)
         return
     cols = ("robots", "jobs", "clients", "settled", "wall s", "auctions/s", "txns", "txns/s",
             "blocks", "p50 s", "p95 s", "audit", "fleet CPU s", "fleet RSS MB", "MB/agent",
@@ -590,6 +611,8 @@ def _bench_market_scale(
     for r in rows:
         if not r.all_final or r.audit_balanced is False:
             console.print(f"[red]{r.robots} robots: outcomes {r.outcomes}[/]")
+        if r.fleet_exit:
+            console.print(f"[red]{r.robots} robots: the fleet exited {r.fleet_exit}[/]")
         if r.rejected_s > 0.5 * r.wall_s:
             console.print(
                 f"{r.robots} robots: the localnet's evaluator spent {r.rejected_s:.0f} s of the "
@@ -597,7 +620,7 @@ def _bench_market_scale(
                 "losing bid mostly, costs one whole evaluator run): that saturates first"
             )
     console.print(f"reproduce: {cmd}")
-    if any(not r.all_final or r.audit_balanced is False for r in rows):
+    if failed:
         raise typer.Exit(1)
 
 

@@ -55,7 +55,7 @@ MAX_MESSAGE_BYTES = 64 * 1024
 MAX_CLOCK_SKEW_S = 300.0  # messages older/newer than this are replays or from a broken clock
 _DOMAIN = b"mob-zenoh-v1:"
 
-MessageKind = Literal["job", "bid", "status", "quote_ask", "quote"]
+MessageKind = Literal["job", "bid", "status", "quote_ask", "quote", "intent"]
 KindName = Literal["map", "image", "process", "relay"]  # `TaskKind` values
 
 
@@ -83,6 +83,17 @@ class BidNotice(_Body):
     job_id: int = Field(ge=0)
     price_microalgo: int = Field(ge=0)
     txid: str = Field(default="", max_length=64)
+
+
+class BidIntent(_Body):
+    """A robot tells the mesh the bid it is about to send (`contention="listen"`): a rival
+    that would bid the same job in the same auction state holds its own, which the chain would
+    refuse behind this one. It decides nothing: the bid itself is the on-chain transaction."""
+
+    market: int = Field(ge=1)
+    job_id: int = Field(ge=1)
+    bid_count: int = Field(ge=0, description="the job's bid count the bid answers")
+    price_microalgo: int = Field(gt=0, le=10**15)
 
 
 class RobotStatus(_Body):
@@ -127,6 +138,7 @@ BODY_TYPES: dict[str, type[_Body]] = {
     "status": RobotStatus,
     "quote_ask": QuoteAsk,
     "quote": SubJobQuote,
+    "intent": BidIntent,
 }
 
 
@@ -277,6 +289,7 @@ def key_expr(market: int, kind: MessageKind, *parts: str | int) -> str:
         "status": "status",
         "quote_ask": "quote-asks",
         "quote": "quotes",
+        "intent": "intents",
     }[kind]
     return "/".join(["mob", f"v{PROTOCOL_VERSION}", str(market), section, *map(str, parts)])
 

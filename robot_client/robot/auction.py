@@ -22,6 +22,7 @@ from mob.engine.cost_model import CostModel, CostParams, PricingPolicy
 from mob.engine.make_or_buy import Bid, DeclineReason, MakeOrBuyBidder, NoBid, RebidPolicy
 from mob.engine.task import Task, TaskKind, TaskSpec
 from mob.robot_client.chain.market import KINDS, chain_now
+from mob.robot_client.robot.bid_intents import BidIntents
 from mob.robot_client.robot.bookkeeping import Books
 from mob.robot_client.robot.context import RobotContext
 from mob.robot_client.robot.executor import Frame
@@ -78,6 +79,7 @@ class Auction:
         self.books = books
         cfg = ctx.cfg
         self.sub_jobs = SubJobs(ctx, books)  # quotes of parts over the mesh, sub-job orders
+        self.intents: BidIntents | None = None  # `contention="listen"` on the mesh
         pricing = PricingPolicy(margin=cfg.margin, usd_per_algo=cfg.usd_per_algo)
         self.bidder = MakeOrBuyBidder(
             ctx.me.address,
@@ -123,8 +125,20 @@ class Auction:
         if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:
             return
         price = next_price(job, rec, once=self.ctx.cfg.bidding == "once")
-        if price is not None:
-            self._bid(job, rec, price)
+        if price is None:
+            return
+        if self.intents is not None and self.ctx.mesh is not None:
+            why = self.intents.hold(
+                job.job_id,
+                job.bid_count,
+                price,
+                lambda p: min_step(p, job.step_bps, job.step_floor),
+            )
+            if why is not None:
+                log.debug("job %d: bid %d held: %s", job.job_id, price, why)
+                return
+            self.intents.announce(self.ctx.mesh, job.job_id, job.bid_count, price)
+        self._bid(job, rec, price)
 
     def _price(self, job: JobInfo, rec: JobRecord) -> Decision:
         """Price the job once (Algorithm 1): the record's decision, mode, first bid and floor.

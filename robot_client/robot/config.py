@@ -27,6 +27,11 @@ CheckedKind = Literal["map", "image", "process"]
 #: then no longer depend on which robot's bid reaches the chain first (`mob demo`'s default).
 Bidding = Literal["descending", "once"]
 
+#: How a robot avoids bids that a rival's simultaneous bid would make the chain refuse: `none`
+#: (the thesis: it does not) or `listen` (`bid_intents`: announce, and hold behind an announced
+#: rival, at most `intent_hold_s` per job state).
+Contention = Literal["none", "listen"]
+
 
 class RelayPolicy(BaseModel):
     """What a robot pays and asks for when it hires a relay (thesis future work: the relay
@@ -119,6 +124,15 @@ class DaemonConfig(BaseModel):
         default="descending",
         description="descending: re-bid one step under the best rival down to the floor; "
         "once: a single bid at the first price (Algorithm 1)",
+    )
+    contention: Contention = Field(
+        default="none",
+        description="none: bid as soon as the auction state calls for it (the thesis); "
+        "listen: announce each bid on the mesh just before sending it and hold one that a "
+        "rival announced first would make the chain refuse (`bid_intents`, needs the mesh)",
+    )
+    intent_hold_s: float = Field(
+        default=3.0, gt=0, le=60, description="listen: the longest a bid waits per job state"
     )
     usd_per_algo: float = Field(default=0.2, gt=0, description="exchange rate used for pricing")
     terrain_seed: int = Field(default=0, ge=0)

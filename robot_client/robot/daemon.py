@@ -286,6 +286,12 @@ class RobotDaemon:
         if cfg.sub_jobs.answer:
             mesh.subscribe(key_expr(app_id, "quote_ask", "*"), "quote_ask", self.sub_jobs.heard_ask)
         mesh.subscribe(key_expr(app_id, "quote", "*", "*"), "quote", self.sub_jobs.heard_quote)
+        if cfg.contention == "listen":
+            from mob.robot_client.robot.bid_intents import BidIntents
+
+            intents = BidIntents(self.me.address, app_id, cfg.intent_hold_s)
+            mesh.subscribe(key_expr(app_id, "intent", "*"), "intent", intents.heard)
+            self.auction.intents = intents
         mesh.declare_alive(f"mob/v1/{app_id}/alive/{self.me.address}")
         self.status.mesh = True
 

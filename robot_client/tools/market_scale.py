@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -57,6 +57,11 @@ class ScaleOptions(BaseModel):
     shared_reads: bool = Field(
         default=True, description="the fleet's agents share their reads of a round"
     )
+    contention: Literal["none", "listen"] = Field(
+        default="listen",
+        description="the robots' `contention`: listen (announce, hold behind an announced "
+        "rival; ours) or none (the thesis's protocol: every robot bids at once)",
+    )
 
     @model_validator(mode="after")
     def _clients_have_jobs(self) -> ScaleOptions:
@@ -92,6 +97,8 @@ class ScaleRow(BaseModel):
     rss_per_agent_mb: float | None
     startup_s: float
     shared_reads: bool = True
+    contention: str = "listen"
+    fleet_exit: int = 0  # the fleet's exit code: its worst agent's (0: every agent ran to the end)
     node_requests: int | None = None  # the fleet's reads sent to the node (shared reads only)
     read_hits: int | None = None  # ... and those answered from the round cache
     # the localnet's evaluator over the span (its /metrics): where a saturated node's time goes
@@ -195,6 +202,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                     terrain_seed=opts.seed,
                     poll_s=opts.poll_s,
                     capacity=opts.capacity,
+                    contention=opts.contention,
                 )
             )
         cfg_path = root / "fleet.json"
@@ -294,9 +302,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         audit = _audit_balance(demo, algod)
         fleet.terminate()  # its last counters are written on the way out
         try:
-            fleet.wait(timeout=40)
+            fleet_exit = fleet.wait(timeout=40)
         except Exception:
             fleet.kill()
+            fleet_exit = -9
+        if fleet_exit:
+            say(f"the fleet exited {fleet_exit}: an agent crashed or stopped (see fleet.log)")
         reads = _read_json(reads_path)
         fleet_use = next((u for u in uses if u.role == "fleet"), None)
         final = {"settled", "rejected", "liquidated", "no_bids", "lapsed", "closed", "expired"}
@@ -320,6 +331,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             rss_per_agent_mb=round(fleet_use.peak_rss_mb / opts.robots, 1) if fleet_use else None,
             startup_s=round(startup, 1),
             shared_reads=opts.shared_reads,
+            contention=opts.contention,
+            fleet_exit=fleet_exit,
             node_requests=reads.get("requests") if opts.shared_reads else None,
             read_hits=reads.get("hits") if opts.shared_reads else None,
             eval_runs=spent.get("evaluate", (0, 0.0))[0],

@@ -31,6 +31,7 @@ def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     opts = ScaleOptions(robots=3, jobs=2, clients=2, seed=1, bid_window_s=10, review_window_s=3)
     row = run_scale_row(opts, tmp_path, said.append)
     assert row.all_final and row.settled == 2, (row.outcomes, said[-5:])
+    assert row.contention == "listen" and row.fleet_exit == 0, said[-5:]
     assert row.audit_balanced is True
     # each job is at least request, bids, award, funding, delivery, payment on chain
     assert row.txns >= 2 * 6 and row.blocks > 0 and row.txns_per_s > 0
