@@ -134,6 +134,7 @@ class LocalnetNode:
         self._lock = threading.RLock()
         self._new_block = threading.Condition()
         self._queue: list[_Pending] = []
+        self._waiting: dict[str, _Pending] = {}  # first txid -> its group, until it is done
         self._queue_cv = threading.Condition()
         self._stop = threading.Event()
         self._batcher: threading.Thread | None = None
@@ -398,10 +399,16 @@ class LocalnetNode:
         return stxns, first
 
     def _submit_batched(self, stxns: list[bytes], first_txid: str) -> str:
-        pending = _Pending(stxns=stxns, txid=first_txid, queued=time.perf_counter())
         with self._queue_cv:
-            self._queue.append(pending)
-            self._queue_cv.notify()
+            # The same group sent again while it waits for its block (a client that timed out
+            # and resends, as algosdk users do) joins the first copy instead of a second one in
+            # the same block: that copy would be refused, at the cost of a whole evaluator run.
+            pending = self._waiting.get(first_txid)
+            if pending is None or pending.stxns != stxns:
+                pending = _Pending(stxns=stxns, txid=first_txid, queued=time.perf_counter())
+                self._waiting[first_txid] = pending
+                self._queue.append(pending)
+                self._queue_cv.notify()
         self._ensure_batcher()
         if not pending.done.wait(120):
             raise NodeStateError("block production stalled: group not evaluated within 120 s")
@@ -430,7 +437,13 @@ class LocalnetNode:
                 started = time.perf_counter()
                 for p in batch:
                     self.phases.add("queue", started - p.queued)
-                self._commit_batch(batch)
+                try:
+                    self._commit_batch(batch)
+                finally:
+                    with self._queue_cv:
+                        for p in batch:
+                            if self._waiting.get(p.txid) is p:
+                                del self._waiting[p.txid]
 
     def _commit_batch(self, batch: list[_Pending]) -> None:
         remaining = list(batch)
@@ -445,6 +458,8 @@ class LocalnetNode:
                     for p in remaining:
                         self._commit_single(p)
                     return
+                log.info("batch of %d groups: %s refused: %s", len(remaining), culprit.txid,
+                         exc.message[-200:])  # fmt: skip
                 culprit.error = exc
                 culprit.done.set()
                 remaining.remove(culprit)

@@ -475,6 +475,13 @@ def bench_market(
     bid_window_s: int = typer.Option(
         20, "--bid-window-s", min=3, max=3600, help="With --robots: each order's bid window, s."
     ),
+    stagger_s: float = typer.Option(
+        0.2,
+        "--stagger-s",
+        min=0.0,
+        max=60.0,
+        help="With --robots: s between one order and the next.",
+    ),
     contention: str = typer.Option(
         "listen",
         "--contention",
@@ -499,6 +506,7 @@ def bench_market(
             "poll_s": poll_s,
             "bid_window_s": bid_window_s,
             "contention": contention,
+            "stagger_s": stagger_s,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
         return
@@ -569,7 +577,13 @@ def _bench_market_scale(
     if baseline and (robots, jobs, clients) != (10, 10, 2):
         rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **tuning))
     cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
-    defaults = {"shared_reads": True, "poll_s": 1.0, "bid_window_s": 20, "contention": "listen"}
+    defaults: dict[str, Any] = {
+        "shared_reads": True,
+        "poll_s": 1.0,
+        "bid_window_s": 20,
+        "contention": "listen",
+        "stagger_s": 0.2,
+    }
     for k, v in tuning.items():
         if v != defaults[k]:
             flag = k.replace("_", "-")

@@ -66,6 +66,16 @@ def run(
         help="descending: re-bid one contract step under the best rival down to the floor "
         "(thesis 4.3); once: a single bid at the first price (Algorithm 1).",
     ),
+    contention: str = typer.Option(
+        "none",
+        "--contention",
+        help="none: bid as soon as the auction calls for it (the thesis); listen: announce each "
+        "bid on the mesh just before sending it and hold one an announced rival would make the "
+        "chain refuse, at most --intent-hold s per job state (needs --connect or --listen).",
+    ),
+    intent_hold: float = typer.Option(
+        3.0, "--intent-hold", help="With --contention listen: longest hold per job state, s."
+    ),
     poll: float = typer.Option(0.5, "--poll", help="Chain poll interval, s."),
     terrain_seed: int = typer.Option(0, "--seed", help="Terrain seed of the simulation."),
     scenario: Path | None = typer.Option(
@@ -93,6 +103,7 @@ def run(
     from mob.robot_client.robot.config import (
         DEFAULT_LANDER,
         Bidding,
+        Contention,
         DaemonConfig,
         RelayPolicy,
         parse_latlon,
@@ -104,6 +115,10 @@ def run(
     with cli_errors():
         if bidding not in ("descending", "once"):
             fail(f"--bidding must be descending or once (got {bidding!r})")
+        if contention not in ("none", "listen"):
+            fail(f"--contention must be none or listen (got {contention!r})")
+        if contention == "listen" and not (connect or listen):
+            fail("--contention: listen needs the mesh (--connect or --listen)")
         relay = None
         if relay_reserve is not None:
             reserve_micro = algo_amount(relay_reserve, "--relay-reserve")
@@ -130,6 +145,8 @@ def run(
             margin=margin,
             floor_margin=floor_margin,
             bidding=cast(Bidding, bidding),
+            contention=cast(Contention, contention),
+            intent_hold_s=intent_hold,
             poll_s=poll,
             terrain_seed=terrain_seed,
             scenario=scenario,

@@ -127,6 +127,8 @@ class Auction:
         price = next_price(job, rec, once=self.ctx.cfg.bidding == "once")
         if price is None:
             return
+        if chain_now(self.ctx.algod) > job.bid_deadline - BID_MARGIN_S:
+            return  # the tick's clock is old (a long tick on a busy node): the chain would refuse it
         if self.intents is not None and self.ctx.mesh is not None:
             why = self.intents.hold(
                 job.job_id,

@@ -204,6 +204,42 @@ def test_batching_mode_shares_blocks_and_isolates_a_failing_group(tmp_path: Path
         assert phases["evaluate"][0] >= len(rounds) + phases["rejected"][0]
 
 
+def test_batching_mode_a_group_resent_while_queued_joins_its_first_copy(tmp_path: Path) -> None:
+    """A client whose POST timed out sends the same bytes again; in batching mode both copies
+    would otherwise share one block and the second be refused at the cost of an evaluator run."""
+    with embedded(tmp_path, block_interval_s=1.0) as h:
+        client = h.algod()
+        sk, addr = account.generate_account()
+        h.fund(addr, 1_000_000)
+        _, target = account.generate_account()
+        signed = transaction.PaymentTxn(addr, client.suggested_params(), target, 200_000).sign(sk)
+        before = parse_prometheus(
+            client.algod_request("GET", "/metrics", response_format="text").decode()
+        )
+        answers: list[object] = []
+
+        def send() -> None:
+            try:
+                answers.append(client.send_transaction(signed))
+            except AlgodHTTPError as exc:
+                answers.append(exc)
+
+        threads = [threading.Thread(target=send) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        after = parse_prometheus(
+            client.algod_request("GET", "/metrics", response_format="text").decode()
+        )
+        assert answers == [signed.get_txid()] * 4, answers  # every copy answered as the first
+        assert after["rejected"][0] == before["rejected"][0]  # no copy cost a refused run
+        assert client.account_info(target)["amount"] == 200_000  # paid once
+        # once committed, the same bytes are refused as algod refuses them
+        with pytest.raises(AlgodHTTPError, match="already in ledger"):
+            client.send_transaction(signed)
+
+
 def test_cli_start_status_stop(tmp_path: Path) -> None:
     env = {**os.environ, "MOB_HOME": str(tmp_path)}
     mob = [sys.executable, "-m", "mob.scripts.cli"]
