@@ -475,6 +475,14 @@ def bench_market(
     bid_window_s: int = typer.Option(
         20, "--bid-window-s", min=3, max=3600, help="With --robots: each order's bid window, s."
     ),
+    request_window: int = typer.Option(
+        20,
+        "--request-window",
+        min=6,
+        max=34,
+        help="With --robots: job ids each request references (above 6, on calls to the "
+        "client's box-reference carrier app).",
+    ),
     stagger_s: float = typer.Option(
         0.2,
         "--stagger-s",
@@ -507,6 +515,7 @@ def bench_market(
             "bid_window_s": bid_window_s,
             "contention": contention,
             "stagger_s": stagger_s,
+            "request_window": request_window,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
         return
@@ -583,6 +592,7 @@ def _bench_market_scale(
         "bid_window_s": 20,
         "contention": "listen",
         "stagger_s": 0.2,
+        "request_window": 20,
     }
     for k, v in tuning.items():
         if v != defaults[k]:

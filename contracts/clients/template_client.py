@@ -17,6 +17,7 @@ from algosdk.encoding import encode_address
 from algosdk.v2client.algod import AlgodClient
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from mob.contracts.clients.box_carrier import add_carrier_calls
 from mob.contracts.clients.client_base import (
     AppClient,
     CallResult,
@@ -49,7 +50,7 @@ from mob.contracts.constants import (
     rep_box_name,
     unit_name_bytes,
 )
-from mob.contracts.errors import NotFoundError, PriceError, TransactionRejected
+from mob.contracts.errors import ContractsError, NotFoundError, PriceError, TransactionRejected
 
 log = logging.getLogger(__name__)
 
@@ -562,10 +563,20 @@ class TemplateClient(AppClient):
         first_id: int | None = None,
         *,
         params_version: int | None = None,
+        carrier: int | None = None,
+        window: int = REQUEST_ID_WINDOW,
     ) -> AtomicTransactionComposer:
         """The request group, unsent (`add_request_job`)."""
         atc = AtomicTransactionComposer()
-        self.add_request_job(atc, client, req, first_id, params_version=params_version)
+        self.add_request_job(
+            atc,
+            client,
+            req,
+            first_id,
+            params_version=params_version,
+            carrier=carrier,
+            window=window,
+        )
         return atc
 
     def add_request_job(
@@ -576,8 +587,10 @@ class TemplateClient(AppClient):
         first_id: int | None = None,
         *,
         params_version: int | None = None,
+        carrier: int | None = None,
+        window: int = REQUEST_ID_WINDOW,
     ) -> None:
-        """[pay client->Template (box MBR), appl request_job] into `atc`.
+        """[pay client->Template (box MBR), appl request_job, appl carrier ...] into `atc`.
 
         The contract takes the job id `job_counter + 1` when the call is evaluated, and the
         AVM only lets it write a box the call references. Another client may post first, so
@@ -590,7 +603,11 @@ class TemplateClient(AppClient):
 
         The call carries `params_version` (default: the Template's current one; pass the
         version whose parameters the client was shown to pin them): the contract refuses it
-        if an admin `set_params` landed in between (`params_current`)."""
+        if an admin `set_params` landed in between (`params_current`).
+
+        `window` > `REQUEST_ID_WINDOW` references that many ids: the ids beyond the call's own
+        go on NoOp calls to the box-reference `carrier` app (`box_carrier`; box references
+        are pooled across a group), 7 a call, each one minimum fee more."""
         if first_id is None:
             first_id = self.job_counter() + 1
         if params_version is None:
@@ -622,6 +639,19 @@ class TemplateClient(AppClient):
                 pioneer_box_name(req.cell, int(req.kind)),
             ],
         )
+        if window > REQUEST_ID_WINDOW:
+            if carrier is None:
+                raise ContractsError(
+                    f"window: {window} ids need a box-reference carrier app (box_carrier)"
+                )
+            add_carrier_calls(
+                atc,
+                client,
+                self.algod.suggested_params(),
+                carrier,
+                self.app_id,
+                [job_box_name(first_id + k) for k in range(REQUEST_ID_WINDOW, window)],
+            )
 
     def request_job(
         self,

@@ -9,6 +9,7 @@ the Zenoh session and the bid notices heard on it - and opens each order's journ
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,8 +17,9 @@ from typing import Any
 
 from algosdk.v2client.algod import AlgodClient
 
+from mob.contracts.clients.box_carrier import ensure_carrier
 from mob.contracts.clients.client_base import Signer
-from mob.contracts.clients.template_client import TemplateClient
+from mob.contracts.clients.template_client import REQUEST_ID_WINDOW, TemplateClient
 from mob.robot_client.customer.auction import BidNotices
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.reauction import RetryPolicy
@@ -31,6 +33,9 @@ from mob.robot_client.customer.record import (
 from mob.robot_client.customer.review import Policy
 from mob.robot_client.customer.run import Decide, OrderRun
 from mob.robot_client.errors import OrderError
+
+#: the widest request window a client may ask for (6 + 7 x 4 carrier calls; a group holds 16)
+MAX_REQUEST_WINDOW = 34
 
 
 class Buyer:
@@ -46,7 +51,13 @@ class Buyer:
         ipfs: Any = None,
         mesh: Any = None,
         orders_dir: Path | str | None = None,
+        request_window: int = REQUEST_ID_WINDOW,
     ) -> None:
+        if not REQUEST_ID_WINDOW <= request_window <= MAX_REQUEST_WINDOW:
+            raise OrderError(
+                f"request_window: {request_window} is not in "
+                f"{REQUEST_ID_WINDOW}..{MAX_REQUEST_WINDOW}"
+            )
         self.algod = algod
         self.tc = TemplateClient(algod, app_id)
         self.client = client
@@ -54,6 +65,18 @@ class Buyer:
         self.mesh = mesh
         self.orders_dir = None if orders_dir is None else Path(orders_dir).expanduser()
         self.notices = None if mesh is None else BidNotices(mesh, app_id)
+        # job ids a request references: beyond the call's own 6, on calls to this client's
+        # box-reference carrier app (`box_carrier`), created on the first request that needs it
+        self.request_window = request_window
+        self._carrier: int | None = None
+        self._carrier_lock = threading.Lock()
+
+    def carrier(self) -> int:
+        """This client's box-reference carrier app (found, or created once)."""
+        with self._carrier_lock:
+            if self._carrier is None:
+                self._carrier = ensure_carrier(self.algod, self.client)
+            return self._carrier
 
     @contextmanager
     def place(

@@ -44,7 +44,12 @@ from mob.contracts.clients.client_base import (
     signed_group,
 )
 from mob.contracts.clients.job_client import JobClient, JobState
-from mob.contracts.clients.template_client import REQUEST_ATTEMPTS, JobInfo, job_id_taken
+from mob.contracts.clients.template_client import (
+    REQUEST_ATTEMPTS,
+    REQUEST_ID_WINDOW,
+    JobInfo,
+    job_id_taken,
+)
 from mob.contracts.constants import FINAL_STATUSES, Status
 from mob.contracts.errors import ContractsError, NotFoundError, RuleViolation
 from mob.robot_client.chain.journal import Intent, TxnJournal
@@ -470,7 +475,12 @@ class OrderRun:
         lead = REQUEST_ROUND_TRIPS * rtt if rtt > SLOW_LINK_RTT_S else 0.0
         order = self.order.model_copy(update={"reserve_microalgo": self.res.reserve_microalgo})
         req = order.job_request(spec_cid, int(now + lead) + 1, tuple(self.res.excluded))
-        return signed_group(self.tc.add_request_job, self.me, req)
+        window = self.buyer.request_window
+        if window <= REQUEST_ID_WINDOW:
+            return signed_group(self.tc.add_request_job, self.me, req)
+        return signed_group(
+            self.tc.add_request_job, self.me, req, carrier=self.buyer.carrier(), window=window
+        )
 
     def _requested_job_id(self, intent: Intent) -> int:
         """From the JobRequested event of the confirmed request (algod's pending-transaction

@@ -57,6 +57,13 @@ class ScaleOptions(BaseModel):
     shared_reads: bool = Field(
         default=True, description="the fleet's agents share their reads of a round"
     )
+    request_window: int = Field(
+        default=20,
+        ge=6,
+        le=34,
+        description="job ids each request references (above 6: calls to the client's "
+        "box-reference carrier app), so concurrent requests do not race for 6 ids",
+    )
     contention: Literal["none", "listen"] = Field(
         default="listen",
         description="the robots' `contention`: listen (announce, hold behind an announced "
@@ -224,6 +231,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 ipfs=demo.ipfs,
                 mesh=None,
                 orders_dir=root / "orders" / f"client{k}",
+                request_window=opts.request_window,
             )
             for k, c in enumerate(buyers_keys)
         ]
