@@ -111,7 +111,12 @@ def _decide(res: Any, report: Any) -> tuple[bool, str]:
 
 
 def _open_buyer(
-    app: int, algod: Any, key: Path | None, ipfs_api: str | None, connect: list[str]
+    app: int,
+    algod: Any,
+    key: Path | None,
+    ipfs_api: str | None,
+    connect: list[str],
+    request_window: int = 6,
 ) -> Buyer:
     from mob.robot_client.customer import Buyer
     from mob.robot_client.ipfs.client import IpfsClient
@@ -122,7 +127,9 @@ def _open_buyer(
         from mob.robot_client.mesh.transport import MeshConfig, MeshTransport
 
         mesh = MeshTransport(MeshConfig(connect=connect), signer.private_key)
-    return Buyer(algod, app, signer, ipfs=IpfsClient(ipfs_api), mesh=mesh)
+    return Buyer(
+        algod, app, signer, ipfs=IpfsClient(ipfs_api), mesh=mesh, request_window=request_window
+    )
 
 
 def _drive(buyer: Buyer, call: Callable[[Any], Any], as_json: bool, name: str, sdir: Path) -> Any:
@@ -195,6 +202,15 @@ def run_order(
     key: Path | None = typer.Option(None, "--key", dir_okay=False, help="Client's mnemonic file."),
     app_id: int | None = typer.Option(None, "--app-id", help="Template (default: deployed)."),
     ipfs_api: str | None = typer.Option(None, "--ipfs-api", envvar="IPFS_API", help="IPFS RPC."),
+    request_window: int = typer.Option(
+        6,
+        "--request-window",
+        min=6,
+        max=34,
+        help="Job ids the request references (the next free one must be among them when it "
+        "lands). Above 6, the extra ids go on calls to your box-reference carrier app (made "
+        "once, 0.1 Algo held; one fee per 7 ids): for many clients ordering at once.",
+    ),
     connect: list[str] = typer.Option([], "--connect", help="Zenoh endpoint (repeatable)."),
     auto: bool = typer.Option(False, "--auto", help="Decide with --policy, do not ask."),
     policy: str | None = typer.Option(
@@ -334,7 +350,7 @@ def run_order(
                 "choose another --name"
             )
         algod, app = deployed_market(app_id)
-        buyer = _open_buyer(app, algod, key, ipfs_api, connect)
+        buyer = _open_buyer(app, algod, key, ipfs_api, connect, request_window)
         try:
             buyer.preflight(order)  # nothing is created for an order the chain would refuse
         except OrderError as exc:

@@ -342,7 +342,12 @@ class MeshTransport:
                 pass
         self._subs.clear()
         if not self.session.is_closed():
-            self.session.close()
+            try:
+                self.session.close()
+            except Exception as exc:  # zenoh's close can time out under load: we are leaving
+                log.warning(
+                    "zenoh session close: %s", re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc))
+                )
 
     def publish(self, key: str, kind: MessageKind, body: _Body) -> None:
         if not self.private_key:

@@ -13,6 +13,9 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
 
 import h3
 
@@ -45,6 +48,42 @@ def tie_break_microalgo(address: str, job_id: int) -> int:
     reaches the chain first, as Algorithm 2's ranking would have it."""
     digest = hashlib.sha256(f"{address}:{job_id}".encode()).digest()
     return int.from_bytes(digest[:4], "big") % TIE_BREAK_MICROALGO
+
+
+class SharedSpecs:
+    """Job specs read from IPFS, shared by every agent of a process (`mob robot fleet`): a CID
+    names its bytes, and each robot still checks them against the job's on-chain hash, so
+    sharing changes no answer - only that a hundred agents pricing one job read it once.
+    Concurrent misses for one CID make one read; failures are not kept."""
+
+    def __init__(self, max_items: int = 1024) -> None:
+        self.max_items = max_items
+        self._lock = threading.Lock()
+        self._data: OrderedDict[str, bytes] = OrderedDict()
+        self._reading: dict[str, threading.Lock] = {}
+
+    def get(self, cid: str, read: Callable[[], bytes]) -> bytes:
+        with self._lock:
+            if cid in self._data:
+                return self._data[cid]
+            one = self._reading.setdefault(cid, threading.Lock())
+        with one:  # the first reader reads; the others find its bytes
+            with self._lock:
+                if cid in self._data:
+                    return self._data[cid]
+            try:
+                raw = read()
+            finally:
+                with self._lock:
+                    self._reading.pop(cid, None)
+            with self._lock:
+                self._data[cid] = raw
+                while len(self._data) > self.max_items:
+                    self._data.popitem(last=False)
+            return raw
+
+
+SPECS = SharedSpecs()
 
 
 class _ZeroClock:
@@ -222,7 +261,9 @@ class Auction:
         ipfs = self.ctx.ipfs()
         if ipfs is not None:
             try:
-                raw = ipfs.cat(job.spec_cid, timeout=2.0, max_bytes=16_384)
+                raw = SPECS.get(
+                    job.spec_cid, lambda: ipfs.cat(job.spec_cid, timeout=2.0, max_bytes=16_384)
+                )
                 if hashlib.sha256(raw).digest() == job.spec_hash:
                     d = json.loads(raw)
                     spec = TaskSpec(

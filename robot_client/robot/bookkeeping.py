@@ -162,6 +162,8 @@ class Books:
 
     def withdraw(self, key: str) -> None:
         """Withdraw whatever the Template credited us (refunds, MBRs, commissions), if any."""
+        if self.ctx.journal.intents("pending", purpose=Purpose.WITHDRAW):
+            return  # one on its way already takes all there is: a second would be refused
         rep = self.ctx.tc.reputation(self.ctx.me.address)
         if rep is not None and rep.refundable > 0:
             market = self.ctx.market
