@@ -24,10 +24,9 @@ from mob.contracts.clients.client_base import Signer, execute
 from mob.contracts.clients.template_client import REQUEST_ID_WINDOW, JobRequest
 from mob.contracts.constants import TaskKind
 from mob.contracts.errors import ContractsError, TransactionRejected
+from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Market, fresh_cell
 
 MIN_TXN_FEE = 1_000  # the localnet's (and algod's) minimum fee
-
-from tests.contracts.conftest import BID_WINDOW, EXEC_WINDOW, REVIEW, Market, fresh_cell
 
 
 def _req(market: Market, cell: int | None = None) -> JobRequest:
