@@ -15,10 +15,10 @@ import math
 import os
 import random
 import shutil
+import signal
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
 
@@ -176,6 +176,9 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     root.mkdir(parents=True)
     t0 = time.monotonic()
     demo = MarketDemo(root, DemoOptions(seed=opts.seed, auction="descending"), say)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM cleans up like Ctrl-C
     try:
         algod, disp, ipfs_api, router = demo.start_infra(opts.block_interval_s)
         tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
@@ -276,9 +279,23 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             return res
 
         t_start = time.monotonic()
-        with ThreadPoolExecutor(max_workers=opts.jobs) as pool:
-            futures = [pool.submit(order, j) for j in range(opts.jobs)]
-            results = [f.result(timeout=opts.timeout_s) for f in futures]
+        # daemon threads, not a pool: on Ctrl-C / SIGTERM the `finally` below stops the
+        # localnet, IPFS and the fleet at once instead of waiting for orders that can no
+        # longer end, and the process exits without them
+        slots: list[OrderResult | None] = [None] * opts.jobs
+        threads = [
+            threading.Thread(
+                target=lambda j=j: slots.__setitem__(j, order(j)), name=f"order-{j}", daemon=True
+            )
+            for j in range(opts.jobs)
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=max(0.0, t_start + opts.timeout_s - time.monotonic()))
+        if any(r is None for r in slots):
+            raise TimeoutError(f"orders not final after {opts.timeout_s:.0f} s (timeout_s)")
+        results = [r for r in slots if r is not None]
         wall = time.monotonic() - t_start
         last_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
         phases = _node_phases(algod)
@@ -350,6 +367,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         )
     finally:
         demo.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _node_phases(algod: Any) -> dict[str, tuple[int, float]]:
