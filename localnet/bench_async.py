@@ -22,11 +22,10 @@ from pathlib import Path
 from typing import Any, cast
 from urllib.parse import urlsplit
 
-import httpx
 from algosdk import account, encoding, transaction
 from algosdk.v2client.algod import AlgodClient
 
-from mob.localnet.phases import parse_prometheus
+from mob.localnet.phases import fetch_phases
 from mob.localnet.testing import LocalnetHandle
 
 #: a group's validity window: the node refuses `last - first` above 1000 rounds
@@ -163,12 +162,6 @@ async def _post_all(
     return latencies, errors, time.perf_counter() - t0
 
 
-def _phases(server: str, token: str) -> dict[str, tuple[int, float]]:
-    r = httpx.get(f"{server}/metrics", headers={"X-Algo-API-Token": token}, timeout=30)
-    r.raise_for_status()
-    return parse_prometheus(r.text)
-
-
 def async_throughput(
     group_size: int,
     groups: int,
@@ -182,12 +175,12 @@ def async_throughput(
     with background(block_interval_s=interval_s) as h:
         algod = h.algod()
         bodies = presign(algod, h.fund, groups, group_size, min(senders, groups), seed)
-        before = _phases(h.algod_server, h.token)
+        before = fetch_phases(h.algod_server, h.token)
         rnd0 = int(cast(dict[str, Any], algod.status())["last-round"])
         cpu0 = time.process_time()
         lat, errors, wall = asyncio.run(_post_all(h.algod_server, h.token, bodies, in_flight))
         cpu = time.process_time() - cpu0
-        after = _phases(h.algod_server, h.token)
+        after = fetch_phases(h.algod_server, h.token)
         blocks = int(cast(dict[str, Any], algod.status())["last-round"]) - rnd0
     if errors:
         raise RuntimeError(f"{len(errors)} of {groups} groups refused; first: {errors[0]}")

@@ -6,7 +6,8 @@ Phases of one `POST /v2/transactions`: `submit` (the whole call inside the node)
 Phases of one block: `block` (all of it), `evaluate` (the go-algorand evaluator binary),
 `index` (the ledger index of the new block). `rejected` counts the evaluator runs that refused
 their block (in batching mode a refused group is taken out and the rest evaluated again, so each
-refused group costs one whole run; they are in `evaluate` too). What a client measures beyond `submit` is HTTP:
+refused group costs one whole run; they are in `evaluate` too). What a client measures beyond
+`submit` is HTTP:
 its own request, the server's parsing and the socket.
 """
 
@@ -71,6 +72,15 @@ class PhaseClock:
             f"{metric} {txns}",
         ]
         return lines
+
+
+def fetch_phases(server: str, token: str) -> dict[str, tuple[int, float]]:
+    """A running node's phase sums, read from its `/metrics` (the benchmarks' view)."""
+    import httpx
+
+    r = httpx.get(f"{server}/metrics", headers={"X-Algo-API-Token": token}, timeout=30)
+    r.raise_for_status()
+    return parse_prometheus(r.text)
 
 
 def parse_prometheus(text: str) -> dict[str, tuple[int, float]]:

@@ -565,6 +565,7 @@ def _bench_market_scale(
 
     from pydantic import ValidationError
 
+    from mob.robot_client.tools.market_demo import sigterm_as_ctrl_c
     from mob.robot_client.tools.market_scale import ScaleOptions, run_scale_row
     from mob.scripts.common import (
         cli_errors,
@@ -586,20 +587,12 @@ def _bench_market_scale(
     if baseline and (robots, jobs, clients) != (10, 10, 2):
         rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **tuning))
     cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
-    defaults: dict[str, Any] = {
-        "shared_reads": True,
-        "poll_s": 1.0,
-        "bid_window_s": 20,
-        "contention": "listen",
-        "stagger_s": 0.2,
-        "request_window": 20,
-    }
     for k, v in tuning.items():
-        if v != defaults[k]:
+        if v != ScaleOptions.model_fields[k].default:  # only what differs from the defaults
             flag = k.replace("_", "-")
             cmd += f" --{flag} {v}" if not isinstance(v, bool) else f" --{'' if v else 'no-'}{flag}"
     rows = []
-    with cli_errors():
+    with cli_errors(), sigterm_as_ctrl_c():  # a SIGTERM stops the row's processes too
         for o in rows_opts:
             root = Path(tempfile.mkdtemp(prefix=f"mob-market-{o.robots}-"))
             label = f"{o.robots} robots / {o.jobs} jobs / {o.clients} clients"

@@ -75,10 +75,6 @@ def ensure_carrier(algod: AlgodClient, who: Signer) -> int:
     return app
 
 
-def carriers_needed(extra_ids: int) -> int:
-    return -(-max(0, extra_ids) // IDS_PER_CARRIER)
-
-
 def add_carrier_calls(
     atc: AtomicTransactionComposer,
     who: Signer,
@@ -86,11 +82,10 @@ def add_carrier_calls(
     carrier: int,
     app_id: int,
     box_names: list[bytes],
-) -> int:
-    """NoOp calls to `carrier` that reference `box_names` of app `app_id` for the group;
-    returns how many were added (each pays one minimum fee)."""
+) -> None:
+    """NoOp calls to `carrier` that reference `box_names` of app `app_id` for the group, 7 a
+    call (each pays one minimum fee)."""
     signer = AccountTransactionSigner(who.private_key)
-    calls = 0
     for i in range(0, len(box_names), IDS_PER_CARRIER):
         chunk = box_names[i : i + IDS_PER_CARRIER]
         txn = transaction.ApplicationNoOpTxn(
@@ -101,5 +96,3 @@ def add_carrier_calls(
             boxes=[(app_id, name) for name in chunk],
         )
         atc.add_transaction(TransactionWithSigner(txn, signer))
-        calls += 1
-    return calls

@@ -66,7 +66,7 @@ class RobotDaemon:
 
         ds = cfg.robot_datasheet()  # first: a bad name is the likelier mistake
         me = load_key(cfg.key_file)
-        algod = algod or _algod(cfg)
+        algod = algod or algod_for(cfg)
         app_id = cfg.app_id or _deployed_app(algod)
         cfg.state_dir.mkdir(parents=True, exist_ok=True)
         self._lock_fd: int | None = None
@@ -366,7 +366,8 @@ class RobotDaemon:
         books.save_record(rec)
 
 
-def _algod(cfg: DaemonConfig) -> AlgodClient:
+def algod_for(cfg: DaemonConfig) -> AlgodClient:
+    """The node `cfg` names (`algod_server`), or the embedded localnet."""
     if cfg.algod_server:
         return AlgodClient(cfg.algod_token or "", cfg.algod_server)
     from mob.localnet.settings import algod_client

@@ -74,14 +74,12 @@ class FleetConfig(BaseModel):
 
 
 def _shared_client(cfg: DaemonConfig) -> Any:
+    """The node a daemon with `cfg` would talk to, through a `RoundCachedAlgod`."""
     from mob.robot_client.chain.shared_reads import RoundCachedAlgod
+    from mob.robot_client.robot.daemon import algod_for
 
-    if cfg.algod_server:
-        return RoundCachedAlgod(cfg.algod_token or "", cfg.algod_server)
-    from mob.localnet.settings import algod_client
-
-    base = algod_client()  # the embedded localnet's address and token
-    return RoundCachedAlgod(base.algod_token, base.algod_address)
+    node = algod_for(cfg)
+    return RoundCachedAlgod(node.algod_token, node.algod_address)
 
 
 def agent_name(i: int, cfg: DaemonConfig) -> str:

@@ -30,8 +30,9 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal, cast
 
@@ -448,13 +449,24 @@ def run_market_demo(
         shutil.rmtree(root)
     root.mkdir(parents=True)
     demo = MarketDemo(root, opts, lambda m: say(f"[{time.monotonic() - t0:5.1f}s] {m}"))
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM cleans up like Ctrl-C
+    with sigterm_as_ctrl_c():
+        try:
+            return _run(demo, opts, t0)
+        finally:
+            demo.close()
+
+
+@contextmanager
+def sigterm_as_ctrl_c() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt (in the main thread), so the
+    caller's `finally` stops what it started as on Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        return _run(demo, opts, t0)
+        yield
     finally:
-        demo.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -15,12 +15,11 @@ import math
 import os
 import random
 import shutil
-import signal
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -161,6 +160,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     from mob.core.keys import write_key
     from mob.engine.datasheet import table_4_7
     from mob.engine.task import TaskKind
+    from mob.localnet.phases import fetch_phases
     from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
     from mob.robot_client.robot.config import DaemonConfig
     from mob.robot_client.robot.fleet import FleetConfig
@@ -176,9 +176,6 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     root.mkdir(parents=True)
     t0 = time.monotonic()
     demo = MarketDemo(root, DemoOptions(seed=opts.seed, auction="descending"), say)
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM cleans up like Ctrl-C
     try:
         algod, disp, ipfs_api, router = demo.start_infra(opts.block_interval_s)
         tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
@@ -241,7 +238,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         kinds = [TaskKind.MAP, TaskKind.IMAGE]
         cells = _cells(opts.seed, opts.jobs)
         first_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
-        phases_before = _node_phases(algod)
+        phases_before = fetch_phases(algod.algod_address, algod.algod_token)
         settle_s: list[float] = []
         lock = threading.Lock()
         done = 0
@@ -285,7 +282,9 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         slots: list[OrderResult | None] = [None] * opts.jobs
         threads = [
             threading.Thread(
-                target=lambda j=j: slots.__setitem__(j, order(j)), name=f"order-{j}", daemon=True
+                target=lambda j=j: slots.__setitem__(j, order(j)),
+                name=f"order-{j}",
+                daemon=True,
             )
             for j in range(opts.jobs)
         ]
@@ -298,12 +297,10 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         results = [r for r in slots if r is not None]
         wall = time.monotonic() - t_start
         last_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
-        phases = _node_phases(algod)
-        spent = {
-            k: (phases[k][0] - phases_before.get(k, (0, 0.0))[0],
-                phases[k][1] - phases_before.get(k, (0, 0.0))[1])
-            for k in ("evaluate", "rejected") if k in phases
-        }  # fmt: skip
+        phases = fetch_phases(algod.algod_address, algod.algod_token)
+        (eval_runs, eval_s), (rejected_runs, rejected_s) = (
+            _since(phases_before, phases, k) for k in ("evaluate", "rejected")
+        )
         uses = [
             u
             for u in (
@@ -360,30 +357,21 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             fleet_exit=fleet_exit,
             node_requests=reads.get("requests") if opts.shared_reads else None,
             read_hits=reads.get("hits") if opts.shared_reads else None,
-            eval_runs=spent.get("evaluate", (0, 0.0))[0],
-            eval_s=round(spent.get("evaluate", (0, 0.0))[1], 1),
-            rejected_runs=spent.get("rejected", (0, 0.0))[0],
-            rejected_s=round(spent.get("rejected", (0, 0.0))[1], 1),
+            eval_runs=eval_runs,
+            eval_s=round(eval_s, 1),
+            rejected_runs=rejected_runs,
+            rejected_s=round(rejected_s, 1),
         )
     finally:
         demo.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
-def _interrupt(*_: object) -> None:
-    raise KeyboardInterrupt
-
-
-def _node_phases(algod: Any) -> dict[str, tuple[int, float]]:
-    """The localnet's phase sums (`/metrics`); empty when the node does not serve them."""
-    from mob.localnet.phases import parse_prometheus
-
-    try:
-        raw = algod.algod_request("GET", "/metrics", response_format="text")
-    except Exception:
-        return {}
-    return parse_prometheus(raw.decode() if isinstance(raw, bytes) else str(raw))
+def _since(
+    before: dict[str, tuple[int, float]], after: dict[str, tuple[int, float]], phase: str
+) -> tuple[int, float]:
+    """(runs, seconds) of a node phase between two `/metrics` reads."""
+    (n0, s0), (n1, s1) = before.get(phase, (0, 0.0)), after.get(phase, (0, 0.0))
+    return n1 - n0, s1 - s0
 
 
 def _read_json(path: Path) -> dict[str, int]:
