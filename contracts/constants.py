@@ -6,6 +6,7 @@ cannot drift apart: both read offsets from the same `BoxLayout` objects.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -92,8 +93,6 @@ class BoxLayout:
         return self.fields[name].size
 
     def decode(self, raw: bytes) -> dict[str, int | bytes | str]:
-        from algosdk.encoding import encode_address
-
         if len(raw) < self.fixed_size:
             raise ValueError(f"box value too short: {len(raw)} < {self.fixed_size}")
         out: dict[str, int | bytes | str] = {}
@@ -102,12 +101,21 @@ class BoxLayout:
             if f.kind == "u64":
                 out[f.name] = int.from_bytes(chunk, "big")
             elif f.kind == "addr":
-                out[f.name] = encode_address(chunk)
+                out[f.name] = _address(bytes(chunk))
             else:
                 out[f.name] = chunk
         if self.tail is not None:
             out[self.tail] = raw[self.fixed_size :].decode()
         return out
+
+
+@functools.lru_cache(maxsize=8192)
+def _address(public_key: bytes) -> str:
+    """The address of a 32-byte key (its checksum is a SHA-512/256, slow in pure Python):
+    a fleet's agents decode the same job boxes every tick, naming the same few accounts."""
+    from algosdk.encoding import encode_address
+
+    return str(encode_address(public_key))
 
 
 U, A, B = "u64", "addr", "bytes"

@@ -5,6 +5,7 @@ The same table serves the contracts (to emit) and the clients / `mob audit` (to 
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from algosdk import abi
@@ -70,16 +71,23 @@ def selector(name: str) -> bytes:
 
 
 _BY_SELECTOR = {selector(n): n for n in EVENTS}
+_ARG_TYPES = {n: abi.ABIType.from_string(sig[sig.index("(") :]) for n, sig in EVENTS.items()}
 
 
 def decode_event(log: bytes) -> dict[str, Any] | None:
     """Decode one log line into `{"event": name, **args}`, or None when it is not an event."""
+    ev = _decode_cached(bytes(log))
+    return None if ev is None else dict(ev)  # the caller's own copy: callers add keys
+
+
+@functools.lru_cache(maxsize=8192)
+def _decode_cached(log: bytes) -> dict[str, Any] | None:
+    # a pure function of the bytes: a fleet's agents all read the same blocks, so each log
+    # line is decoded once per process, not once per agent (values are ints, str and bytes)
     name = _BY_SELECTOR.get(log[:4])
     if name is None:
         return None
-    sig = EVENTS[name]
-    types = sig[sig.index("(") :]
-    values = abi.ABIType.from_string(types).decode(log[4:])
+    values = _ARG_TYPES[name].decode(log[4:])
     out: dict[str, Any] = {"event": name}
     for key, value in zip(ARG_NAMES[name], values, strict=True):
         out[key] = bytes(value) if isinstance(value, list) else value

@@ -43,6 +43,7 @@ class DeclineReason(StrEnum):
     OWN_JOB = "own_job"  # the robot is the job's client (a relay it hired itself)
     EXCLUDED = "excluded"  # the client refused it (it failed an earlier attempt of the task)
     NOT_INVITED = "not_invited"  # a sub-job given to the robot that quoted it, not to us
+    OUT_OF_RANGE = "out_of_range"  # the cell lies beyond the robot's service radius
 
 
 class Mode(StrEnum):

@@ -476,12 +476,13 @@ def bench_market(
         20, "--bid-window-s", min=3, max=3600, help="With --robots: each order's bid window, s."
     ),
     request_window: int = typer.Option(
-        20,
+        34,
         "--request-window",
         min=6,
         max=34,
         help="With --robots: job ids each request references (above 6, on calls to the "
-        "client's box-reference carrier app).",
+        "client's box-reference carrier app); each client keeps at most this / --clients "
+        "requests in flight, so that together they stay within it.",
     ),
     stagger_s: float = typer.Option(
         0.2,
@@ -489,6 +490,30 @@ def bench_market(
         min=0.0,
         max=60.0,
         help="With --robots: s between one order and the next.",
+    ),
+    service_radius_m: float | None = typer.Option(
+        None,
+        "--service-radius-m",
+        min=0.1,
+        max=100_000.0,
+        help="With --robots: every robot's operating area, m (robots decline, unpriced, the "
+        "jobs beyond it); default the smallest radius that leaves each job --min-in-range "
+        "robots able to do it.",
+    ),
+    min_in_range: int = typer.Option(
+        3,
+        "--min-in-range",
+        min=1,
+        max=1000,
+        help="With --robots and the automatic radius: robots able to do each job within it "
+        "(3: about 7 on average at 100 robots, near the thesis's 6-robot auctions).",
+    ),
+    bidding: str = typer.Option(
+        "once",
+        "--bidding",
+        help="With --robots: once (Algorithm 1: each robot one bid at its price, as `mob "
+        "demo`) or descending (thesis 4.3: re-bid one step under the best rival down to the "
+        "floor, a price war per job).",
     ),
     contention: str = typer.Option(
         "listen",
@@ -505,17 +530,22 @@ def bench_market(
     from rich.progress import Progress, SpinnerColumn, TextColumn
 
     if robots is not None:
-        if contention not in ("none", "listen"):
-            from mob.scripts.common import fail
+        from mob.scripts.common import fail
 
+        if contention not in ("none", "listen"):
             fail(f"--contention: {contention!r} is not one of none, listen")
+        if bidding not in ("once", "descending"):
+            fail(f"--bidding: {bidding!r} is not one of once, descending")
         tuning = {
             "shared_reads": shared_reads,
             "poll_s": poll_s,
             "bid_window_s": bid_window_s,
             "contention": contention,
+            "bidding": bidding,
             "stagger_s": stagger_s,
             "request_window": request_window,
+            "service_radius_m": service_radius_m,
+            "min_in_range": min_in_range,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
         return
@@ -560,6 +590,7 @@ def _bench_market_scale(
     as_json: bool,
     tuning: dict[str, Any],
 ) -> None:
+    import shutil
     import tempfile
     from pathlib import Path
 
@@ -600,7 +631,12 @@ def _bench_market_scale(
             def say(m: str, lb: str = label) -> None:
                 err_console.print(f"[{lb}] {m}", markup=False)
 
-            rows.append(run_scale_row(o, root, say))
+            row = run_scale_row(o, root, say)
+            rows.append(row)
+            if row.all_final and row.audit_balanced is not False and not row.fleet_exit:
+                shutil.rmtree(root, ignore_errors=True)  # ledger, journals, logs: ~60 MB a row
+            else:
+                say(f"kept {root} (ledger, journals, fleet.log) to look into")
     failed = [r for r in rows if not r.all_final or r.audit_balanced is False or r.fleet_exit]
     if as_json:
         print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})
@@ -611,7 +647,8 @@ def _bench_market_scale(
         return
     cols = ("robots", "jobs", "clients", "settled", "wall s", "auctions/s", "txns", "txns/s",
             "blocks", "p50 s", "p95 s", "audit", "fleet CPU s", "fleet RSS MB", "MB/agent",
-            "localnet CPU s", "reads shared", "eval runs", "refused runs")  # fmt: skip
+            "localnet CPU s", "reads shared", "eval runs", "refused runs",
+            "in range")  # fmt: skip
     t = make_table(f"the market at scale (seed {seed})", cols)
     for r in rows:
         use = {u.role: u for u in r.processes}
@@ -623,7 +660,7 @@ def _bench_market_scale(
                   f"{fl.cpu_s:.0f}" if fl else "-", f"{fl.peak_rss_mb:.0f}" if fl else "-",
                   str(r.rss_per_agent_mb), f"{ln.cpu_s:.0f}" if ln else "-",
                   _shared(r.node_requests, r.read_hits), f"{r.eval_runs} ({r.eval_s:.0f} s)",
-                  f"{r.rejected_runs} ({r.rejected_s:.0f} s)")  # fmt: skip
+                  f"{r.rejected_runs} ({r.rejected_s:.0f} s)", _in_range(r))  # fmt: skip
     console.print(t)
     for r in rows:
         if not r.all_final or r.audit_balanced is False:
@@ -639,6 +676,13 @@ def _bench_market_scale(
     console.print(f"reproduce: {cmd}")
     if failed:
         raise typer.Exit(1)
+
+
+def _in_range(r: Any) -> str:
+    """The robots' service radius and how many able robots each job had within it."""
+    if r.service_radius_m is None:
+        return "all"
+    return f"{r.service_radius_m:.0f} m: {r.in_range_min}+ ({r.in_range_mean:.1f})"
 
 
 def _shared(requests: int | None, hits: int | None) -> str:

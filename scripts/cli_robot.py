@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import os
+import sys
 from pathlib import Path
 from typing import cast
 
@@ -76,6 +78,12 @@ def run(
     intent_hold: float = typer.Option(
         3.0, "--intent-hold", help="With --contention listen: longest hold per job state, s."
     ),
+    service_radius: float | None = typer.Option(
+        None,
+        "--service-radius",
+        help="Operating area, m: decline (unpriced) every job whose cell centre is farther "
+        "from the robot; default every cell, as the thesis's robots do.",
+    ),
     poll: float = typer.Option(0.5, "--poll", help="Chain poll interval, s."),
     terrain_seed: int = typer.Option(0, "--seed", help="Terrain seed of the simulation."),
     scenario: Path | None = typer.Option(
@@ -147,6 +155,7 @@ def run(
             bidding=cast(Bidding, bidding),
             contention=cast(Contention, contention),
             intent_hold_s=intent_hold,
+            service_radius_m=service_radius,
             poll_s=poll,
             terrain_seed=terrain_seed,
             scenario=scenario,
@@ -227,6 +236,13 @@ def fleet(
     ]
     emit(rows, as_json, render=_render_fleet)
     worst = max(codes.values(), default=0)
+    if agents.stuck:
+        # their threads may sit in a Zenoh session's native close, and an interpreter exit
+        # then aborts tearing them down (exit -6 seen at 100 agents); every journal and
+        # status is written, so the process leaves without them
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(worst)
     if worst:
         raise typer.Exit(worst)
 

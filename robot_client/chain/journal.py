@@ -191,6 +191,13 @@ class TxnJournal:
         row = self._db.execute("SELECT value FROM facts WHERE key = ?", [key]).fetchone()
         return default if row is None else json.loads(row[0])
 
+    def facts_under(self, prefix: str) -> dict[str, Any]:
+        """Every fact whose key starts with `prefix`, by key."""
+        rows = self._db.execute(
+            "SELECT key, value FROM facts WHERE substr(key, 1, ?) = ?", [len(prefix), prefix]
+        ).fetchall()
+        return {str(k): json.loads(v) for k, v in rows}
+
     # -- acting --------------------------------------------------------------------------------
     def submit(
         self,

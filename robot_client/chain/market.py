@@ -29,6 +29,7 @@ from mob.contracts.clients.template_client import JobInfo, TemplateClient
 from mob.contracts.constants import TaskKind as ChainKind
 from mob.engine.task import TaskKind
 from mob.robot_client.chain.journal import Intent, TxnJournal
+from mob.robot_client.chain.latency import confirm_times
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +64,7 @@ class Market:
         self.tc = TemplateClient(algod, app_id)
         self.me = me
         self.journal = journal
+        self.confirm_times = confirm_times(str(getattr(algod, "algod_address", "")))
 
     # -- group builders (the typed clients' `add_<method>` builders, signed unsent) -------
     def build_bid(self, job: JobInfo, price: int) -> SignedGroup:
@@ -106,13 +108,44 @@ class Market:
         still commit). An expired intent is forgotten so the caller may try again later."""
         intent = self.journal.get(key)
         if intent is None:
-            intent = self.journal.submit(self.algod, key, purpose, build(), meta)
+            t0 = time.monotonic()  # from the reads that build the group to its block
+            group = build()
+            intent = self.journal.submit(self.algod, key, purpose, group, meta)
+            if intent.state == "confirmed":
+                self.confirm_times.add(time.monotonic() - t0)
         elif intent.state == "pending":
             self.journal.settle(self.algod)  # resend the recorded bytes, nothing new
             intent = cast(Intent, self.journal.get(key))
         if intent.state == "expired":
             self.journal.forget_expired(key)
         return intent
+
+    def record(
+        self, key: str, purpose: str, build: Any, meta: dict[str, Any] | None = None
+    ) -> Intent:
+        """Journal the group `build()` makes under `key` (unless recorded already), unsent:
+        `drive(key)` sends it, from another thread if the caller must not wait."""
+        intent = self.journal.get(key)
+        if intent is None:
+            intent = self.journal.record(key, purpose, build(), meta)
+        return intent
+
+    def drive(self, key: str) -> Intent:
+        """Send the recorded group `key` and wait for the chain's answer (only this one: the
+        other pending intents are left to their own callers)."""
+        t0 = time.monotonic()
+        intent = self.journal.resume(self.algod, key)
+        if intent.state == "confirmed":
+            self.confirm_times.add(time.monotonic() - t0)
+        elif intent.state == "expired":
+            self.journal.forget_expired(key)
+        return intent
+
+    def lead_time_s(self, floor_s: float) -> float:
+        """How long before a deadline a group must be sent to land before it on this node at
+        its current load (`latency.ConfirmTimes.lead_s`): a bid landing after its deadline is
+        a refused group, which costs the node a whole evaluator run."""
+        return self.confirm_times.lead_s(floor_s)
 
     def events(self, intent: Intent) -> list[dict[str, Any]]:
         """Market events logged by a confirmed intent's transactions (and their inner calls)."""

@@ -17,9 +17,10 @@ noticing, which is bounded:
   status or wait-for-block `last-round`) moves the cache to it at once, so an agent that sees
   its own transaction confirmed never then reads the state from before it.
 
-Blocks are immutable and kept by round (the last `BLOCKS_KEPT`). Writes (POST), pending
-transactions, waits, the dev-mode clock offset (it moves without a block) and anything not
-listed below always go to the node. An answer whose request was in flight when the round moved
+Blocks are immutable and kept by round (the last `BLOCKS_KEPT`). The dev-mode clock offset
+moves without a block: it is kept `refresh_s` (every robot reads the chain's clock each tick and
+before each bid). Writes (POST), pending transactions, waits and anything not listed below
+always go to the node. An answer whose request was in flight when the round moved
 is not kept (it may be of either round). Callers get a copy of a JSON answer, never the kept
 one, so one agent cannot change what another reads. Concurrent misses for
 one key make one request: the others wait for it (single flight). A 404 is an answer of its
@@ -49,6 +50,7 @@ ROUND_SCOPED = re.compile(
     r"|accounts/[A-Z2-7]{58}(/assets/\d+|/applications/\d+)?)$"
 )
 BLOCK = re.compile(r"^/blocks/(\d+)$")
+OFFSET = "/devmode/blocks/offset"
 BLOCKS_KEPT = 64
 
 
@@ -91,6 +93,7 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
         self._answers: dict[Any, Any] = {}  # key -> response (or the 404 error) of self._round
         self._flights: dict[Any, _Flight] = {}
         self._blocks: OrderedDict[Any, Any] = OrderedDict()
+        self._offset: tuple[float, Any] | None = None  # (read at, answer) of OFFSET
 
     def algod_request(
         self,
@@ -113,6 +116,8 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
 
         if method != "GET" or data is not None or headers:
             return fetch()
+        if requrl == OFFSET and not params:
+            return self._clock_offset(fetch)
         block = BLOCK.match(requrl)
         if not block and not ROUND_SCOPED.match(requrl):
             return fetch()
@@ -122,6 +127,17 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
         if requrl != "/status":
             self._refresh_round()
         return self._shared(key, fetch, self._answers)
+
+    def _clock_offset(self, fetch: Any) -> Any:
+        with self._lock:
+            kept = self._offset
+            if kept is not None and time.monotonic() - kept[0] < self.refresh_s:
+                self.stats.hits += 1
+                return copy.deepcopy(kept[1])
+        value = fetch()  # errors (no dev mode on a real algod) are not kept
+        with self._lock:
+            self._offset = (time.monotonic(), value)
+        return copy.deepcopy(value)
 
     # -- the latest round ------------------------------------------------------------------------
     def _refresh_round(self) -> None:

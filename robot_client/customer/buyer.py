@@ -52,12 +52,15 @@ class Buyer:
         mesh: Any = None,
         orders_dir: Path | str | None = None,
         request_window: int = REQUEST_ID_WINDOW,
+        max_requests_in_flight: int | None = None,
     ) -> None:
         if not REQUEST_ID_WINDOW <= request_window <= MAX_REQUEST_WINDOW:
             raise OrderError(
                 f"request_window: {request_window} is not in "
                 f"{REQUEST_ID_WINDOW}..{MAX_REQUEST_WINDOW}"
             )
+        if max_requests_in_flight is not None and max_requests_in_flight < 1:
+            raise OrderError(f"max_requests_in_flight: {max_requests_in_flight} is below 1")
         self.algod = algod
         self.tc = TemplateClient(algod, app_id)
         self.client = client
@@ -70,6 +73,14 @@ class Buyer:
         self.request_window = request_window
         self._carrier: int | None = None
         self._carrier_lock = threading.Lock()
+        # requests of this client's orders sent and not yet decided, at most this many: a
+        # request lands only while fewer than `request_window` others land before it, and
+        # each refused one costs the node a whole evaluator run (None: no limit)
+        self.requests_in_flight = (
+            threading.BoundedSemaphore(max_requests_in_flight)
+            if max_requests_in_flight is not None
+            else None
+        )
 
     def carrier(self) -> int:
         """This client's box-reference carrier app (found, or created once)."""

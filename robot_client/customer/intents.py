@@ -53,7 +53,9 @@ class Intents:
         """Record `build()` under `key` unless it is recorded already, then send the recorded
         bytes (`Market.send`) until the chain has decided: confirmed, failed (refused, so it
         can never commit) or expired (past its last valid round; then forgotten)."""
-        if self.journal.get(key) is None:
+        fresh = self.journal.get(key) is None
+        t0 = time.monotonic()  # building reads the chain too: part of how long a step takes
+        if fresh:
             self.journal.record(key, purpose, build(), meta)
             checkpoint(f"{purpose}:recorded")
         while True:
@@ -62,6 +64,8 @@ class Intents:
                 break
             time.sleep(POLL_S)  # not confirmed within the wait: resend the same bytes
         if intent.state == "confirmed":
+            if fresh:  # how long this node takes now (`latency`): the next request's lead
+                self.market.confirm_times.add(time.monotonic() - t0)
             checkpoint(f"{purpose}:confirmed")
         return intent
 

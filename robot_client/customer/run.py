@@ -424,7 +424,14 @@ class OrderRun:
                 break
             pending = next((i for i in mine if i.state == "pending"), None)
             key = pending.key if pending is not None else f"{prefix}:{len(mine)}"
-            intent = self.intents.act(key, "request", self._build_request)
+            slot = self.buyer.requests_in_flight
+            if slot is not None:
+                slot.acquire()
+            try:
+                intent = self.intents.act(key, "request", self._build_request)
+            finally:
+                if slot is not None:
+                    slot.release()
             if intent.state == "confirmed":
                 break
             if intent.state == "expired":
@@ -473,6 +480,9 @@ class OrderRun:
         # link (5 s each) that is a minute, so the windows start when the request can land,
         # not when this process read the clock (on loopback the lead is 0).
         lead = REQUEST_ROUND_TRIPS * rtt if rtt > SLOW_LINK_RTT_S else 0.0
+        # and a loaded node makes a group wait for its block: the bid window starts when the
+        # request is expected to land (this process's recent confirmation times, `latency`)
+        lead = max(lead, self.market.lead_time_s(0.0))
         order = self.order.model_copy(update={"reserve_microalgo": self.res.reserve_microalgo})
         req = order.job_request(spec_cid, int(now + lead) + 1, tuple(self.res.excluded))
         window = self.buyer.request_window
@@ -733,6 +743,12 @@ class OrderRun:
         mine = self.res.asset_id and asset_holding(self.algod, self.me.address, self.res.asset_id)
         if outcome == "closed" and mine == 1:
             outcome = "settled"  # confirmed, then closed by someone before we looked
+        expired = any(
+            i.state == "confirmed" and i.key.startswith(f"expire:{self.res.job_id}:")
+            for i in self.journal.intents(purpose="expire")
+        )
+        if outcome == "closed" and expired:
+            outcome = "no_bids"  # our expiry landed, then a read failed before we noted it
         return outcome
 
     def tidy(self, job_id: int) -> None:

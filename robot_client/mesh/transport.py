@@ -24,6 +24,7 @@ class in bounded memory and logged in aggregate (`drops.DropLog`).
 from __future__ import annotations
 
 import base64
+import functools
 import json
 import logging
 import os
@@ -142,6 +143,11 @@ BODY_TYPES: dict[str, type[_Body]] = {
 }
 
 
+@functools.lru_cache(maxsize=4096)
+def _valid_address(v: str) -> bool:
+    return bool(encoding.is_valid_address(v))  # a checksum: remembered per sender
+
+
 class Envelope(BaseModel):
     """Version, sender, time, nonce, body and the sender's signature over all of them."""
 
@@ -167,7 +173,7 @@ class Envelope(BaseModel):
     @field_validator("sender")
     @classmethod
     def _address(cls, v: str) -> str:
-        if not encoding.is_valid_address(v):
+        if not _valid_address(v):
             raise ValueError("sender is not a valid Algorand address")
         return v
 
@@ -196,6 +202,46 @@ def sign_message(kind: MessageKind, body: _Body, private_key: str) -> bytes:
     return data
 
 
+def _signature_ok(sender: str, signed: bytes, sig_b64: str) -> bool:
+    try:
+        sig = base64.b64decode(sig_b64, validate=True)
+        VerifyKey(bytes(encoding.decode_address(sender))).verify(signed, sig)
+    except (BadSignatureError, ValueError):
+        return False
+    return True
+
+
+def _first_error(exc: ValidationError, prefix: str = "") -> str:
+    first = exc.errors()[0]
+    field = prefix + ".".join(str(p) for p in first["loc"])
+    return f"{field or 'message'}: {first['msg']}"
+
+
+# Schema, signature and body of a message are pure functions of its bytes, and every agent of
+# a fleet receives every message: each is parsed and checked once per process (at a hundred
+# agents, parsing the same status messages a hundred times was the fleet's busiest code).
+# The clock-skew and replay checks stay with each agent's Verifier.
+@functools.lru_cache(maxsize=4096)
+def _parsed(data: bytes) -> tuple[Envelope, bool] | str:
+    """The envelope and whether its signature verifies, or the schema error."""
+    try:
+        env = Envelope.model_validate_json(data)
+    except ValidationError as exc:
+        return _first_error(exc)
+    return env, _signature_ok(env.sender, env.signing_bytes(), env.sig)
+
+
+@functools.lru_cache(maxsize=4096)
+def _body_of(data: bytes) -> _Body | str:
+    """The typed body of a message `_parsed` accepted, or the body's schema error."""
+    parsed = _parsed(data)
+    assert not isinstance(parsed, str)
+    try:
+        return BODY_TYPES[parsed[0].kind].model_validate(parsed[0].body)
+    except ValidationError as exc:
+        return _first_error(exc, "body.")
+
+
 class Verifier:
     """Checks size, schema, signature, clock skew and replays of incoming messages."""
 
@@ -210,21 +256,14 @@ class Verifier:
     ) -> tuple[Envelope, _Body]:
         if len(data) > MAX_MESSAGE_BYTES:
             raise MessageRejected(f"size: {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
-        try:
-            env = Envelope.model_validate_json(data)
-        except ValidationError as exc:
-            first = exc.errors()[0]
-            field = ".".join(str(p) for p in first["loc"]) or "message"
-            raise MessageRejected(f"{field}: {first['msg']}") from None
+        parsed = _parsed(data)
+        if isinstance(parsed, str):
+            raise MessageRejected(parsed)
+        env, signed_ok = parsed
         if expected_kind is not None and env.kind != expected_kind:
             raise MessageRejected(f"kind: expected {expected_kind!r}, got {env.kind!r}")
-        try:
-            sig = base64.b64decode(env.sig, validate=True)
-            VerifyKey(bytes(encoding.decode_address(env.sender))).verify(env.signing_bytes(), sig)
-        except (BadSignatureError, ValueError):
-            raise MessageRejected(
-                f"sig: signature does not verify for sender {env.sender}"
-            ) from None
+        if not signed_ok:
+            raise MessageRejected(f"sig: signature does not verify for sender {env.sender}")
         now = time.time()
         if abs(now - env.ts) > self.max_skew_s:
             raise MessageRejected(f"ts: {env.ts:.0f} is more than {self.max_skew_s:.0f} s from now")
@@ -235,12 +274,9 @@ class Verifier:
             self._seen[key] = env.ts
             while len(self._seen) > self._memory:
                 self._seen.popitem(last=False)
-        try:
-            body = BODY_TYPES[env.kind].model_validate(env.body)
-        except ValidationError as exc:
-            first = exc.errors()[0]
-            field = "body." + ".".join(str(p) for p in first["loc"])
-            raise MessageRejected(f"{field}: {first['msg']}") from None
+        body = _body_of(data)
+        if isinstance(body, str):
+            raise MessageRejected(body)
         return env, body
 
 

@@ -13,9 +13,11 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import h3
 
@@ -24,6 +26,7 @@ from mob.contracts.constants import TaskKind as ChainKind
 from mob.engine.cost_model import CostModel, CostParams, PricingPolicy
 from mob.engine.make_or_buy import Bid, DeclineReason, MakeOrBuyBidder, NoBid, RebidPolicy
 from mob.engine.task import Task, TaskKind, TaskSpec
+from mob.robot_client.chain.journal import Intent
 from mob.robot_client.chain.market import KINDS, chain_now
 from mob.robot_client.robot.bid_intents import BidIntents
 from mob.robot_client.robot.bookkeeping import Books
@@ -37,7 +40,8 @@ from mob.robot_client.robot.sub_jobs import SubJobs, parts_of
 
 log = logging.getLogger(__name__)
 
-BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it)
+BID_MARGIN_S = 1.5  # do not start a bid this close to the deadline (it may land after it);
+# a loaded node's confirmation times raise it (`Market.lead_time_s`)
 TIE_BREAK_MICROALGO = 10_000  # `bidding="once"`: equal prices part by less than 0.01 Algo
 
 
@@ -119,6 +123,12 @@ class Auction:
         cfg = ctx.cfg
         self.sub_jobs = SubJobs(ctx, books)  # quotes of parts over the mesh, sub-job orders
         self.intents: BidIntents | None = None  # `contention="listen"` on the mesh
+        # bids journalled and on their way to the chain, by job: the tick goes on to the other
+        # jobs instead of waiting for each bid's block (on a loaded node, many seconds)
+        self._sender = ThreadPoolExecutor(
+            max_workers=max(1, cfg.capacity), thread_name_prefix=f"{ctx.ds.name}-bids"
+        )
+        self._in_flight: dict[int, tuple[int, Future[Intent]]] = {}  # job -> (price, send)
         pricing = PricingPolicy(margin=cfg.margin, usd_per_algo=cfg.usd_per_algo)
         self.bidder = MakeOrBuyBidder(
             ctx.me.address,
@@ -132,9 +142,32 @@ class Auction:
             quotes=self.sub_jobs,
         )
 
+    def close(self) -> None:
+        """Stop sending: a bid still on its way stays pending in the journal, and the next
+        start settles it with the same bytes."""
+        self._sender.shutdown(wait=False, cancel_futures=True)
+
+    def reap(self) -> None:
+        """Record the chain's answers to the bids that are back (each tick, before the jobs:
+        a job may have left OPEN meanwhile)."""
+        for job_id, (price, fut) in list(self._in_flight.items()):
+            if not fut.done():
+                continue
+            del self._in_flight[job_id]
+            try:
+                intent = fut.result()
+            except Exception as exc:  # the journal still holds it pending: resent next start
+                log.info("job %d: bid %d not sent (%s)", job_id, price, exc)
+                continue
+            rec = self.books.record(job_id)
+            self._answered(job_id, rec, price, intent)
+            self.books.save_record(rec)
+
     def step(self, job: JobInfo, rec: JobRecord, now: float) -> None:
         """One look at an OPEN job: award, price, bid or re-bid, or nothing."""
         me, market = self.ctx.me.address, self.ctx.market
+        if job.job_id in self._in_flight:
+            return  # our bid is on its way: its answer first (`reap`)
         if now >= job.bid_deadline:
             # Algorithm 2 has the client award; a winner left waiting awards itself.
             if job.best_bidder == me and now >= job.bid_deadline + self.ctx.cfg.award_grace_s:
@@ -161,12 +194,14 @@ class Auction:
             return
         if rec.decision is Decision.UNPRICED and self._price(job, rec) is not Decision.BID:
             return
-        if self.books.committed() >= self.ctx.cfg.capacity or now > job.bid_deadline - BID_MARGIN_S:
+        lead = self.ctx.market.lead_time_s(BID_MARGIN_S)
+        busy = self.books.committed() + len(self._in_flight)  # a bid on its way may win too
+        if busy >= self.ctx.cfg.capacity or now > job.bid_deadline - lead:
             return
         price = next_price(job, rec, once=self.ctx.cfg.bidding == "once")
         if price is None:
             return
-        if chain_now(self.ctx.algod) > job.bid_deadline - BID_MARGIN_S:
+        if chain_now(self.ctx.algod) > job.bid_deadline - lead:
             return  # the tick's clock is old (a long tick on a busy node): the chain would refuse it
         if self.intents is not None and self.ctx.mesh is not None:
             why = self.intents.hold(
@@ -174,6 +209,8 @@ class Auction:
                 job.bid_count,
                 price,
                 lambda p: min_step(p, job.step_bps, job.step_floor),
+                # a rival's announced bid takes the node's lead time to land: wait that long
+                hold_s=max(self.ctx.cfg.intent_hold_s, lead - BID_MARGIN_S),
             )
             if why is not None:
                 log.debug("job %d: bid %d held: %s", job.job_id, price, why)
@@ -193,6 +230,9 @@ class Auction:
                 log.info("job %d: the sub-job we quoted: bidding the quote, %d µAlgo", job.job_id,
                          price)  # fmt: skip
                 return rec.decision
+        if self._out_of_range(job):
+            rec.decline(DeclineReason.OUT_OF_RANGE)
+            return rec.decision
         remaining = max(0.0, job.exec_deadline - chain_now(self.ctx.algod))
         task = Task(
             task_id=str(job.job_id),
@@ -251,6 +291,20 @@ class Auction:
         )
         return rec.decision
 
+    def _out_of_range(self, job: JobInfo) -> bool:
+        """The job's cell lies beyond `service_radius_m` (a PROCESS job has no place to go).
+        Checked before the spec is read or anything priced: at a hundred robots, every robot
+        pricing every job is what fills the fleet's core (issue 19)."""
+        radius = self.ctx.cfg.service_radius_m
+        if radius is None or ChainKind(job.kind) is ChainKind.PROCESS:
+            return False
+        cx, cy = self.ctx.frame.task_waypoints(h3.int_to_str(job.cell), TaskKind.IMAGE)[0]
+        away = math.dist((cx, cy), (self.books.pos[0], self.books.pos[1]))
+        if away <= radius:
+            return False
+        log.info("job %d: no bid (out of range: %.0f m > %.0f m)", job.job_id, away, radius)
+        return True
+
     def spec_of(self, job: JobInfo) -> TaskSpec:
         """The client's job spec from IPFS, checked against the on-chain hash (or defaults)."""
         facts = self.ctx.facts
@@ -286,30 +340,34 @@ class Auction:
         tried = self.ctx.journal.get(key)
         if tried is not None and tried.state != "pending":
             return
-        intent = market.send(
+        market.record(
             key,
             Purpose.BID,
             lambda: market.build_bid(job, price),
             {"job_id": job.job_id, "price": price},
         )
+        self._in_flight[job.job_id] = (price, self._sender.submit(market.drive, key))
+
+    def _answered(self, job_id: int, rec: JobRecord, price: int, intent: Intent) -> None:
+        """The chain's answer to our bid of `price`."""
         if intent.state != "confirmed":
-            log.info("job %d: bid %d not taken (%s)", job.job_id, price, intent.error)
+            log.info("job %d: bid %d not taken (%s)", job_id, price, intent.error)
             return
         self.books.count_bid(rec, price)
-        placed = [e for e in market.events(intent) if e["event"] == "BidPlaced"]
+        placed = [e for e in self.ctx.market.events(intent) if e["event"] == "BidPlaced"]
         if placed:  # what the contract recorded: collateral taken, round of the bid
             ev = placed[-1]
             log.info(
                 "job %d: bid %d µAlgo, collateral %d, round %d (txn %s)",
-                job.job_id,
+                job_id,
                 ev["price"],
                 ev["collateral"],
                 ev["round"],
                 intent.txids[-1],
             )
         else:
-            log.info("job %d: bid %d µAlgo (txn %s)", job.job_id, price, intent.txids[-1])
-        self._notice(job.job_id, price, intent.txids[-1])
+            log.info("job %d: bid %d µAlgo (txn %s)", job_id, price, intent.txids[-1])
+        self._notice(job_id, price, intent.txids[-1])
 
     def _notice(self, job_id: int, price: int, txid: str) -> None:
         """Tell the mesh of a bid (informational: the chain is the auction)."""

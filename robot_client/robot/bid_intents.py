@@ -86,10 +86,18 @@ class BidIntents:
 
     # -- the decision ----------------------------------------------------------------------------
     def hold(
-        self, job_id: int, bid_count: int, price: int, step: Callable[[int], int]
+        self,
+        job_id: int,
+        bid_count: int,
+        price: int,
+        step: Callable[[int], int],
+        hold_s: float | None = None,
     ) -> str | None:
         """Why our bid of `price` on `job_id` in state `bid_count` waits now, or None to send
-        it. `step(p)` is the contract's minimum step under a best price p."""
+        it. `step(p)` is the contract's minimum step under a best price p. `hold_s` (default
+        the constructor's): the longest wait in this state - on a loaded node a rival's bid
+        takes seconds to land, and the caller passes that lead time."""
+        hold_for = self.hold_s if hold_s is None else hold_s
         now = self.clock()
         key = (job_id, bid_count)
         ends = self._held.get(key)
@@ -98,12 +106,12 @@ class BidIntents:
         blocking = [
             h
             for h in self._heard.get(job_id, ())
-            if h.bid_count == bid_count and now - h.at <= self.hold_s and price > h.price - step(h.price)
+            if h.bid_count == bid_count and now - h.at <= hold_for and price > h.price - step(h.price)
         ]  # fmt: skip
         if not blocking:
             return None
         if ends is None:
-            self._held[key] = now + self.hold_s
+            self._held[key] = now + hold_for
             self.holds += 1
             if len(self._held) > MAX_JOBS:
                 self._held.pop(next(iter(self._held)))

@@ -77,7 +77,7 @@ class Books:
 
     def save_record(self, rec: JobRecord) -> None:
         self.status.jobs[rec.job_id] = rec
-        self.ctx.facts.set_jobs(self.status.jobs)
+        self.ctx.facts.set_job(rec)
 
     def finish(self, job_id: int, rec: JobRecord) -> None:
         """Stop tracking a job; collect any refund the market credited us; out of the asset of

@@ -134,6 +134,13 @@ class DaemonConfig(BaseModel):
     intent_hold_s: float = Field(
         default=3.0, gt=0, le=60, description="listen: the longest a bid waits per job state"
     )
+    service_radius_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=10_000_000,
+        description="decline, unpriced, a job whose cell centre is farther than this from the "
+        "robot (its operating area); None: every cell (the thesis's robots price every job)",
+    )
     usd_per_algo: float = Field(default=0.2, gt=0, description="exchange rate used for pricing")
     terrain_seed: int = Field(default=0, ge=0)
     fault: Fault = "none"

@@ -153,6 +153,7 @@ class RobotDaemon:
         log.info("reporting positions as mesh host %s", cfg.mesh_host)
 
     def _shutdown(self) -> None:
+        self.auction.close()
         if self._reporter is not None:
             self._reporter.stop()
         try:
@@ -310,6 +311,7 @@ class RobotDaemon:
             log.debug("event follower: %s", exc)
         books.scanned_up_to(self.tc.job_counter())
         self.sub_jobs.answer_asks(self.auction)
+        self.auction.reap()  # the answers to our bids sent on earlier ticks
         now = chain_now(self.ctx.algod)
         for job_id in sorted(books.tracked):
             if self.stop_event.is_set():
@@ -348,6 +350,11 @@ class RobotDaemon:
         rec.cell = h3.int_to_str(job.cell)
         if job.status == Status.OPEN:
             self.auction.step(job, rec, now)
+            if rec.decision is Decision.DECLINED and not rec.bids:
+                # nothing of ours in it: stop looking at it every tick (at a hundred robots,
+                # each following every job was the fleet's busiest loop)
+                rec.outcome = Outcome.DECLINED
+                books.finish(job_id, rec)
         elif job.best_bidder == self.me.address and job.job_app:
             rec.decision, rec.job_app, rec.price_microalgo = (
                 Decision.WON,

@@ -10,6 +10,7 @@ state directory resumes unchanged.
 
 from __future__ import annotations
 
+import json
 from enum import StrEnum
 from typing import Any, Literal
 
@@ -77,18 +78,27 @@ class Facts:
     SCANNED = "scanned"
     DISTANCE_M = "distance_m"
     BIDS_PLACED = "bids_placed"
-    JOBS = "jobs"
+    JOBS = "jobs"  # every record in one fact: journals written before per-record facts
+    JOB = "job:"  # one record per fact, written only when it changed
     FOLLOW_ROUND = "follow_round"
     RELAYS = "relays"  # the jobs with a relay decision
 
     def __init__(self, journal: TxnJournal) -> None:
         self.journal = journal
+        # what this process last wrote per key: an unchanged fact is not written again (a
+        # robot saves its records every tick; at a hundred agents per process, unchanged
+        # writes were the fleet's busiest code)
+        self._written: dict[str, str] = {}
 
     def _get(self, key: str, default: Any = None) -> Any:
         return self.journal.fact(key, default)
 
     def _set(self, key: str, value: Any) -> None:
+        text = json.dumps(value, sort_keys=True)
+        if self._written.get(key) == text:
+            return
         self.journal.set_fact(key, value)
+        self._written[key] = text
 
     # -- the robot ---------------------------------------------------------------------------
     def pos(self) -> tuple[float, float] | None:
@@ -129,10 +139,14 @@ class Facts:
         self._set(self.FOLLOW_ROUND, r)
 
     def jobs(self) -> dict[int, JobRecord]:
-        return {int(k): JobRecord.model_validate(v) for k, v in self._get(self.JOBS, {}).items()}
+        """Every record: the one-fact form of older journals, then the per-record facts."""
+        raw: dict[int, Any] = {int(k): v for k, v in self._get(self.JOBS, {}).items()}
+        for key, v in self.journal.facts_under(self.JOB).items():
+            raw[int(key.removeprefix(self.JOB))] = v
+        return {k: JobRecord.model_validate(v) for k, v in sorted(raw.items())}
 
-    def set_jobs(self, jobs: dict[int, JobRecord]) -> None:
-        self._set(self.JOBS, {str(k): v.model_dump(mode="json") for k, v in jobs.items()})
+    def set_job(self, rec: JobRecord) -> None:
+        self._set(f"{self.JOB}{rec.job_id}", rec.model_dump(mode="json"))
 
     # -- per job --------------------------------------------------------------------------------
     def spec(self, job_id: int) -> TaskSpec | None:

@@ -96,6 +96,7 @@ class Fleet:
         self.stop_event = threading.Event()
         self.daemons: list[RobotDaemon] = []
         self.exit_codes: dict[str, int] = {}
+        self.stuck: list[str] = []  # agents still running when `run` returned
         self.clients: dict[tuple[str | None, str | None], Any] = {}
         try:
             for cfg in fleet.robots:
@@ -165,7 +166,7 @@ class Fleet:
         deadline = time.monotonic() + STOP_TIMEOUT_S  # for all agents, not each
         for t in threads:
             t.join(timeout=max(0.0, deadline - time.monotonic()))
-        stuck = [t.name for t in threads if t.is_alive()]
+        stuck = self.stuck = [t.name for t in threads if t.is_alive()]
         if stuck:  # e.g. a call to a node that went away: the process exits without them
             log.warning("%d agents did not stop in %.0f s: %s", len(stuck), STOP_TIMEOUT_S,
                         ", ".join(stuck[:10]))  # fmt: skip

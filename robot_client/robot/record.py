@@ -56,6 +56,7 @@ class Outcome(StrEnum):
     LAPSED = "lapsed"
     LOST = "lost"
     CLOSED = "closed"  # closed before the robot saw how (and its NFT is nowhere it can tell)
+    DECLINED = "declined"  # declined before any bid of ours, then no longer followed
 
     @classmethod
     def of_status(cls, status: int) -> Outcome:

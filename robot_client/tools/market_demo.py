@@ -472,6 +472,9 @@ def sigterm_as_ctrl_c() -> Iterator[None]:
 
 
 def _interrupt(*_: object) -> None:
+    # once: a second SIGTERM (`timeout` forwarding its own, `pkill` matching parent and child)
+    # must not cut the cleanup short and leave the localnet and IPFS running
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt
 
 

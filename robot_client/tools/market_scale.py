@@ -57,11 +57,31 @@ class ScaleOptions(BaseModel):
         default=True, description="the fleet's agents share their reads of a round"
     )
     request_window: int = Field(
-        default=20,
+        default=34,
         ge=6,
         le=34,
         description="job ids each request references (above 6: calls to the client's "
         "box-reference carrier app), so concurrent requests do not race for 6 ids",
+    )
+    service_radius_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=100_000,
+        description="every robot's operating area (`service_radius_m`); None: the smallest "
+        "radius that leaves each job `min_in_range` robots able to do it",
+    )
+    min_in_range: int = Field(
+        default=3,
+        ge=1,
+        le=1000,
+        description="with the automatic radius: robots able to do each job within it (3: "
+        "about 7 on average at 100 robots, near the thesis's 6-robot auctions)",
+    )
+    bidding: Literal["once", "descending"] = Field(
+        default="once",
+        description="the robots' `bidding`: once (Algorithm 1, each robot one bid at its "
+        "price, on a Template with a 1 µAlgo step, as `mob demo`) or descending (thesis 4.3: "
+        "re-bid one step under the best rival down to the floor - a price war per job)",
     )
     contention: Literal["none", "listen"] = Field(
         default="listen",
@@ -104,6 +124,10 @@ class ScaleRow(BaseModel):
     startup_s: float
     shared_reads: bool = True
     contention: str = "listen"
+    bidding: str = "once"
+    service_radius_m: float | None = None  # the robots' operating area (None: every cell)
+    in_range_mean: float | None = None  # robots able to do a job within it, mean over jobs
+    in_range_min: int | None = None  # ... and the fewest any job had
     fleet_exit: int = 0  # the fleet's exit code: its worst agent's (0: every agent ran to the end)
     node_requests: int | None = None  # the fleet's reads sent to the node (shared reads only)
     read_hits: int | None = None  # ... and those answered from the round cache
@@ -134,9 +158,53 @@ def _pct(values: list[float], q: float) -> float | None:
     return round(xs[min(len(xs) - 1, math.ceil(q * len(xs)) - 1)], 2)
 
 
-def _ring(n: int) -> tuple[float, float]:
-    """(outer radius m, angle jitter rad) of n robots' ring: wider as the fleet grows."""
-    return 6.0 + 2.0 * math.sqrt(n), 0.2
+class Placement(BaseModel):
+    """Where the robots start and how far each may go: robots spread evenly over the disc
+    that holds the jobs' cells, so that a job is near some robots and far from others."""
+
+    starts: list[tuple[float, float]]  # lat, lon
+    service_radius_m: float
+    in_range: list[int]  # per job: robots able to do it within the radius, at their start
+
+
+def place_robots(
+    seed: int,
+    sheets: list[bool],
+    cells: list[str],
+    needs_camera: list[bool],
+    radius_m: float | None,
+    min_in_range: int,
+) -> Placement:
+    """Seeded uniform starts over the jobs' disc (1 cell edge beyond the farthest centre);
+    with `radius_m` None, the smallest whole-metre radius at which every job has
+    `min_in_range` able robots (all of them when fewer exist). `sheets[i]`: robot i carries a
+    hyperspectral camera; `needs_camera[j]`: job j is an imaging job."""
+    from mob.robot_client.robot.config import DEFAULT_LANDER
+    from mob.robot_client.robot.executor import Frame
+
+    frame = Frame(DEFAULT_LANDER)
+    centres = [frame.to_xy(*frame.grid.centre(c)) for c in cells]
+    disc = max(math.hypot(x, y) for x, y in centres) + 4.0
+    rng = random.Random(seed + 2)
+    starts: list[tuple[float, float]] = []
+    xy: list[tuple[float, float]] = []
+    for _ in sheets:
+        r, a = disc * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)
+        lat, lon = frame.to_latlon(r * math.cos(a), r * math.sin(a))
+        starts.append((round(lat, 7), round(lon, 7)))
+        xy.append(frame.to_xy(*starts[-1]))  # what the robot itself will compute
+    able = [
+        sorted(math.dist(c, p) for p, cam in zip(xy, sheets, strict=True) if cam or not need)
+        for c, need in zip(centres, needs_camera, strict=True)
+    ]
+    if radius_m is None:
+        kth = [d[min(min_in_range, len(d)) - 1] for d in able if d]
+        radius_m = float(max(1, math.ceil(max(kth, default=1.0))))
+    return Placement(
+        starts=starts,
+        service_radius_m=radius_m,
+        in_range=[sum(1 for x in d if x <= radius_m) for d in able],
+    )
 
 
 def _cells(seed: int, n: int) -> list[str]:
@@ -168,17 +236,18 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         DemoOptions,
         MarketDemo,
         _audit_balance,
-        robot_starts,
     )
 
     if root.exists():
         shutil.rmtree(root)
     root.mkdir(parents=True)
     t0 = time.monotonic()
-    demo = MarketDemo(root, DemoOptions(seed=opts.seed, auction="descending"), say)
+    demo = MarketDemo(root, DemoOptions(seed=opts.seed, auction=opts.bidding), say)
     try:
         algod, disp, ipfs_api, router = demo.start_infra(opts.block_interval_s)
-        tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3))
+        # single bids: any lower price must be able to bid (as `mob demo`), so a 1 µAlgo step
+        step = {"step_bps": 0, "step_floor": 1} if opts.bidding == "once" else {}
+        tc = TemplateClient.deploy(algod, disp, TemplateParams(min_duration=3, **step))
         amounts = [ROBOT_FUNDS] * opts.robots + [CLIENT_FUNDS] * opts.clients
         accounts = [  # a group holds at most 16 transactions
             a
@@ -187,11 +256,24 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         ]
         people, buyers_keys = accounts[: opts.robots], accounts[opts.robots :]
         sheets = table_4_7()
+        kinds = [TaskKind.MAP, TaskKind.IMAGE]
+        cells = _cells(opts.seed, opts.jobs)
+        fleet_sheets = [sheets[i % len(sheets)] for i in range(opts.robots)]
+        place = place_robots(
+            opts.seed,
+            [ds.hyperspectral for ds in fleet_sheets],
+            cells,
+            [kinds[j % 2] is TaskKind.IMAGE for j in range(opts.jobs)],
+            opts.service_radius_m,
+            opts.min_in_range,
+        )
+        say(
+            f"robots spread over the jobs' region; service radius {place.service_radius_m:.0f} "
+            f"m: {min(place.in_range)}-{max(place.in_range)} able robots in range of a job"
+        )
         robots = []
-        for i, (owner, start) in enumerate(
-            zip(people, robot_starts(demo.opts, opts.robots, *_ring(opts.robots)), strict=True)
-        ):
-            ds = sheets[i % len(sheets)]
+        for i, (owner, start) in enumerate(zip(people, place.starts, strict=True)):
+            ds = fleet_sheets[i]
             d = root / "robots" / f"r{i:03d}"
             d.mkdir(parents=True)
             robots.append(
@@ -210,6 +292,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                     poll_s=opts.poll_s,
                     capacity=opts.capacity,
                     contention=opts.contention,
+                    bidding=opts.bidding,
+                    service_radius_m=place.service_radius_m,
                 )
             )
         cfg_path = root / "fleet.json"
@@ -232,11 +316,11 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 mesh=None,
                 orders_dir=root / "orders" / f"client{k}",
                 request_window=opts.request_window,
+                # the clients' requests in flight together stay within the id window
+                max_requests_in_flight=max(1, opts.request_window // opts.clients),
             )
             for k, c in enumerate(buyers_keys)
         ]
-        kinds = [TaskKind.MAP, TaskKind.IMAGE]
-        cells = _cells(opts.seed, opts.jobs)
         first_round = int(algod.status()["last-round"])  # type: ignore[call-overload]
         phases_before = fetch_phases(algod.algod_address, algod.algod_token)
         settle_s: list[float] = []
@@ -354,6 +438,10 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             startup_s=round(startup, 1),
             shared_reads=opts.shared_reads,
             contention=opts.contention,
+            bidding=opts.bidding,
+            service_radius_m=place.service_radius_m,
+            in_range_mean=round(sum(place.in_range) / len(place.in_range), 1),
+            in_range_min=min(place.in_range),
             fleet_exit=fleet_exit,
             node_requests=reads.get("requests") if opts.shared_reads else None,
             read_hits=reads.get("hits") if opts.shared_reads else None,

@@ -124,3 +124,25 @@ def test_writes_pending_and_waits_always_go_to_the_node(localnet: LocalnetHandle
             c.send_transaction(txn)  # the same signed txn again: the node refuses it, uncached
     finally:
         c.close()
+
+
+def test_the_clock_offset_is_kept_refresh_s_and_then_read_again(localnet: LocalnetHandle) -> None:
+    import time
+
+    # the offset is not moved here: the localnet is shared with tests running beside this one,
+    # and a clock pushed ahead stays ahead (block timestamps never go back)
+    c = RoundCachedAlgod(localnet.token, localnet.algod_server, refresh_s=0.5)
+    path = "/devmode/blocks/offset"
+    try:
+        first = c.algod_request("GET", path)["offset"]
+        sent = c.stats.requests
+        for _ in range(10):
+            assert c.algod_request("GET", path)["offset"] == first
+        assert c.stats.requests == sent  # ten reads of every agent's clock, no request
+        time.sleep(0.6)  # refresh_s is over: the node is asked again
+        assert c.algod_request("GET", path)["offset"] == first
+        assert c.stats.requests == sent + 1
+        assert c.algod_request("GET", path)["offset"] == first
+        assert c.stats.requests == sent + 1
+    finally:
+        c.close()

@@ -95,12 +95,12 @@ def test_facts_round_trip_under_the_keys_the_daemon_always_used(tmp_path: Path) 
         )
         facts.set_drive(1, drive)
         rec = JobRecord(job_id=1, decision=Decision.BID)
-        facts.set_jobs({1: rec})
+        facts.set_job(rec)
         assert journal.fact("pos") == [1.5, -2.0]
         assert (journal.fact("tracked"), journal.fact("scanned")) == ([1, 3], 4)
         assert journal.fact("asset:1") == 99 and journal.fact("exec:1")["distance_m"] == 10.0
         assert journal.fact("spec:1")["resolution_m"] == 0.5
-        assert journal.fact("jobs") == {"1": rec.model_dump(mode="json")}
+        assert journal.fact("job:1") == rec.model_dump(mode="json")  # one fact per record
         assert facts.pos() == (1.5, -2.0) and facts.tracked() == {1, 3}
         assert facts.drive(1) == drive and facts.spec(1) == TaskSpec(resolution_m=0.5)
         assert facts.jobs() == {1: rec} and facts.drive(2) is None

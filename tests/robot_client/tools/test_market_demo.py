@@ -172,3 +172,33 @@ def test_seeded_demo_accounts_repeat_with_the_seed_and_sign() -> None:
     )
     signed = PaymentTxn(addr, sp, addr, 0).sign(sk)  # type: ignore[no-untyped-call]
     assert signed.transaction.sender == addr
+
+
+def test_a_second_sigterm_does_not_cut_the_cleanup_short(tmp_path: Path) -> None:
+    # `timeout` forwards a SIGTERM of its own and `pkill -f` hits parent and child: the
+    # first signal starts the cleanup, the next ones must not interrupt it
+    import subprocess
+    import sys
+    import textwrap
+
+    done = tmp_path / "cleaned"
+    script = textwrap.dedent(
+        f"""
+        import os, signal, time
+        from mob.robot_client.tools.market_demo import sigterm_as_ctrl_c
+        try:
+            with sigterm_as_ctrl_c():
+                try:  # as run_scale_row: the cleanup is the `finally` inside the block
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(5)
+                finally:
+                    os.kill(os.getpid(), signal.SIGTERM)  # during the cleanup
+                    time.sleep(0.2)
+                    open({str(done)!r}, "w").write("ok")
+        except KeyboardInterrupt:
+            pass
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=60)
+    assert res.returncode == 0, res.stderr.decode()[-500:]
+    assert done.read_text() == "ok"

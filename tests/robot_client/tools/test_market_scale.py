@@ -4,13 +4,17 @@ audit balanced, and the row's figures consistent with the chain."""
 
 from __future__ import annotations
 
+import json
+import math
 import os
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from mob.robot_client.tools.market_scale import ScaleOptions, run_scale_row
+from mob.robot_client.tools.market_scale import ScaleOptions, _cells, place_robots, run_scale_row
 from mob.scripts.cli import app
 
 
@@ -28,9 +32,14 @@ def test_clients_beyond_jobs_is_one_line_naming_clients() -> None:
 @pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
 def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     said: list[str] = []
-    opts = ScaleOptions(robots=3, jobs=2, clients=2, seed=1, bid_window_s=10, review_window_s=3)
+    # one able robot in range of each job: the others decline it unpriced, out of range
+    opts = ScaleOptions(
+        robots=3, jobs=2, clients=2, seed=1, bid_window_s=10, review_window_s=3, min_in_range=1
+    )
     row = run_scale_row(opts, tmp_path, said.append)
     assert row.all_final and row.settled == 2, (row.outcomes, said[-5:])
+    assert row.service_radius_m is not None and row.in_range_min == 1
+    _declines_match_distances(tmp_path, row.service_radius_m)
     assert row.contention == "listen" and row.fleet_exit == 0, said[-5:]
     assert row.audit_balanced is True
     # each job is at least request, bids, award, funding, delivery, payment on chain
@@ -46,3 +55,51 @@ def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     assert row.eval_runs >= row.blocks and row.eval_s > 0
     assert 0 <= row.rejected_runs <= row.eval_runs
     assert not any(Path(tmp_path).glob("localnet/localnet.pid"))  # everything stopped
+
+
+def _declines_match_distances(root: Path, radius_m: float) -> None:
+    """Every robot declined `out_of_range` exactly the jobs whose cell centre lies beyond
+    the radius from where it started (a metre of slack either way for its first moves)."""
+    from mob.robot_client.robot.config import DEFAULT_LANDER
+    from mob.robot_client.robot.executor import Frame
+    from mob.robot_client.robot.state import read_status
+
+    frame = Frame(DEFAULT_LANDER)
+    seen = {"far": 0, "near": 0}
+    for robot in json.loads((root / "fleet.json").read_text())["robots"]:
+        x0, y0 = frame.to_xy(*robot["start"])
+        for rec in read_status(Path(robot["state_dir"])).jobs.values():
+            away = math.dist(frame.to_xy(*frame.grid.centre(rec.cell)), (x0, y0))
+            out = rec.decision_text == "declined:out_of_range"
+            if away > radius_m + 1.0:
+                assert out, (robot["state_dir"], rec.job_id, away, rec.decision_text)
+                seen["far"] += 1
+            elif away < radius_m - 1.0:
+                assert not out, (robot["state_dir"], rec.job_id, away)
+                seen["near"] += 1
+    assert seen["far"] > 0 and seen["near"] > 0, seen
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    robots=st.integers(1, 60),
+    jobs=st.integers(1, 40),
+    k=st.integers(1, 10),
+)
+def test_the_automatic_radius_is_the_smallest_that_leaves_every_job_k_able_robots(
+    seed: int, robots: int, jobs: int, k: int
+) -> None:
+    cams = [i % 3 != 2 for i in range(robots)]  # every third robot cannot image
+    cells = _cells(seed, jobs)
+    imaging = [j % 2 == 1 for j in range(jobs)]
+    place = place_robots(seed, cams, cells, imaging, None, k)
+    assert place == place_robots(seed, cams, cells, imaging, None, k)  # seeded
+    able = [sum(1 for c in cams if c or not need) for need in imaging]
+    assert all(n >= min(k, a) for n, a in zip(place.in_range, able, strict=True))
+    tighter = place_robots(seed, cams, cells, imaging, place.service_radius_m - 1.0, k)
+    if place.service_radius_m > 1.0:  # a metre less and some job falls short
+        assert any(n < min(k, a) for n, a in zip(tighter.in_range, able, strict=True))
+    # the starts lie on the jobs' disc, and a given radius is kept as it is
+    assert len(place.starts) == robots
+    assert place_robots(seed, cams, cells, imaging, 7.5, k).service_radius_m == 7.5
