@@ -534,8 +534,6 @@ def bench_market(
 
         if contention not in ("none", "listen"):
             fail(f"--contention: {contention!r} is not one of none, listen")
-        if bidding not in ("once", "descending"):
-            fail(f"--bidding: {bidding!r} is not one of once, descending")
         tuning = {
             "shared_reads": shared_reads,
             "poll_s": poll_s,
@@ -633,11 +631,11 @@ def _bench_market_scale(
 
             row = run_scale_row(o, root, say)
             rows.append(row)
-            if row.all_final and row.audit_balanced is not False and not row.fleet_exit:
+            if row.passed:
                 shutil.rmtree(root, ignore_errors=True)  # ledger, journals, logs: ~60 MB a row
             else:
                 say(f"kept {root} (ledger, journals, fleet.log) to look into")
-    failed = [r for r in rows if not r.all_final or r.audit_balanced is False or r.fleet_exit]
+    failed = [r for r in rows if not r.passed]
     if as_json:
         print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})
         if failed:  # stdout stays one document; the verdict goes to stderr

@@ -109,11 +109,9 @@ class Market:
         intent = self.journal.get(key)
         if intent is None:
             t0 = time.monotonic()  # from the reads that build the group to its block
-            group = build()
-            intent = self.journal.submit(self.algod, key, purpose, group, meta)
-            if intent.state == "confirmed":
-                self.confirm_times.add(time.monotonic() - t0)
-        elif intent.state == "pending":
+            self.record(key, purpose, build, meta)
+            return self.drive(key, since=t0)
+        if intent.state == "pending":
             self.journal.settle(self.algod)  # resend the recorded bytes, nothing new
             intent = cast(Intent, self.journal.get(key))
         if intent.state == "expired":
@@ -130,10 +128,11 @@ class Market:
             intent = self.journal.record(key, purpose, build(), meta)
         return intent
 
-    def drive(self, key: str) -> Intent:
+    def drive(self, key: str, since: float | None = None) -> Intent:
         """Send the recorded group `key` and wait for the chain's answer (only this one: the
-        other pending intents are left to their own callers)."""
-        t0 = time.monotonic()
+        other pending intents are left to their own callers); `since` (monotonic): when its
+        building started, for the confirmation time."""
+        t0 = time.monotonic() if since is None else since
         intent = self.journal.resume(self.algod, key)
         if intent.state == "confirmed":
             self.confirm_times.add(time.monotonic() - t0)

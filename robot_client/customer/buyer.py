@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -76,10 +76,10 @@ class Buyer:
         # requests of this client's orders sent and not yet decided, at most this many: a
         # request lands only while fewer than `request_window` others land before it, and
         # each refused one costs the node a whole evaluator run (None: no limit)
-        self.requests_in_flight = (
+        self.requests_in_flight: AbstractContextManager[Any] = (
             threading.BoundedSemaphore(max_requests_in_flight)
             if max_requests_in_flight is not None
-            else None
+            else nullcontext()
         )
 
     def carrier(self) -> int:

@@ -424,14 +424,8 @@ class OrderRun:
                 break
             pending = next((i for i in mine if i.state == "pending"), None)
             key = pending.key if pending is not None else f"{prefix}:{len(mine)}"
-            slot = self.buyer.requests_in_flight
-            if slot is not None:
-                slot.acquire()
-            try:
+            with self.buyer.requests_in_flight:
                 intent = self.intents.act(key, "request", self._build_request)
-            finally:
-                if slot is not None:
-                    slot.release()
             if intent.state == "confirmed":
                 break
             if intent.state == "expired":

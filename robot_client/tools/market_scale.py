@@ -1,8 +1,8 @@
 """`mob bench market --robots N --jobs M --clients K` (issue 19): the whole market at scale.
 
 One embedded localnet, one IPFS node and one Zenoh router (`MarketDemo`'s), N robots of the
-Table 4.7 datasheets spread on rings around the lander, all agents of one `mob robot fleet`
-process (the daemon's code path), and K clients - each its own account and journal - ordering M
+Table 4.7 datasheets spread over the jobs' region, each with a service radius (`place_robots`),
+all agents of one `mob robot fleet` process (the daemon's code path), and K clients - each its own account and journal - ordering M
 jobs on distinct cells at once. Every job must reach a final state; the audit must balance to
 the µAlgo. The report: wall time from the first order to the last final state, auctions/s,
 txns/s and blocks over that span, p50/p95 from request to settlement, and CPU and peak RSS of
@@ -137,6 +137,11 @@ class ScaleRow(BaseModel):
     rejected_runs: int = 0  # runs whose block go-algorand refused (a group taken out, re-run)
     rejected_s: float = 0.0
 
+    @property
+    def passed(self) -> bool:
+        """Every job final, the audit not unbalanced and the fleet exited 0."""
+        return self.all_final and self.audit_balanced is not False and not self.fleet_exit
+
 
 def _proc_use(role: str, pid: int) -> ProcessUse | None:
     """CPU seconds (user + system, children not included) and peak RSS of a live process."""
@@ -169,7 +174,7 @@ class Placement(BaseModel):
 
 def place_robots(
     seed: int,
-    sheets: list[bool],
+    cameras: list[bool],
     cells: list[str],
     needs_camera: list[bool],
     radius_m: float | None,
@@ -177,7 +182,7 @@ def place_robots(
 ) -> Placement:
     """Seeded uniform starts over the jobs' disc (1 cell edge beyond the farthest centre);
     with `radius_m` None, the smallest whole-metre radius at which every job has
-    `min_in_range` able robots (all of them when fewer exist). `sheets[i]`: robot i carries a
+    `min_in_range` able robots (all of them when fewer exist). `cameras[i]`: robot i carries a
     hyperspectral camera; `needs_camera[j]`: job j is an imaging job."""
     from mob.robot_client.robot.config import DEFAULT_LANDER
     from mob.robot_client.robot.executor import Frame
@@ -188,13 +193,13 @@ def place_robots(
     rng = random.Random(seed + 2)
     starts: list[tuple[float, float]] = []
     xy: list[tuple[float, float]] = []
-    for _ in sheets:
+    for _ in cameras:
         r, a = disc * math.sqrt(rng.random()), rng.uniform(0.0, 2.0 * math.pi)
         lat, lon = frame.to_latlon(r * math.cos(a), r * math.sin(a))
         starts.append((round(lat, 7), round(lon, 7)))
         xy.append(frame.to_xy(*starts[-1]))  # what the robot itself will compute
     able = [
-        sorted(math.dist(c, p) for p, cam in zip(xy, sheets, strict=True) if cam or not need)
+        sorted(math.dist(c, p) for p, cam in zip(xy, cameras, strict=True) if cam or not need)
         for c, need in zip(centres, needs_camera, strict=True)
     ]
     if radius_m is None:
