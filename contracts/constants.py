@@ -20,6 +20,8 @@ BPS = 10_000  # basis points in one
 MAX_PRICE = 10**15
 MAX_CID_LEN = 64  # CIDv0 is 46 chars, CIDv1 base32 sha256 59
 MAX_UNIT_NAME = 8  # ASA unit name limit
+# references one app call may carry: accounts + apps + assets + boxes (MaxAppTotalTxnReferences)
+MAX_CALL_REFS = 8
 MAX_RATING = 5
 # bidders a request can refuse (`request_job(excluded)`): the robots that failed earlier
 # attempts of the same task (`mob order run --retries`)

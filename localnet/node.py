@@ -40,7 +40,7 @@ from mob.localnet.evaluator import (
 )
 from mob.localnet.httpapi import MAX_REQUEST_BYTES
 from mob.localnet.phases import PhaseClock
-from mob.localnet.state import LedgerIndex, addresses_in
+from mob.localnet.state import LedgerIndex, addresses_in, configured_assets
 
 log = logging.getLogger(__name__)
 
@@ -198,6 +198,7 @@ class LocalnetNode:
             block = unpack(raw) if raw else {}
             for stib in block.get("txns") or []:
                 touched.update(addresses_in(stib))
+                touched.update(self._asset_creators(stib))
                 app = int(stib.get("txn", {}).get("apid", 0) or 0)
                 creator = self.index.app_creator(app) if app else None
                 if creator:
@@ -297,6 +298,7 @@ class LocalnetNode:
             # block's (inner) transactions the evaluator did not report gets a probe block.
             for stib in result.block.get("txns") or []:
                 created.update(addresses_in(stib))
+                created.update(self._asset_creators(stib))
             created -= set(result.accounts)
             created.discard(bytes(32))
         if created:
@@ -306,16 +308,26 @@ class LocalnetNode:
             self._evaluate([])
         return rnd, result
 
+    def _asset_creators(self, stib: dict[str, Any]) -> set[bytes]:
+        """Creators of the assets a (possibly inner) asset config changes: the evaluator binary
+        reports no asset creators (evaluator._CREATOR_SCAN), and a manager need not be one."""
+        found = (self.index.asset_creator(a) for a in configured_assets(stib))
+        return {c for c in found if c}
+
     def _probe_targets(self, stxns: list[bytes]) -> set[bytes]:
-        """App accounts a block may change without naming them, which the evaluator would not
+        """Accounts a block may change without naming them, which the evaluator would not
         report: the called apps' and foreign apps' accounts (inner transactions spend from and
-        pay to them), plus accounts marked dirty by the previous block."""
+        pay to them), freeze targets, clawback sources, close-to targets, the creators of
+        reconfigured or destroyed assets, plus accounts marked dirty by the previous block."""
         targets = set(self._dirty)
         for raw in stxns:
-            txn = unpack(raw).get("txn", {})
+            stxn = unpack(raw)
+            txn = stxn.get("txn", {})
             for key in _UNREPORTED_FIELDS:
                 if txn.get(key):
                     targets.add(convert.as_bytes(txn[key]))
+            sender = convert.as_bytes(txn["snd"]) if txn.get("snd") else None
+            targets.update(c for c in self._asset_creators(stxn) if c != sender)
             if txn.get("type") != "appl":
                 continue
             for app in [txn.get("apid", 0), *(txn.get("apfa") or [])]:

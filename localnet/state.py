@@ -242,3 +242,14 @@ def addresses_in(ad: dict[str, Any]) -> Iterable[bytes]:
         yield as_bytes(a)
     for inner in (ad.get("dt") or {}).get("itx") or []:
         yield from addresses_in(inner)
+
+
+def configured_assets(ad: dict[str, Any]) -> Iterable[int]:
+    """Ids of the existing assets a (possibly inner) asset-config transaction reconfigures or
+    destroys, recursively through inner txns: their params live in the creator's account, which
+    the transaction need not name."""
+    txn = ad.get("txn") or {}
+    if txn.get("type") == "acfg" and txn.get("caid"):
+        yield int(txn["caid"])
+    for inner in (ad.get("dt") or {}).get("itx") or []:
+        yield from configured_assets(inner)

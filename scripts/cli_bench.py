@@ -37,10 +37,11 @@ def bench_localnet(
     the node's own ceiling with pre-signed groups posted asynchronously, and where its time
     goes (the node's phase sums from /metrics)."""
 
-    from mob.localnet.bench import run_bench
+    from mob.localnet.bench import block_cost_by_txn_counter, run_bench
     from mob.localnet.bench_async import AsyncRun
     from mob.scripts.common import console, make_table, print_json
 
+    counters = block_cost_by_txn_counter()
     runs: list[AsyncRun] = []
     rows = run_bench(
         samples=samples,
@@ -61,6 +62,7 @@ def bench_localnet(
                 "seed": seed,
                 "command": cmd,
                 "rows": [r.__dict__ for r in rows],
+                "block_cost_by_txn_counter": [{**r.__dict__, "ratio": r.ratio} for r in counters],
                 "async": [{**r.__dict__, "phases": [p.__dict__ for p in r.phases]} for r in runs],
             }
         )
@@ -81,6 +83,13 @@ def bench_localnet(
             r.goal,
         )
     console.print(table)
+    t = make_table(
+        "an empty block vs the txn counter: the wheel's binary (creator scan) vs the node's",
+        ("txn counter", "wheel ms", "node's ms", "x node's"),
+    )
+    for c in counters:
+        t.add_row(f"{c.txn_counter:,}", f"{c.wheel_ms:.0f}", f"{c.ours_ms:.0f}", f"{c.ratio:.1f}")
+    console.print(t)
     for run in runs:
         t = make_table(
             f"where the node's time goes: {run.name} ({run.blocks} blocks, "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import logging
+from collections.abc import Sequence
 from typing import Any
 
 from algosdk import transaction
@@ -36,6 +37,7 @@ from mob.contracts.constants import (
     JOB_BOX,
     JOB_CODE_BOX,
     LISTING_BOX,
+    MAX_CALL_REFS,
     MAX_CID_LEN,
     MAX_DURATION,
     MAX_PRICE,
@@ -686,14 +688,29 @@ class TemplateClient(AppClient):
         return self.send(self.add_bid, bidder, self.job(job_id), price)
 
     def add_bid(
-        self, atc: AtomicTransactionComposer, bidder: Signer, job: JobInfo, price: int
+        self,
+        atc: AtomicTransactionComposer,
+        bidder: Signer,
+        job: JobInfo,
+        price: int,
+        rivals: Sequence[str] = (),
     ) -> None:
         """[pay bidder->Template (collateral + rep box MBR if new), appl bid(pay, job,
-        price)] into `atc`; `job` is the job box as read (the outbid leader's rep box)."""
+        price)] into `atc`; `job` is the job box as read (the outbid leader's rep box).
+
+        `rivals`: bidders whose bids may land first (announced intents, most likely first).
+        The bid credits the collateral of whoever leads when it lands, so their rep boxes are
+        referenced too, as many as the call's references allow: a valid bid is then not refused
+        for naming a leader that was outbid in the meantime."""
         amount = collateral_for(price, job.collateral_bps) + self.rep_mbr_if_missing(bidder.address)
         boxes = [job_box_name(job.job_id), rep_box_name(bidder.address)]
-        if job.best_bidder is not None and job.best_bidder != bidder.address:
-            boxes.append(rep_box_name(job.best_bidder))  # its collateral is credited back
+        for leader in (job.best_bidder, *rivals):
+            if len(boxes) >= MAX_CALL_REFS:
+                break
+            if leader is not None and leader != bidder.address:
+                box = rep_box_name(leader)  # its collateral is credited back
+                if box not in boxes:
+                    boxes.append(box)
         self.add_call(
             atc, bidder, "bid", [self.payment(bidder, amount), job.job_id, price], boxes=boxes
         )

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from typing import Any, cast
 
 from algosdk.error import AlgodHTTPError
@@ -67,9 +68,10 @@ class Market:
         self.confirm_times = confirm_times(str(getattr(algod, "algod_address", "")))
 
     # -- group builders (the typed clients' `add_<method>` builders, signed unsent) -------
-    def build_bid(self, job: JobInfo, price: int) -> SignedGroup:
-        """[pay collateral (+ rep box MBR), appl bid(pay, job, price)] (`add_bid`)."""
-        return signed_group(self.tc.add_bid, self.me, job, price)
+    def build_bid(self, job: JobInfo, price: int, rivals: Sequence[str] = ()) -> SignedGroup:
+        """[pay collateral (+ rep box MBR), appl bid(pay, job, price)] (`add_bid`); `rivals`:
+        bidders who may lead when it lands (their rep boxes are referenced too)."""
+        return signed_group(self.tc.add_bid, self.me, job, price, rivals)
 
     def build_award(self, job_id: int) -> SignedGroup:
         """The winner awards itself when the client does not (it then sponsors the Job MBR)."""

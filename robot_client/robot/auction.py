@@ -340,10 +340,11 @@ class Auction:
         tried = self.ctx.journal.get(key)
         if tried is not None and tried.state != "pending":
             return
+        rivals = self.intents.rivals(job.job_id) if self.intents is not None else []
         market.record(
             key,
             Purpose.BID,
-            lambda: market.build_bid(job, price),
+            lambda: market.build_bid(job, price, rivals),
             {"job_id": job.job_id, "price": price},
         )
         self._in_flight[job.job_id] = (price, self._sender.submit(market.drive, key))

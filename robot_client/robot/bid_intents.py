@@ -84,6 +84,15 @@ class BidIntents:
         except Exception as exc:
             log.debug("intent not sent: %s", exc)
 
+    def rivals(self, job_id: int) -> list[str]:
+        """Who announced a bid on `job_id`, newest first: any of them may lead when our bid
+        lands, and the bid must then reference that leader's rep box (`add_bid(rivals=)`)."""
+        out: list[str] = []
+        for h in reversed(self._heard.get(job_id, ())):
+            if h.sender not in out:
+                out.append(h.sender)
+        return out
+
     # -- the decision ----------------------------------------------------------------------------
     def hold(
         self,

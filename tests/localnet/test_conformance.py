@@ -284,6 +284,45 @@ def test_asa_opt_in_and_transfer(algod: AlgodClient, funded) -> None:  # type: i
     assert algod.account_info(holder)["min-balance"] == 200_000
 
 
+def test_a_manager_who_is_not_the_creator_reconfigures_and_destroys_an_asset(
+    algod: AlgodClient,
+    funded,  # type: ignore[no-untyped-def]
+) -> None:
+    """The params live in the creator's account, which these transactions do not name."""
+    csk, creator = funded(1_000_000)
+    msk, manager = funded(1_000_000)
+    _, reserve = account.generate_account()
+    sp = algod.suggested_params()
+    create = transaction.AssetConfigTxn(
+        creator,
+        sp,
+        total=5,
+        decimals=0,
+        default_frozen=False,
+        unit_name="M",
+        asset_name="m",
+        manager=manager,
+        reserve=creator,  # an address left empty at creation can never be set
+        strict_empty_address_check=False,
+    )
+    asset_id = send(algod, create.sign(csk))["asset-index"]
+    assert algod.account_info(creator)["min-balance"] == 200_000
+    reconfigure = transaction.AssetConfigTxn(
+        manager, sp, index=asset_id, manager=manager, reserve=reserve,
+        strict_empty_address_check=False,
+    )  # fmt: skip
+    send(algod, reconfigure.sign(msk))
+    created = algod.account_info(creator)["created-assets"]
+    assert [a["params"].get("reserve") for a in created] == [reserve]
+    destroy = transaction.AssetDestroyTxn(manager, sp, asset_id)
+    send(algod, destroy.sign(msk))
+    after = algod.account_info(creator)
+    assert after.get("created-assets", []) == []
+    assert after["min-balance"] == 100_000
+    with pytest.raises(AlgodHTTPError):
+        algod.asset_info(asset_id)
+
+
 def test_rekey_then_spend_through_inner_transaction(algod: AlgodClient, app, funded) -> None:  # type: ignore[no-untyped-def]
     app_id, _, _ = app
     esk, escrow = funded(1_000_000)

@@ -396,3 +396,40 @@ def test_simulate_under_concurrent_reads_and_writes_keeps_the_ledger_sound(local
         t.join()
     assert not errors, errors[:3]
     assert client.account_info(b)["amount"] == paid
+
+
+def test_the_evaluator_no_longer_scans_for_asset_creators(tmp_path: Path) -> None:
+    """The binary's driver looked up every index up to the txn counter after each block to
+    report asset creators (evaluator._CREATOR_SCAN): blocks grew slower with every transaction
+    ever made. Patched, a block reports only the accounts its transactions name, whatever the
+    counter; the node probes the creators itself (test_conformance's manager test)."""
+    import base64
+
+    from algosdk import encoding
+
+    from mob.localnet.evaluator import _CREATOR_SCAN, GENESIS_HASH, GENESIS_ID, Evaluator
+
+    sk, creator = account.generate_account()
+    ev = Evaluator(tmp_path)
+    ev.init(1_700_000_000, [(encoding.decode_address(creator), 10**12)])
+    binary = ev.install_binary().read_bytes()
+    assert _CREATOR_SCAN not in binary
+    sp = transaction.SuggestedParams(
+        fee=1000,
+        first=ev.latest_round(),
+        last=ev.latest_round() + 1000,
+        gh=base64.b64encode(GENESIS_HASH).decode(),
+        gen=GENESIS_ID,
+        flat_fee=True,
+    )
+    create = transaction.AssetConfigTxn(
+        creator, sp, total=1, decimals=0, default_frozen=False, unit_name="A", asset_name="a",
+        strict_empty_address_check=False,
+    )  # fmt: skip
+    made = ev.eval([base64.b64decode(encoding.msgpack_encode(create.sign(sk)))])
+    assert encoding.decode_address(creator) in made.accounts
+    # A counter far beyond any real one: the scan would take seconds and report the creator.
+    ev._patch_header(ev.latest_round(), {"tc": 200_000})
+    empty = ev.eval([])
+    assert empty.accounts == {}
+    assert int(ev.header(ev.latest_round())["tc"]) == 200_000

@@ -135,3 +135,17 @@ def test_an_intent_is_a_signed_mesh_message_with_checked_fields() -> None:
         BidIntent(market=MARKET, job_id=3, bid_count=-1, price_microalgo=9)
     with pytest.raises(MessageRejected):  # a bid notice is not an intent
         Verifier().verify(sign_message("intent", body, sk), "bid")
+
+
+def test_rivals_are_who_announced_on_the_job_newest_first_each_once() -> None:
+    clock = Clock()
+    bi = intents(clock)
+    other = "OTHER" + "C" * 53
+    assert bi.rivals(7) == []
+    hear(bi, RIVAL, 7, 0, 900)
+    hear(bi, other, 7, 0, 950)
+    hear(bi, other, 8, 0, 800)  # another job
+    hear(bi, ME, 7, 0, 700)  # our own echo is not heard
+    hear(bi, RIVAL, 7, 1, 850)
+    assert bi.rivals(7) == [RIVAL, other]
+    assert bi.rivals(8) == [other]

@@ -76,6 +76,38 @@ def test_bid_group_is_journalled_sent_once_and_resumed(
     journal.close()
 
 
+def test_a_bid_built_on_a_stale_read_lands_when_it_names_the_rival_who_led_first(
+    localnet: LocalnetHandle, tmp_path: Path
+) -> None:
+    """Two robots read the same job and bid at once; the first to land leads, and the bid
+    credits the leader's collateral, so the second must reference the first's rep box. From
+    the stale read alone it is refused; naming the announced rival (`rivals=`), the same lower
+    bid is taken."""
+    tc, client = new_market(localnet)
+    buyer = Buyer(localnet.algod(), tc.app_id, client, orders_dir=tmp_path / "orders")
+    order = OrderRequest(cell=cell_near(5, 5), reserve_microalgo=50_000_000, bid_window_s=60)
+    with buyer.place(order) as run:
+        job_id = run.post()
+    markets = []
+    for name in "abc":
+        sk, addr = localnet.new_account(200_000_000)
+        markets.append(Market(localnet.algod(), tc.app_id, Signer(addr, sk), TxnJournal(tmp_path / f"{name}.sqlite")))  # fmt: skip
+    first, blind, named = markets
+    stale = tc.job(job_id)  # nobody leads yet
+    assert (
+        first.send("bid:1", "bid", lambda: first.build_bid(stale, 40_000_000)).state == "confirmed"
+    )
+    refused = blind.send("bid:1", "bid", lambda: blind.build_bid(stale, 30_000_000))
+    assert refused.state == "failed" and "invalid Box reference" in (refused.error or "")
+    rivals = [blind.me.address, first.me.address]
+    taken = named.send("bid:1", "bid", lambda: named.build_bid(stale, 30_000_000, rivals))
+    assert taken.state == "confirmed"
+    st = tc.job(job_id)
+    assert (st.bid_count, st.best_price, st.best_bidder) == (2, 30_000_000, named.me.address)
+    for m in markets:
+        m.journal.close()
+
+
 def test_execution_is_simulated_and_the_artefact_deterministic() -> None:
     ds = get_datasheet("j100_0003")
     frame = Frame(DEFAULT_LANDER)
