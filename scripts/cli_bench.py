@@ -517,6 +517,14 @@ def bench_market(
         help="With --robots and the automatic radius: robots able to do each job within it "
         "(3: about 7 on average at 100 robots, near the thesis's 6-robot auctions).",
     ),
+    capacity: int = typer.Option(
+        2,
+        "--capacity",
+        min=1,
+        max=100,
+        help="With --robots: each robot's auctions led + jobs won at once (`mob robot run "
+        "--capacity`; a thesis robot does one task).",
+    ),
     bidding: str = typer.Option(
         "once",
         "--bidding",
@@ -530,6 +538,12 @@ def bench_market(
         help="With --robots: listen (each robot announces its bid on the mesh and holds one an "
         "announced rival would make the chain refuse; our variant) or none (the thesis: every "
         "robot bids at once, most of those bids refused).",
+    ),
+    keep: bool = typer.Option(
+        False,
+        "--keep",
+        help="With --robots: keep every row's directory (ledger, journals, fleet.log), "
+        "not only a failing row's.",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
@@ -553,8 +567,9 @@ def bench_market(
             "request_window": request_window,
             "service_radius_m": service_radius_m,
             "min_in_range": min_in_range,
+            "capacity": capacity,
         }
-        _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning)
+        _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning, keep)
         return
 
     from mob.robot_client.tools.market_bench import run_market_bench
@@ -596,6 +611,7 @@ def _bench_market_scale(
     baseline: bool,
     as_json: bool,
     tuning: dict[str, Any],
+    keep: bool = False,
 ) -> None:
     import shutil
     import tempfile
@@ -640,10 +656,10 @@ def _bench_market_scale(
 
             row = run_scale_row(o, root, say)
             rows.append(row)
-            if row.passed:
+            if row.passed and not keep:
                 shutil.rmtree(root, ignore_errors=True)  # ledger, journals, logs: ~60 MB a row
             else:
-                say(f"kept {root} (ledger, journals, fleet.log) to look into")
+                say(f"kept {root} (ledger, journals, fleet.log)")
     failed = [r for r in rows if not r.passed]
     if as_json:
         print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})

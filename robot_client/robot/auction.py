@@ -298,7 +298,7 @@ class Auction:
         radius = self.ctx.cfg.service_radius_m
         if radius is None or ChainKind(job.kind) is ChainKind.PROCESS:
             return False
-        cx, cy = self.ctx.frame.task_waypoints(h3.int_to_str(job.cell), TaskKind.IMAGE)[0]
+        cx, cy = self.ctx.frame.centre_xy(h3.int_to_str(job.cell))
         away = math.dist((cx, cy), (self.books.pos[0], self.books.pos[1]))
         if away <= radius:
             return False

@@ -3,7 +3,7 @@
 Under the thesis's protocol every robot that wants a job bids the same next price at the same
 moment (one contract step under the best rival), so of N robots at most one bid per block and
 per job is taken and the other N-1 are refused. On a real network a refused transaction costs
-little; on the embedded localnet each one costs a whole evaluator run (~0.25 s, counted by `mob
+little; on the embedded localnet each one costs a whole evaluator run (~0.1 s idle, counted by `mob
 bench market`), and at 100 robots the node spends its time refusing bids.
 
 With `listen`, a robot tells the mesh which bid it is about to send (a signed `BidIntent`: the

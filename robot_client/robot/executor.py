@@ -11,6 +11,7 @@ seconds in the demo while odometry and energy stay those of the full drive.
 from __future__ import annotations
 
 import bisect
+import functools
 import logging
 import math
 import time
@@ -90,14 +91,30 @@ class Frame:
         arr = np.asarray(out, dtype=np.float64).reshape(-1)
         return float(arr[0]), float(arr[1])
 
+    def centre_xy(self, cell: str) -> tuple[float, float]:
+        """The cell centre in lander metres (a pure function of lander and cell: kept once
+        per process, so a fleet's agents placing the same job compute it once)."""
+        return _centre_xy((float(self.lander[0]), float(self.lander[1])), cell)
+
     def task_waypoints(self, cell: str, kind: TaskKind) -> list[tuple[float, float]]:
         """Cell centre, then (mapping) the centroids of its six triangles."""
-        c = self.grid.centre(cell)
-        cx, cy = self.to_xy(c[0], c[1])
+        cx, cy = self.centre_xy(cell)
         wps = [(cx, cy)]
         if kind is TaskKind.MAP:
             wps += [(cx + x, cy + y) for x, y in cell_coverage(cell, self.grid).waypoints]
         return wps
+
+
+@functools.lru_cache(maxsize=16)
+def _frame(lander: tuple[float, float]) -> Frame:
+    return Frame(lander)
+
+
+@functools.lru_cache(maxsize=8192)
+def _centre_xy(lander: tuple[float, float], cell: str) -> tuple[float, float]:
+    frame = _frame(lander)
+    c = frame.grid.centre(cell)
+    return frame.to_xy(c[0], c[1])
 
 
 @dataclass(frozen=True)

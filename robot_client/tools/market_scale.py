@@ -50,7 +50,7 @@ class ScaleOptions(BaseModel):
         ge=0,
         le=10,
         description="the localnet's batching: one block of every group queued in this many s "
-        "(0: dev mode, a block per group - one evaluator run of ~0.2 s each)",
+        "(0: dev mode, a block per group - one evaluator run of ~0.1 s each)",
     )
 
     shared_reads: bool = Field(
