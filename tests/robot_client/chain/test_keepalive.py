@@ -36,8 +36,7 @@ def test_same_answers_as_algosdk_and_one_connection(localnet: LocalnetHandle) ->
         assert isinstance(raw, bytes) and len(raw) > 0
         for _ in range(5):
             kept.status()
-        pool = kept._http._transport._pool  # type: ignore[attr-defined]
-        assert len(pool.connections) == 1  # every request above on one kept-alive connection
+        assert kept._pool.opened == 1  # every request above on one kept-alive connection
         with pytest.raises(AlgodHTTPError) as exc:
             kept.account_info("NOT-AN-ADDRESS")
         with pytest.raises(AlgodHTTPError) as stock_exc:
@@ -57,3 +56,40 @@ def test_an_unreachable_algod_is_an_outage() -> None:
         assert fault is not None and fault.service == Service.ALGOD
     finally:
         kept.close()
+
+
+def test_a_connection_the_server_closed_meanwhile_is_replaced_once() -> None:
+    """A server may drop an idle kept-alive connection; the next request on it fails at once
+    and goes again on a fresh connection. A server that never answers stays an outage."""
+    import socket
+    import threading
+
+    served: list[int] = []
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = listener.accept()
+            except OSError:
+                return
+            with conn:
+                if conn.recv(65536):
+                    served.append(1)
+                    body = b'{"last-round": %d}' % len(served)
+                    conn.sendall(
+                        b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\n"
+                        b"Content-Length: %d\r\n\r\n%s" % (len(body), body)
+                    )
+                # then close without saying so: the client kept the connection for reuse
+
+    threading.Thread(target=serve, daemon=True).start()
+    kept = KeepAliveAlgodClient("x" * 64, f"http://127.0.0.1:{port}", timeout_s=2.0)
+    try:
+        assert kept.status()["last-round"] == 1
+        assert kept.status()["last-round"] == 2  # the first connection was gone: a second one
+        assert kept._pool.opened == 2
+    finally:
+        kept.close()
+        listener.close()
