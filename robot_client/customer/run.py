@@ -325,7 +325,13 @@ class OrderRun:
         if job is None:
             return self._ended(self._gone())
         if job.status == Status.OPEN and job.bid_count == 0:
-            return self._ended(self.expire(job))
+            expired = self.expire(job)
+            if expired is not None:
+                return self._ended(expired)
+            landed = self._job(job.job_id)  # a bid landed after our read: award it
+            if landed is None:
+                return self._ended(self._gone())
+            job = landed
         jc = self.award(job)
         st = self.fund(jc)
         if st is None:
@@ -546,8 +552,12 @@ class OrderRun:
         self.save()
         return cur if cur is None else self._job(job_id)
 
-    def expire(self, job: JobInfo) -> str:
-        """Nobody bid: expire the job (its request MBR comes back); the outcome `no_bids`."""
+    def expire(self, job: JobInfo) -> str | None:
+        """Nobody bid: expire the job (its request MBR comes back); the outcome `no_bids`.
+
+        None: the expiry was refused because a bid had landed after our read (a block's
+        programs see the previous block's time, so a bid can still land once our clock has
+        passed the deadline, and our expiry then names no leader's rep box): award it instead."""
 
         def gone() -> bool:
             j = self._job(job.job_id)
@@ -562,6 +572,12 @@ class OrderRun:
                 retry_rule="expire_after_deadline",
             )
         except OrderError as exc:
+            now = self._job(job.job_id)
+            if now is not None and now.status == Status.OPEN and now.bid_count > 0:
+                log.info(
+                    "job %d: a bid landed before our expiry (%s): awarding it", job.job_id, exc
+                )
+                return None
             log.info("job %d: expire refused: %s", job.job_id, exc)
         return "no_bids"
 
@@ -749,7 +765,10 @@ class OrderRun:
         """Step 6: close the finished job (MBRs credited to us) and withdraw what we are
         owed."""
         try:
-            if self.tc.job_exists(job_id):
+            # only a job with a Job app is closed here (an expired one is gone already; one
+            # still OPEN has nothing to close)
+            job = self.tc.job(job_id) if self.tc.job_exists(job_id) else None
+            if job is not None and job.job_app:
                 self._attempt(
                     f"close:{job_id}",
                     "close",
@@ -758,6 +777,10 @@ class OrderRun:
                 )
         except (OrderError, ContractsError) as exc:
             log.info("job %d: close refused: %s", job_id, exc)
+        except AlgodHTTPError as exc:
+            if exc.code != 404:
+                raise
+            log.info("job %d: closed by someone else meanwhile (%s)", job_id, exc)
 
         def refundable() -> int:
             rep = self.tc.reputation(self.me.address)

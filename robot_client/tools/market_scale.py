@@ -11,6 +11,7 @@ the fleet, the localnet and the clients' process (from /proc, so Linux only).
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import random
@@ -22,6 +23,8 @@ from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+log = logging.getLogger(__name__)
 
 ROBOT_FUNDS = 1_000_000_000
 CLIENT_FUNDS = 20_000_000_000
@@ -348,6 +351,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 res = buyers[j % opts.clients].run(req, policy=Policy.VERIFY, name=f"order-{j}")
             except Exception as exc:  # one failed order is a row's finding, not its end
                 say(f"order {j} failed: {type(exc).__name__}: {exc}")
+                log.warning("order %d failed", j, exc_info=True)  # where, for the kept logs
                 res = OrderResult(
                     job_id=0,
                     kind=str(req.kind),

@@ -108,6 +108,33 @@ def test_a_bid_built_on_a_stale_read_lands_when_it_names_the_rival_who_led_first
         m.journal.close()
 
 
+def test_an_expiry_refused_because_a_bid_landed_after_the_read_awards_the_bid(
+    localnet: LocalnetHandle, tmp_path: Path
+) -> None:
+    """The client read the job with no bids, then a bid landed before the deadline: its expiry
+    (built from that read, so naming no leader's rep box) is refused, and `expire` says so
+    (None: award it) instead of ending the order `no_bids` over a live bid."""
+    import time
+
+    from mob.contracts.constants import Status
+
+    tc, client = new_market(localnet)
+    buyer = Buyer(localnet.algod(), tc.app_id, client, orders_dir=tmp_path / "orders")
+    order = OrderRequest(cell=cell_near(5, 5), reserve_microalgo=50_000_000, bid_window_s=4)
+    sk, addr = localnet.new_account(200_000_000)
+    m = Market(localnet.algod(), tc.app_id, Signer(addr, sk), TxnJournal(tmp_path / "r.sqlite"))
+    with buyer.place(order) as run:
+        job_id = run.post()
+        stale = tc.job(job_id)
+        assert stale.bid_count == 0
+        assert m.send("bid:1", "bid", lambda: m.build_bid(stale, 40_000_000)).state == "confirmed"
+        time.sleep(max(0.0, stale.bid_deadline - chain_now(localnet.algod())) + 1.5)
+        assert run.expire(stale) is None
+        st = tc.job(job_id)
+        assert (st.status, st.bid_count, st.best_bidder) == (Status.OPEN, 1, addr)
+    m.journal.close()
+
+
 def test_execution_is_simulated_and_the_artefact_deterministic() -> None:
     ds = get_datasheet("j100_0003")
     frame = Frame(DEFAULT_LANDER)
