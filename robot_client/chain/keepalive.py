@@ -59,37 +59,40 @@ class _Pool:
         self, method: str, path: str, body: bytes | None, headers: dict[str, str], timeout: float
     ) -> tuple[int, bytes]:
         with self._lock:
-            conn, reused = (self._idle.pop(), True) if self._idle else (None, False)
-        for attempt in (0, 1):
-            if conn is None:
-                conn, reused = self._new(), False
+            idle = self._idle.pop() if self._idle else None
+        if idle is not None:
             try:
-                conn.timeout = timeout
-                if conn.sock is not None:
-                    conn.sock.settimeout(timeout)
-                conn.request(method, self.base + path, body=body, headers=headers)
-                resp = conn.getresponse()
-                data = resp.read()
+                return self._exchange(idle, method, path, body, headers, timeout)
             except _STALE:
-                conn.close()
-                conn = None
-                if reused and attempt == 0:
-                    continue
-                raise
-            except BaseException:
-                conn.close()
-                raise
-            if resp.will_close:
-                conn.close()
-            else:
-                with self._lock:
-                    if len(self._idle) < KEPT_CONNECTIONS:
-                        self._idle.append(conn)
-                        conn = None
-                if conn is not None:
-                    conn.close()
-            return resp.status, data
-        raise AssertionError("unreachable")  # pragma: no cover
+                pass  # closed by the server while idle: once more on a fresh connection
+        return self._exchange(self._new(), method, path, body, headers, timeout)
+
+    def _exchange(
+        self,
+        conn: http.client.HTTPConnection,
+        method: str,
+        path: str,
+        body: bytes | None,
+        headers: dict[str, str],
+        timeout: float,
+    ) -> tuple[int, bytes]:
+        try:
+            conn.timeout = timeout
+            if conn.sock is not None:
+                conn.sock.settimeout(timeout)
+            conn.request(method, self.base + path, body=body, headers=headers)
+            resp = conn.getresponse()
+            data = resp.read()
+        except BaseException:
+            conn.close()
+            raise
+        with self._lock:
+            keep = not resp.will_close and len(self._idle) < KEPT_CONNECTIONS
+            if keep:
+                self._idle.append(conn)
+        if not keep:
+            conn.close()
+        return resp.status, data
 
     def close(self) -> None:
         with self._lock:

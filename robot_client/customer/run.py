@@ -767,7 +767,7 @@ class OrderRun:
         try:
             # only a job with a Job app is closed here (an expired one is gone already; one
             # still OPEN has nothing to close)
-            job = self.tc.job(job_id) if self.tc.job_exists(job_id) else None
+            job = self._job(job_id)
             if job is not None and job.job_app:
                 self._attempt(
                     f"close:{job_id}",
