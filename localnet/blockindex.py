@@ -126,7 +126,12 @@ def _b(raw: Any) -> bytes:
 
 def fetch_block(algod: AlgodClient, rnd: int) -> dict[str, Any]:
     """Block `rnd` as go-algorand encodes it (`GET /v2/blocks/{round}?format=msgpack`); byte
-    strings stay bytes, logs keep their raw bytes."""
+    strings stay bytes, logs keep their raw bytes. A client that decodes blocks once for
+    many readers (`RoundCachedAlgod.decoded_block`, a fleet's) answers it: the dict is then
+    shared, and callers only read it."""
+    shared = getattr(algod, "decoded_block", None)
+    if shared is not None:
+        return cast(dict[str, Any], shared(rnd))
     raw = algod.block_info(rnd, response_format="msgpack")
     data = msgpack.unpackb(
         cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"

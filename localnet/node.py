@@ -139,6 +139,7 @@ class LocalnetNode:
         self._stop = threading.Event()
         self._batcher: threading.Thread | None = None
         self._last_block_time = time.time()
+        self._committed_at: float | None = None  # wall time of this process's last block
         self._dirty: set[bytes] = set()
         self._probe_counter = 0
         self.phases = PhaseClock()  # where the time goes: /metrics, `mob bench localnet`
@@ -251,13 +252,15 @@ class LocalnetNode:
         hdr = self.evaluator.header(self.latest_round()) or {}
         return int(hdr.get("ts", 0))
 
-    def _evaluate(self, stxns: list[bytes]) -> tuple[int, EvalResult]:
+    def _evaluate(self, stxns: list[bytes], proposed: int | None = None) -> tuple[int, EvalResult]:
+        """Evaluate and commit one block of `stxns`, stamped `proposed` (a batch's start) or
+        now, and never before the previous block."""
         with self._lock:
             # one `block` measure per outermost call: the probe blocks it makes count in it
             self._depth += 1
             t0 = time.perf_counter()
             try:
-                rnd, result = self._evaluate_locked(stxns)
+                rnd, result = self._evaluate_locked(stxns, proposed)
             finally:
                 self._depth -= 1
                 if not self._depth:
@@ -267,14 +270,29 @@ class LocalnetNode:
         log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
         return rnd, result
 
-    def _evaluate_locked(self, stxns: list[bytes]) -> tuple[int, EvalResult]:
+    def _stamp_if_quiet(self) -> None:
+        """Programs read the previous block's timestamp; after a quiet spell (no block for
+        `max_timestamp_lag_s`) stamp a fresh empty block first so time-based rules see (almost)
+        the present. A node busy committing is not quiet, however old its last stamp."""
+        lag = self.max_timestamp_lag_s
+        if not lag or self._now() - self.latest_timestamp() <= lag:
+            return
+        if self._committed_at is not None and time.time() - self._committed_at <= lag:
+            return
+        self._evaluate([])
+
+    def _evaluate_locked(
+        self, stxns: list[bytes], proposed: int | None = None
+    ) -> tuple[int, EvalResult]:
+        if stxns and proposed is None:
+            self._stamp_if_quiet()  # a batch did so once, before its first run
         prev_ts = self.latest_timestamp()
-        now = self._now()
-        if stxns and self.max_timestamp_lag_s and now - prev_ts > self.max_timestamp_lag_s:
-            # Programs read the previous block's timestamp; after a quiet spell stamp a fresh
-            # empty block first so time-based rules see (almost) the present.
-            self._evaluate([])
-            prev_ts = self.latest_timestamp()
+        # The block's time is when it was proposed - as an Algorand proposer stamps the block
+        # it assembles - not when its evaluation ended: a batch whose refusals took 20 s of
+        # reruns would otherwise stamp the 20 s on, and the groups queued meanwhile, sent
+        # before their deadlines, would all be refused in the next block (issue 19: 105 bids
+        # in one batch, 30 s of reruns).
+        stamp = self._now() if proposed is None else proposed
         probes = self._probe_targets(stxns)
         t0 = time.perf_counter()
         try:
@@ -285,13 +303,13 @@ class LocalnetNode:
             raise
         self.phases.add_txns(len(stxns))
         rnd = int(result.block.get("rnd", 0))
-        ts = max(prev_ts, self._now())
+        ts = max(prev_ts, stamp)
         self.evaluator.set_block_timestamp(rnd, ts)
         result.block["ts"] = ts
         with self.phases.timed("index"):
             self.index.apply_block(result, rnd)
         self._dirty.clear()
-        self._last_block_time = time.time()
+        self._last_block_time = self._committed_at = time.time()
         created = _inner_created_apps(result.block)
         if stxns:
             # Every account a transaction can change must read current: any party of the
@@ -456,35 +474,58 @@ class LocalnetNode:
                         for p in batch:
                             if self._waiting.get(p.txid) is p:
                                 del self._waiting[p.txid]
+                    took = time.perf_counter() - started
+                    if took > 1.0:  # what a loaded node's groups wait for (issue 19)
+                        log.info(
+                            "batch of %d groups: committed in %.2f s, %d refused; its "
+                            "oldest group waited %.2f s for it",
+                            len(batch),
+                            took,
+                            sum(p.error is not None for p in batch),
+                            started - min(p.queued for p in batch),
+                        )
 
     def _commit_batch(self, batch: list[_Pending]) -> None:
         remaining = list(batch)
-        while remaining:
-            stxns = [s for p in remaining for s in p.stxns]
-            try:
-                rnd, _ = self._evaluate(stxns)
-            except RejectedError as exc:
-                culprit = self._culprit(remaining, exc)
-                if culprit is None:
-                    # Cannot tell which group failed: fall back to one block per group.
+        refused: list[_Pending] = []
+        with self._lock:
+            self._stamp_if_quiet()
+            proposed = self._now()  # every run of this batch proposes the same block
+        try:
+            while remaining:
+                stxns = [s for p in remaining for s in p.stxns]
+                try:
+                    rnd, _ = self._evaluate(stxns, proposed)
+                except RejectedError as exc:
+                    culprit = self._culprit(remaining, exc)
+                    if culprit is None:
+                        # Cannot tell which group failed: fall back to one block per group.
+                        for p in remaining:
+                            self._commit_single(p)
+                        return
+                    log.info("batch of %d groups: %s refused: %s", len(remaining), culprit.txid,
+                             exc.message[-200:])  # fmt: skip
+                    culprit.error = exc
+                    refused.append(culprit)
+                    remaining.remove(culprit)
+                    continue
+                except Exception as exc:  # evaluator crash: fail every waiter, keep serving
                     for p in remaining:
-                        self._commit_single(p)
+                        p.error = RejectedError(f"evaluator failure: {exc}")
+                        p.done.set()
                     return
-                log.info("batch of %d groups: %s refused: %s", len(remaining), culprit.txid,
-                         exc.message[-200:])  # fmt: skip
-                culprit.error = exc
-                culprit.done.set()
-                remaining.remove(culprit)
-                continue
-            except Exception as exc:  # evaluator crash: fail every waiter, keep serving
                 for p in remaining:
-                    p.error = RejectedError(f"evaluator failure: {exc}")
+                    p.round = rnd
                     p.done.set()
                 return
-            for p in remaining:
-                p.round = rnd
+        finally:
+            # A refused group is answered only once the rest of its batch is in a block: a
+            # group is often refused because another one of the batch got there first (an
+            # award, a lower bid), and its sender's next read must show that winner, not the
+            # state the refusal contradicts (a client then took its award's refusal for a
+            # real error: issue 19).
+            for p in refused:
                 p.done.set()
-            return
 
     def _commit_single(self, p: _Pending) -> None:
         try:

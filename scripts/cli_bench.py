@@ -539,6 +539,16 @@ def bench_market(
         "announced rival would make the chain refuse; our variant) or none (the thesis: every "
         "robot bids at once, most of those bids refused).",
     ),
+    listen_s: float = typer.Option(
+        0.0,
+        "--listen-s",
+        min=0.0,
+        max=30.0,
+        help="With --robots and --contention listen: the longest a robot waits between "
+        "announcing a bid and sending it (this x price / reserve: cheaper bids go first), so "
+        "that a rival's lower bid announced at the same time holds ours (`intent_listen_s`; "
+        "0: send right after the announcement).",
+    ),
     keep: bool = typer.Option(
         False,
         "--keep",
@@ -568,6 +578,7 @@ def bench_market(
             "service_radius_m": service_radius_m,
             "min_in_range": min_in_range,
             "capacity": capacity,
+            "listen_s": listen_s,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning, keep)
         return

@@ -78,6 +78,13 @@ def run(
     intent_hold: float = typer.Option(
         3.0, "--intent-hold", help="With --contention listen: longest hold per job state, s."
     ),
+    intent_listen: float = typer.Option(
+        0.0,
+        "--intent-listen",
+        help="With --contention listen: the longest wait, s, between announcing a bid and "
+        "sending it (this x price / reserve: cheaper bids go first), so that a rival who "
+        "announced a lower one at the same time is heard first (0: at once).",
+    ),
     service_radius: float | None = typer.Option(
         None,
         "--service-radius",
@@ -155,6 +162,7 @@ def run(
             bidding=cast(Bidding, bidding),
             contention=cast(Contention, contention),
             intent_hold_s=intent_hold,
+            intent_listen_s=intent_listen,
             service_radius_m=service_radius,
             poll_s=poll,
             terrain_seed=terrain_seed,
@@ -219,9 +227,12 @@ def fleet(
             if not robot.key_file.is_file():
                 fail(f"--config: robots.{i}.key_file: no such file {robot.key_file}")
         logging.getLogger("mob.robot_client").setLevel(logging.INFO)
-        if not logging.getLogger().handlers:
-            logging.basicConfig(
-                format="%(asctime)s %(threadName)s %(name)s %(levelname)s %(message)s"
+        root = logging.getLogger()
+        if not root.handlers:
+            logging.basicConfig()
+        for handler in root.handlers:  # each agent's thread is named after it
+            handler.setFormatter(
+                logging.Formatter("%(asctime)s %(threadName)s %(name)s %(levelname)s %(message)s")
             )
         agents = Fleet(cfg)
         if not as_json:

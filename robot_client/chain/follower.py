@@ -33,6 +33,9 @@ class EventFollower:
         if next_round is None:
             next_round = int(cast(dict[str, Any], algod.status())["last-round"]) + 1
         self.next_round = next_round
+        #: timestamp of the last block read (0: none yet): a block's programs see the one
+        #: before it, so no bid lands after a deadline once a block stamped at or after it exists
+        self.last_ts = 0
 
     def poll(self, max_blocks: int = 500) -> list[dict[str, Any]]:
         """Events of the blocks not read yet (at most `max_blocks` of them per call)."""
@@ -41,6 +44,7 @@ class EventFollower:
         end = min(latest, self.next_round + max_blocks - 1)
         for rnd in range(self.next_round, end + 1):
             block = fetch_block(self.algod, rnd)
+            self.last_ts = int(block.get("ts", 0) or 0)
             for stib in block.get("txns", []) or []:
                 self._walk(stib, rnd, out, in_market=False)
             self.next_round = rnd + 1

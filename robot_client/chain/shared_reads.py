@@ -34,8 +34,9 @@ import re
 import threading
 import time
 from collections import OrderedDict
-from typing import Any
+from typing import Any, cast
 
+import msgpack
 from algosdk.error import AlgodHTTPError
 from pydantic import BaseModel
 
@@ -93,6 +94,7 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
         self._answers: dict[Any, Any] = {}  # key -> response (or the 404 error) of self._round
         self._flights: dict[Any, _Flight] = {}
         self._blocks: OrderedDict[Any, Any] = OrderedDict()
+        self._decoded: OrderedDict[int, dict[str, Any]] = OrderedDict()  # round -> block
         self._offset: tuple[float, Any] | None = None  # (read at, answer) of OFFSET
 
     def algod_request(
@@ -127,6 +129,26 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
         if requrl != "/status":
             self._refresh_round()
         return self._shared(key, fetch, self._answers)
+
+    def decoded_block(self, rnd: int) -> dict[str, Any]:
+        """Block `rnd` (msgpack) decoded once for every agent (`blockindex.fetch_block`):
+        blocks are immutable, and a hundred agents each decoding every block was a tenth of
+        a fleet's time. The dict is shared: callers must only read it."""
+        with self._lock:
+            hit = self._decoded.get(rnd)
+            if hit is not None:
+                self._decoded.move_to_end(rnd)
+                return hit
+        raw = self.block_info(rnd, response_format="msgpack")
+        data = msgpack.unpackb(
+            raw, raw=False, strict_map_key=False, unicode_errors="surrogateescape"
+        )
+        block = cast(dict[str, Any], data["block"])
+        with self._lock:
+            self._decoded[rnd] = block
+            while len(self._decoded) > BLOCKS_KEPT:
+                self._decoded.popitem(last=False)
+        return block
 
     def _clock_offset(self, fetch: Any) -> Any:
         with self._lock:

@@ -53,6 +53,11 @@ class BidWatch:
         """The first block not read yet (None once following the box instead)."""
         return None if self.follower is None else self.follower.next_round
 
+    @property
+    def last_block_ts(self) -> int | None:
+        """Timestamp of the last block read (None when following the box instead)."""
+        return None if self.follower is None else self.follower.last_ts
+
     def poll(self, job: JobInfo) -> list[BidSeen]:
         """The bids since the last call (`job`: the job box just read)."""
         seen: list[BidSeen] = []

@@ -29,6 +29,8 @@ log = logging.getLogger(__name__)
 POLL_S = 0.25
 RETRY_S = 0.5  # between tries of a group the chain's clock refused (deadline not reached yet)
 TIME_RULE_WAIT_S = 30.0  # how long the chain's clock may lag our wall clock
+REFUSAL_SETTLE_S = 2.0  # how long a refusal's cause may take to become readable
+NEXT_BLOCK_WAIT_S = 5.0  # after a clock refusal: longest wait for the next block
 
 
 def _never() -> SignedGroup:
@@ -104,7 +106,7 @@ class Intents:
             if intent.state == "expired":
                 continue  # forgotten: it can never commit, sign again
             rule = self.rule(intent)
-            if done is not None and done():
+            if done is not None and self._done_soon(done, waited=rule == retry_rule):
                 return None
             if rule in give_up:
                 return intent
@@ -114,7 +116,44 @@ class Intents:
                     f"({rule or intent.error}); fix it and run `mob order resume`"
                 )
             log.info("%s of job %d: %s, trying again", purpose, job_id, rule)
+            self._after_next_block()
+
+    def _after_next_block(self) -> None:
+        """Wait RETRY_S, then until the chain has made a block since (at most
+        NEXT_BLOCK_WAIT_S): a step the chain's clock refused is refused again by every
+        evaluation of the same block, and on a loaded node each costs a whole evaluator run
+        (at 100 robots, expiries retried every 0.5 s were 47 refusals in 90 s)."""
+        try:
+            start = int(self.algod.status()["last-round"])
+        except Exception:  # unreadable now: fall back to the plain pause
             time.sleep(RETRY_S)
+            return
+        time.sleep(RETRY_S)
+        stop = time.monotonic() + NEXT_BLOCK_WAIT_S
+        while time.monotonic() < stop:
+            try:
+                if int(self.algod.status()["last-round"]) > start:
+                    return
+            except Exception:  # the outage policy above us handles it
+                return
+            time.sleep(POLL_S)
+
+    @staticmethod
+    def _done_soon(done: Callable[[], bool], *, waited: bool) -> bool:
+        """`done()` now or, after a refusal that is not about the clock, within
+        REFUSAL_SETTLE_S: a node may refuse a group because a rival's group of the same block
+        got there first (a winner's own award) before that block is readable (algod's pool
+        does; the embedded localnet answers after the block)."""
+        if done():
+            return True
+        if waited:
+            return False
+        stop = time.monotonic() + REFUSAL_SETTLE_S
+        while time.monotonic() < stop:
+            time.sleep(POLL_S)
+            if done():
+                return True
+        return False
 
     def rule(self, intent: Intent) -> str | None:
         """The contract rule that refused a failed intent (None: not a named rule)."""

@@ -87,6 +87,7 @@ log = logging.getLogger(__name__)
 CLAIM_WAIT_S = 60.0  # after our review window: how long to wait for the provider's claim
 REQUEST_ROUND_TRIPS = 12  # algod round trips from reading the clock to the request landing
 SLOW_LINK_RTT_S = 0.5  # below this a round trip is a LAN (or a loaded localhost): no lead
+FINAL_BLOCK_WAIT_S = 5.0  # past a bid deadline: longest wait for a block stamped after it
 
 Decide = Callable[[OrderResult, Any], tuple[bool, str]]  # (accept?, reason) from the report
 
@@ -528,6 +529,7 @@ class OrderRun:
             self.buyer.notices.watch(job_id)
         watch = BidWatch(self.algod, self.tc.app_id, job_id, self.follow_round)
         cur: JobInfo | None = job
+        over_at: float | None = None  # when our clock passed the deadline
         while cur is not None:
             seen = watch.poll(cur)
             self.res.bids.extend(seen)
@@ -537,8 +539,20 @@ class OrderRun:
             for _ in seen:
                 if self.progress:
                     self.progress("bid", self.res)
-            if chain_now(self.algod) >= cur.bid_deadline + 0.5 or cur.status != Status.OPEN:
+            if cur.status != Status.OPEN:
                 break
+            if chain_now(self.algod) >= cur.bid_deadline + 0.5:
+                over_at = time.monotonic() if over_at is None else over_at
+                # A block's programs see the previous block's time: a bid can still land in
+                # the first block stamped after the deadline. The auction is over once a block
+                # stamped at or after it exists (or, on a node that makes no blocks without
+                # traffic, after FINAL_BLOCK_WAIT_S): our read after it is final, so an expiry
+                # built from it is not refused over a late bid (issue 19).
+                ts = watch.last_block_ts
+                if ts is None or ts >= cur.bid_deadline:
+                    break
+                if time.monotonic() - over_at >= FINAL_BLOCK_WAIT_S:
+                    break
             time.sleep(POLL_S)
             cur = self._job(job_id)
         if self.buyer.notices is not None:

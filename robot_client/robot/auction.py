@@ -18,6 +18,7 @@ import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
 
 import h3
 
@@ -35,7 +36,7 @@ from mob.robot_client.robot.executor import Frame
 from mob.robot_client.robot.facts import IntentKeys, Purpose
 from mob.robot_client.robot.failpoints import Failpoint
 from mob.robot_client.robot.map_registry import BUY_FEES_MICROALGO, ChainMapRegistry
-from mob.robot_client.robot.record import Decision, JobRecord, Mode
+from mob.robot_client.robot.record import Decision, JobRecord, Mode, Outcome
 from mob.robot_client.robot.sub_jobs import SubJobs, parts_of
 
 log = logging.getLogger(__name__)
@@ -129,6 +130,7 @@ class Auction:
             max_workers=max(1, cfg.capacity), thread_name_prefix=f"{ctx.ds.name}-bids"
         )
         self._in_flight: dict[int, tuple[int, Future[Intent]]] = {}  # job -> (price, send)
+        self._said: set[tuple[int, str]] = set()  # (job, reason) of `_waits` logged already
         pricing = PricingPolicy(margin=cfg.margin, usd_per_algo=cfg.usd_per_algo)
         self.bidder = MakeOrBuyBidder(
             ctx.me.address,
@@ -196,7 +198,13 @@ class Auction:
             return
         lead = self.ctx.market.lead_time_s(BID_MARGIN_S)
         busy = self.books.committed() + len(self._in_flight)  # a bid on its way may win too
-        if busy >= self.ctx.cfg.capacity or now > job.bid_deadline - lead:
+        if busy >= self.ctx.cfg.capacity:
+            self._waits(job.job_id, "capacity", f"at capacity ({busy} of {self.ctx.cfg.capacity})")
+            return
+        if now > job.bid_deadline - lead:
+            self._waits(
+                job.job_id, "lead", f"{job.bid_deadline - now:.1f} s left, lead {lead:.1f} s"
+            )
             return
         price = next_price(job, rec, once=self.ctx.cfg.bidding == "once")
         if price is None:
@@ -213,10 +221,29 @@ class Auction:
                 hold_s=max(self.ctx.cfg.intent_hold_s, lead - BID_MARGIN_S),
             )
             if why is not None:
-                log.debug("job %d: bid %d held: %s", job.job_id, price, why)
+                self._waits(job.job_id, "held", f"bid {price} held: {why}")
                 return
-            self.intents.announce(self.ctx.mesh, job.job_id, job.bid_count, price)
+            # the cheaper the bid, the sooner it goes: a dearer rival is still listening when
+            # it is announced, and holds (a descending clock over the listen window)
+            listen_s = self.ctx.cfg.intent_listen_s * min(1.0, price / max(job.reserve, 1))
+            heard = self.intents.listened(job.job_id, job.bid_count, price, listen_s)
+            if heard is None:
+                self.intents.announce(self.ctx.mesh, job.job_id, job.bid_count, price)
+                if listen_s > 0:
+                    return  # sent on a later tick, unless a lower rival is heard meanwhile
+            elif not heard:
+                return
         self._bid(job, rec, price)
+
+    def _waits(self, job_id: int, reason: str, why: str) -> None:
+        """Log once per job and reason why a job we priced gets no bid from us now (at 100
+        robots, what leaves a job without bids: issue 19)."""
+        key = (job_id, reason)
+        if key not in self._said:
+            if len(self._said) >= 4096:  # a long-running daemon: forget the old jobs
+                self._said.clear()
+            self._said.add(key)
+            log.info("job %d: priced, not bidding now: %s", job_id, why)
 
     def _price(self, job: JobInfo, rec: JobRecord) -> Decision:
         """Price the job once (Algorithm 1): the record's decision, mode, first bid and floor.
@@ -295,14 +322,41 @@ class Auction:
         """The job's cell lies beyond `service_radius_m` (a PROCESS job has no place to go).
         Checked before the spec is read or anything priced: at a hundred robots, every robot
         pricing every job is what fills the fleet's core (issue 19)."""
+        return self._beyond(job.job_id, job.kind, job.cell)
+
+    def _beyond(self, job_id: int, kind: int, cell: int) -> bool:
         radius = self.ctx.cfg.service_radius_m
-        if radius is None or ChainKind(job.kind) is ChainKind.PROCESS:
+        if radius is None or ChainKind(kind) is ChainKind.PROCESS:
             return False
-        cx, cy = self.ctx.frame.centre_xy(h3.int_to_str(job.cell))
+        cx, cy = self.ctx.frame.centre_xy(h3.int_to_str(cell))
         away = math.dist((cx, cy), (self.books.pos[0], self.books.pos[1]))
         if away <= radius:
             return False
-        log.info("job %d: no bid (out of range: %.0f m > %.0f m)", job.job_id, away, radius)
+        # debug: with an operating area most jobs are someone else's (83 % of the pairs at
+        # 100 robots), and a line each was a quarter of a fleet's time; the record says it
+        log.debug("job %d: no bid (out of range: %.0f m > %.0f m)", job_id, away, radius)
+        return True
+
+    def declines_unseen(self, ev: dict[str, Any]) -> bool:
+        """A `JobRequested` event of a job we decline unpriced, out of range, whatever its
+        box holds: recorded as declined (status only: nothing is committed) and never
+        tracked, so its box is not read nor its record journalled by every robot of a fleet.
+        A job of our own, or one that may invite us (we quoted its part), goes the full way."""
+        job_id, cell, kind = int(ev["job_id"]), int(ev["cell"]), int(ev["kind"])
+        if ev["client"] == self.ctx.me.address:
+            return False
+        try:
+            named = KINDS[ChainKind(kind)].value
+        except ValueError:
+            return False  # not a kind we know: the box read refuses it the usual way
+        if self.ctx.facts.quote(ev["client"], h3.int_to_str(cell), named) is not None:
+            return False
+        if not self._beyond(job_id, kind, cell):
+            return False
+        rec = self.books.record(job_id)
+        rec.client, rec.kind, rec.cell = ev["client"], named, h3.int_to_str(cell)
+        rec.decline(DeclineReason.OUT_OF_RANGE)
+        rec.outcome = Outcome.DECLINED
         return True
 
     def spec_of(self, job: JobInfo) -> TaskSpec:

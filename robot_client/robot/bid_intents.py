@@ -56,6 +56,7 @@ class BidIntents:
         self._held: dict[tuple[int, int], float] = {}  # (job, bid count) -> hold ends
         self.holds = 0  # bids held (counted once per job state)
         self.announced = 0
+        self._mine: dict[int, tuple[int, int, float]] = {}  # job -> (bid count, price, when)
 
     # -- the mesh side ---------------------------------------------------------------------------
     def heard(self, env: Any, body: BidIntent) -> None:
@@ -83,6 +84,18 @@ class BidIntents:
             self.announced += 1
         except Exception as exc:
             log.debug("intent not sent: %s", exc)
+        self._mine.pop(job_id, None)
+        self._mine[job_id] = (bid_count, price, self.clock())  # re-inserted: the newest last
+        while len(self._mine) > MAX_JOBS:
+            self._mine.pop(next(iter(self._mine)))
+
+    def listened(self, job_id: int, bid_count: int, price: int, listen_s: float) -> bool | None:
+        """Whether we announced `price` on `job_id` in state `bid_count` at least `listen_s`
+        ago (True: send it now), less long ago (False: listen on), or not at all (None)."""
+        mine = self._mine.get(job_id)
+        if mine is None or mine[:2] != (bid_count, price):
+            return None
+        return self.clock() - mine[2] >= listen_s
 
     def rivals(self, job_id: int) -> list[str]:
         """Who announced a bid on `job_id`, newest first: any of them may lead when our bid

@@ -5,7 +5,8 @@ Kept apart from the auction and the delivery because every phase reads and write
 owns them: the auction asks how much capacity is committed and which listed maps are reserved,
 the delivery moves the robot and adds distance, both record bids and outcomes. Everything here
 that must survive a kill -9 is written through `Facts` at once; `status.json` (and the mesh
-status message) is a view of it rewritten at most every `STATUS_EVERY_S`.
+status message) is a view of it rewritten at most every `STATUS_EVERY_S` when it changed, and
+every `STATUS_HEARTBEAT_S` when it did not.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ from mob.robot_client.robot.state import RobotState, RobotStatusFile, write_stat
 log = logging.getLogger(__name__)
 
 STATUS_EVERY_S = 1.0
+#: an unchanged status is rewritten and announced this often (peers forget a robot after
+#: relay_hire.PEER_TTL_S): at 100 agents a status every second was 10 000 messages a second
+#: for the fleet to check and a fifth of its CPU in status files (issue 19)
+STATUS_HEARTBEAT_S = 10.0
 CREDIT_CHECK_S = 5.0  # idle robots look for credited commissions / refunds this often
 
 
@@ -53,16 +58,20 @@ class Books:
         )
         self._show_at(self.pos)
         self._last_status = 0.0
+        self._last_beat = -STATUS_HEARTBEAT_S  # the first status is written and announced
+        self._last_shown: tuple[object, ...] | None = None  # last status announced on the mesh
+        self._last_body = ""  # last status.json written, but for `updated`
         self._last_credit_check = 0.0
 
     # -- jobs tracked ----------------------------------------------------------------------------
     def track(self, job_ids: Iterable[int]) -> None:
         self.tracked.update(job_ids)
 
-    def scanned_up_to(self, counter: int) -> None:
-        """Track every job up to the Template's job counter (the backstop of the event stream)."""
+    def scanned_up_to(self, counter: int, skip: set[int] | frozenset[int] = frozenset()) -> None:
+        """Track every job up to the Template's job counter (the backstop of the event
+        stream) but those in `skip` (already declined from their event)."""
         if counter > self.scanned:
-            self.track(range(self.scanned + 1, counter + 1))
+            self.track(j for j in range(self.scanned + 1, counter + 1) if j not in skip)
             self.scanned = counter
             self.save_tracking()
 
@@ -199,6 +208,7 @@ class Books:
         if not force and now - self._last_status < STATUS_EVERY_S:
             return
         self._last_status = now
+        beat = force or now - self._last_beat >= STATUS_HEARTBEAT_S
         self.status.waiting = self.ctx.outages.waiting()
         mesh = self.ctx.mesh
         if mesh is not None:
@@ -209,18 +219,26 @@ class Books:
 
             tc = self.ctx.tc
             mesh_state = self.status.state if self.status.state != "starting" else "idle"
-            try:
-                mesh.publish(
-                    key_expr(tc.app_id, "status", self.ctx.me.address),
-                    "status",
-                    RobotStatus(
-                        market=tc.app_id,
-                        state=mesh_state,  # type: ignore[arg-type]
-                        lat=self.status.lat,
-                        lon=self.status.lon,
-                        job_id=self.status.job_id,
-                    ),
-                )
-            except Exception as exc:  # status is best effort
-                log.debug("status not published: %s", exc)
-        write_status(self.ctx.cfg.state_dir, self.status)
+            shown = (mesh_state, self.status.lat, self.status.lon, self.status.job_id)
+            if beat or shown != self._last_shown:
+                try:
+                    mesh.publish(
+                        key_expr(tc.app_id, "status", self.ctx.me.address),
+                        "status",
+                        RobotStatus(
+                            market=tc.app_id,
+                            state=mesh_state,  # type: ignore[arg-type]
+                            lat=self.status.lat,
+                            lon=self.status.lon,
+                            job_id=self.status.job_id,
+                        ),
+                    )
+                    self._last_shown = shown
+                except Exception as exc:  # status is best effort
+                    log.debug("status not published: %s", exc)
+        body = self.status.model_dump_json(exclude={"updated"})
+        if beat or body != self._last_body:
+            write_status(self.ctx.cfg.state_dir, self.status)
+            self._last_body = body
+        if beat:
+            self._last_beat = now

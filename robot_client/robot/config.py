@@ -134,6 +134,14 @@ class DaemonConfig(BaseModel):
     intent_hold_s: float = Field(
         default=3.0, gt=0, le=60, description="listen: the longest a bid waits per job state"
     )
+    intent_listen_s: float = Field(
+        default=0.0,
+        ge=0,
+        le=30,
+        description="listen: the longest wait between announcing a bid and sending it, so that "
+        "a rival who announced a lower one at about the same time is heard first and ours held; "
+        "a bid waits this x its price / the reserve, so cheaper bids go first (0: send at once)",
+    )
     service_radius_m: float | None = Field(
         default=None,
         gt=0,

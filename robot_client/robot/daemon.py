@@ -91,6 +91,10 @@ class RobotDaemon:
         self.books = Books(self.ctx)
         self.status: RobotStatusFile = self.books.status
         self.auction = Auction(self.ctx, self.books)
+        # jobs the event stream showed out of our range, not tracked (`declines_unseen`); kept
+        # until the job counter passes them, then known by `books.scanned`. A restart before
+        # that tracks them from the counter and declines them the long way.
+        self._unseen: set[int] = set()
         self.relays = RelayHire(self.ctx, self.status)
         self.sub_jobs = self.auction.sub_jobs
         self.delivery = Delivery(self.ctx, self.books, self.relays, self.sub_jobs)
@@ -304,12 +308,16 @@ class RobotDaemon:
         try:
             for ev in self.follower.poll():
                 if ev["event"] == "JobRequested" and int(ev["job_id"]) > books.scanned:
+                    if self.auction.declines_unseen(ev):
+                        self._unseen.add(int(ev["job_id"]))
+                        continue
                     books.track([int(ev["job_id"])])
                     log.info("job %d requested on chain (round %d)", ev["job_id"], ev["round"])
             self.ctx.facts.set_follow_round(self.follower.next_round)
         except Exception as exc:  # blocks unavailable: the box poll below still finds jobs
             log.debug("event follower: %s", exc)
-        books.scanned_up_to(self.tc.job_counter())
+        books.scanned_up_to(self.tc.job_counter(), skip=self._unseen)
+        self._unseen = {j for j in self._unseen if j > books.scanned}
         self.sub_jobs.answer_asks(self.auction)
         self.auction.reap()  # the answers to our bids sent on earlier ticks
         now = chain_now(self.ctx.algod)

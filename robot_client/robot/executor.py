@@ -83,8 +83,9 @@ class Frame:
         self.grid = MoonGrid()
 
     def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
-        e = self.plane.to_enu([lat], [lon])[0]
-        return float(e[0]), float(e[1])
+        """Lander metres of a point (kept per process: a fleet's agents place every peer's
+        status position, the same few points, each time they hear it)."""
+        return _to_xy((float(self.lander[0]), float(self.lander[1])), float(lat), float(lon))
 
     def to_latlon(self, x: float, y: float) -> tuple[float, float]:
         out = self.plane.from_enu([x], [y], [0.0])
@@ -108,6 +109,12 @@ class Frame:
 @functools.lru_cache(maxsize=16)
 def _frame(lander: tuple[float, float]) -> Frame:
     return Frame(lander)
+
+
+@functools.lru_cache(maxsize=8192)
+def _to_xy(lander: tuple[float, float], lat: float, lon: float) -> tuple[float, float]:
+    e = _frame(lander).plane.to_enu([lat], [lon])[0]
+    return float(e[0]), float(e[1])
 
 
 @functools.lru_cache(maxsize=8192)

@@ -92,6 +92,14 @@ class ScaleOptions(BaseModel):
         "rival; ours) or none (the thesis's protocol: every robot bids at once)",
     )
 
+    listen_s: float = Field(
+        default=0.0,
+        ge=0.0,
+        le=30.0,
+        description="with contention listen: the robots' `intent_listen_s` (announce, wait "
+        "up to this long - this x price / reserve - then send unless a lower rival was heard)",
+    )
+
     @model_validator(mode="after")
     def _clients_have_jobs(self) -> ScaleOptions:
         if self.clients > self.jobs:
@@ -127,6 +135,7 @@ class ScaleRow(BaseModel):
     startup_s: float
     shared_reads: bool = True
     contention: str = "listen"
+    listen_s: float = 0.0  # the robots' intent_listen_s
     bidding: str = "once"
     service_radius_m: float | None = None  # the robots' operating area (None: every cell)
     in_range_mean: float | None = None  # robots able to do a job within it, mean over jobs
@@ -300,6 +309,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                     poll_s=opts.poll_s,
                     capacity=opts.capacity,
                     contention=opts.contention,
+                    intent_listen_s=opts.listen_s,
                     bidding=opts.bidding,
                     service_radius_m=place.service_radius_m,
                 )
@@ -447,6 +457,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             startup_s=round(startup, 1),
             shared_reads=opts.shared_reads,
             contention=opts.contention,
+            listen_s=opts.listen_s,
             bidding=opts.bidding,
             service_radius_m=place.service_radius_m,
             in_range_mean=round(sum(place.in_range) / len(place.in_range), 1),

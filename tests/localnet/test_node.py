@@ -204,6 +204,75 @@ def test_batching_mode_shares_blocks_and_isolates_a_failing_group(tmp_path: Path
         assert phases["evaluate"][0] >= len(rounds) + phases["rejected"][0]
 
 
+def test_batching_mode_answers_a_refused_group_once_its_batch_is_in_a_block(
+    tmp_path: Path,
+) -> None:
+    """Two payments that overspend together share a batch: the second is refused because the
+    first got there first. Its sender's very next read must show the first payment (the
+    refusal is answered after the batch's block), not the state the refusal contradicts."""
+    with embedded(tmp_path, block_interval_s=1.0) as h:
+        client = h.algod()
+        sk, addr = account.generate_account()
+        h.fund(addr, 1_000_000)
+        _, target = account.generate_account()
+        _pay(client, h.dispenser_key, h.dispenser_address, target, 100_000)  # opens a block
+        seen: dict[str, object] = {}
+
+        def send(note: bytes) -> None:
+            try:
+                _pay(client, sk, addr, target, 600_000, note)
+                seen[note.decode()] = "confirmed"
+            except AlgodHTTPError as exc:
+                # the first thing the refused sender does: read what beat it
+                seen[note.decode()] = (str(exc), client.account_info(target)["amount"])
+
+        threads = [threading.Thread(target=send, args=(n,)) for n in (b"a", b"b")]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        refused = [v for v in seen.values() if v != "confirmed"]
+        assert len(refused) == 1 and len(seen) == 2, seen
+        error, amount = refused[0]  # type: ignore[misc]
+        assert "overspend" in str(error)
+        assert amount == 100_000 + 600_000
+
+
+def test_batching_mode_stamps_a_block_with_the_time_its_batch_started(tmp_path: Path) -> None:
+    """A batch whose evaluation takes long (here a 3 s wait before the real evaluator; at 100
+    robots, refusals' reruns) is stamped when it was proposed, as an Algorand proposer
+    stamps the block it assembles: the groups queued behind it are judged against the
+    clock of their own batch, not pushed past their deadlines by this one's reruns."""
+    import base64
+
+    from algosdk import encoding
+
+    from mob.localnet.node import LocalnetNode
+
+    node = LocalnetNode(tmp_path, block_interval_s=0.2)
+    real_eval = node.evaluator.eval
+
+    def slow_eval(stxns: list[bytes]) -> object:
+        if stxns:
+            time.sleep(3.0)
+        return real_eval(stxns)
+
+    node.evaluator.eval = slow_eval  # type: ignore[method-assign, assignment]
+    try:
+        d = node.dispenser
+        sp = node._suggested_params()
+        txn = transaction.PaymentTxn(d.address, sp, d.address, 0, note=b"slow")
+        body = base64.b64decode(encoding.msgpack_encode(txn.sign(d.private_key)))  # type: ignore[no-untyped-call]
+        before = node._now()
+        node.submit(body)
+        after = node._now()
+        ts = node.latest_timestamp()
+        assert after - before >= 3
+        assert before <= ts <= before + 1  # the batch's start, not its end
+    finally:
+        node.close()
+
+
 def test_batching_mode_a_group_resent_while_queued_joins_its_first_copy(tmp_path: Path) -> None:
     """A client whose POST timed out sends the same bytes again; in batching mode both copies
     would otherwise share one block and the second be refused at the cost of an evaluator run."""

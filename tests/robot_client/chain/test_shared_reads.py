@@ -146,3 +146,24 @@ def test_the_clock_offset_is_kept_refresh_s_and_then_read_again(localnet: Localn
         assert c.stats.requests == sent + 1
     finally:
         c.close()
+
+
+def test_a_block_is_decoded_once_for_every_follower_and_equals_a_plain_read(
+    localnet: LocalnetHandle,
+) -> None:
+    """`fetch_block` through the fleet's client decodes each block once (the same dict for
+    every agent's follower) and gives exactly what a plain client decodes."""
+    from mob.localnet.blockindex import fetch_block
+
+    c = RoundCachedAlgod(localnet.token, localnet.algod_server, refresh_s=3600)
+    sk, addr = localnet.new_account(5_000_000)
+    try:
+        rnd = _pay(localnet, c, sk, addr, addr, 0)
+        first = fetch_block(c, rnd)
+        sent = c.stats.requests
+        assert fetch_block(c, rnd) is first  # decoded once, shared
+        assert c.stats.requests == sent
+        assert first == fetch_block(localnet.algod(), rnd)  # what every other client reads
+        assert any(stib["txn"]["snd"] for stib in first["txns"])
+    finally:
+        c.close()

@@ -149,3 +149,23 @@ def test_rivals_are_who_announced_on_the_job_newest_first_each_once() -> None:
     hear(bi, RIVAL, 7, 1, 850)
     assert bi.rivals(7) == [RIVAL, other]
     assert bi.rivals(8) == [other]
+
+
+def test_listening_after_an_announcement_hears_a_lower_rival_before_sending() -> None:
+    """`intent_listen_s`: announce, listen, then send - unless a rival announced a lower bid
+    in the same state meanwhile (then ours is held, as if the rival had announced first)."""
+    clock = Clock()
+    bi = intents(clock)
+    mesh = SimpleNamespace(publish=lambda *a: None)
+    assert bi.listened(7, 0, 600_000, 1.0) is None  # not announced: announce first
+    bi.announce(mesh, 7, 0, 600_000)
+    assert bi.listened(7, 0, 600_000, 1.0) is False  # listen on
+    clock.t += 0.5
+    hear(bi, RIVAL, 7, 0, 500_000)  # announced after us, lower
+    clock.t += 0.5
+    assert bi.listened(7, 0, 600_000, 1.0) is True
+    assert bi.hold(7, 0, 600_000, step) is not None  # the caller checks the hold first
+    assert bi.listened(7, 0, 590_000, 1.0) is None  # another price: a new announcement
+    assert bi.listened(7, 1, 600_000, 1.0) is None  # another state: likewise
+    bi.announce(mesh, 7, 1, 600_000)
+    assert bi.listened(7, 1, 600_000, 0.0) is True  # no listening asked: send at once

@@ -135,6 +135,42 @@ def test_an_expiry_refused_because_a_bid_landed_after_the_read_awards_the_bid(
     m.journal.close()
 
 
+def test_the_client_reads_the_auction_as_final_only_after_a_block_stamped_past_its_deadline(
+    localnet: LocalnetHandle, tmp_path: Path
+) -> None:
+    """A block's programs see the previous block's time, so a bid can land in the first block
+    stamped after the deadline. `watch` returns once such a block exists (here made by a
+    payment 1.5 s after the deadline), so the read it returns is final."""
+    import threading
+    import time
+
+    from algosdk import transaction
+
+    tc, client = new_market(localnet)
+    buyer = Buyer(localnet.algod(), tc.app_id, client, orders_dir=tmp_path / "orders")
+    order = OrderRequest(cell=cell_near(6, 5), reserve_microalgo=50_000_000, bid_window_s=3)
+    algod = localnet.algod()
+    with buyer.place(order) as run:
+        job_id = run.post()
+        deadline = tc.job(job_id).bid_deadline
+
+        def later_block() -> None:
+            time.sleep(max(0.0, deadline - chain_now(algod)) + 1.5)
+            pay = transaction.PaymentTxn(
+                client.address, algod.suggested_params(), client.address, 0
+            )
+            algod.send_transaction(pay.sign(client.private_key))  # type: ignore[no-untyped-call]
+
+        t = threading.Thread(target=later_block)
+        t.start()
+        job = run.watch(job_id)
+        last = algod.status()["last-round"]
+        stamped = algod.block_info(last)["block"]["ts"]
+        t.join()
+    assert job is not None and job.bid_count == 0
+    assert stamped >= deadline
+
+
 def test_execution_is_simulated_and_the_artefact_deterministic() -> None:
     ds = get_datasheet("j100_0003")
     frame = Frame(DEFAULT_LANDER)

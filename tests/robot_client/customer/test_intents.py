@@ -1,0 +1,109 @@
+"""`Intents.attempt` after a refusal whose cause is not readable yet (a test double for the
+chain's answer beside the real-node tests of the same steps in test_order_resume.py)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from mob.robot_client.chain.journal import Intent, TxnJournal
+from mob.robot_client.customer.intents import REFUSAL_SETTLE_S, Intents
+from mob.robot_client.errors import OrderError
+
+
+class _Refused(Intents):
+    """Every group is refused by `job_open`, as a client's award is when the winner's own
+    award of the same block got there first."""
+
+    def __init__(self, journal: TxnJournal) -> None:
+        super().__init__(None, journal, None)  # type: ignore[arg-type]
+        self.sent = 0
+
+    def act(
+        self,
+        key: str,
+        purpose: str,
+        build: Callable[[], object],
+        meta: dict[str, object] | None = None,
+    ) -> Intent:
+        self.sent += 1
+        return Intent(key, purpose, "failed", b"", [], 0, None, "job_open", meta or {})
+
+    def rule(self, intent: Intent) -> str | None:
+        return "job_open"
+
+
+def _readable_after(delay_s: float) -> Callable[[], bool]:
+    at = time.monotonic() + delay_s
+    return lambda: time.monotonic() >= at
+
+
+def test_a_refusal_whose_cause_shows_up_a_moment_later_is_the_step_done(tmp_path: Path) -> None:
+    intents = _Refused(TxnJournal(tmp_path / "j.sqlite"))
+    got = intents.attempt(
+        "award:7",
+        "award",
+        lambda: None,
+        job_id=7,
+        done=_readable_after(0.6),  # type: ignore[arg-type, return-value]
+    )
+    assert got is None and intents.sent == 1  # done by the rival's award, not signed again
+
+
+def test_a_refusal_whose_cause_never_shows_up_names_the_rule(tmp_path: Path) -> None:
+    intents = _Refused(TxnJournal(tmp_path / "j.sqlite"))
+    t0 = time.monotonic()
+    with pytest.raises(OrderError, match="job_open"):
+        intents.attempt("award:7", "award", lambda: None, job_id=7, done=lambda: False)  # type: ignore[arg-type, return-value]
+    assert REFUSAL_SETTLE_S <= time.monotonic() - t0 < REFUSAL_SETTLE_S + 2.0
+    assert intents.sent == 1
+
+
+class _Chain:
+    """`status()` of a node that makes its next block `after_s` from now."""
+
+    def __init__(self, after_s: float) -> None:
+        self.at = time.monotonic() + after_s
+
+    def status(self) -> dict[str, int]:
+        return {"last-round": 5 if time.monotonic() < self.at else 6}
+
+
+class _TooEarly(_Refused):
+    """Refused by the clock rule until `ok_from` sends, then confirmed."""
+
+    def __init__(self, journal: TxnJournal, algod: object, ok_from: int) -> None:
+        super().__init__(journal)
+        self.algod = algod  # type: ignore[assignment]
+        self.ok_from = ok_from
+        self.sent_at: list[float] = []
+
+    def act(
+        self,
+        key: str,
+        purpose: str,
+        build: Callable[[], object],
+        meta: dict[str, object] | None = None,
+    ) -> Intent:
+        self.sent += 1
+        self.sent_at.append(time.monotonic())
+        state = "confirmed" if self.sent >= self.ok_from else "failed"
+        return Intent(key, purpose, state, b"", [], 0, None, "too early", meta or {})  # type: ignore[arg-type]
+
+    def rule(self, intent: Intent) -> str | None:
+        return "expire_after_deadline"
+
+
+def test_a_step_the_clock_refused_is_sent_again_only_after_the_next_block(tmp_path: Path) -> None:
+    """Every evaluation of the same block refuses it again (each a whole evaluator run on a
+    loaded node): the retry waits for a new block, here 1.5 s away, not the 0.5 s pause."""
+    intents = _TooEarly(TxnJournal(tmp_path / "j.sqlite"), _Chain(1.5), ok_from=2)
+    t0 = time.monotonic()
+    got = intents.attempt(
+        "expire:7", "expire", lambda: None, job_id=7, retry_rule="expire_after_deadline"  # type: ignore[arg-type, return-value]
+    )
+    assert got is not None and got.state == "confirmed" and intents.sent == 2
+    assert intents.sent_at[1] - t0 >= 1.5
