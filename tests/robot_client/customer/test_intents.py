@@ -15,12 +15,16 @@ from mob.robot_client.errors import OrderError
 
 
 class _Refused(Intents):
-    """Every group is refused by `job_open`, as a client's award is when the winner's own
-    award of the same block got there first."""
+    """Every group is refused by `rule` (default `job_open`, as a client's award is when the
+    winner's own award of the same block got there first), from send `ok_from` on confirmed."""
 
-    def __init__(self, journal: TxnJournal) -> None:
-        super().__init__(None, journal, None)  # type: ignore[arg-type]
+    def __init__(
+        self, journal: TxnJournal, rule: str = "job_open", ok_from: int = 0, algod: object = None
+    ) -> None:
+        super().__init__(algod, journal, None)  # type: ignore[arg-type]
+        self.refused_by, self.ok_from = rule, ok_from
         self.sent = 0
+        self.sent_at: list[float] = []
 
     def act(
         self,
@@ -30,10 +34,12 @@ class _Refused(Intents):
         meta: dict[str, object] | None = None,
     ) -> Intent:
         self.sent += 1
-        return Intent(key, purpose, "failed", b"", [], 0, None, "job_open", meta or {})
+        self.sent_at.append(time.monotonic())
+        state = "confirmed" if self.ok_from and self.sent >= self.ok_from else "failed"
+        return Intent(key, purpose, state, b"", [], 0, None, self.refused_by, meta or {})  # type: ignore[arg-type]
 
     def rule(self, intent: Intent) -> str | None:
-        return "job_open"
+        return self.refused_by
 
 
 def _readable_after(delay_s: float) -> Callable[[], bool]:
@@ -72,38 +78,19 @@ class _Chain:
         return {"last-round": 5 if time.monotonic() < self.at else 6}
 
 
-class _TooEarly(_Refused):
-    """Refused by the clock rule until `ok_from` sends, then confirmed."""
-
-    def __init__(self, journal: TxnJournal, algod: object, ok_from: int) -> None:
-        super().__init__(journal)
-        self.algod = algod  # type: ignore[assignment]
-        self.ok_from = ok_from
-        self.sent_at: list[float] = []
-
-    def act(
-        self,
-        key: str,
-        purpose: str,
-        build: Callable[[], object],
-        meta: dict[str, object] | None = None,
-    ) -> Intent:
-        self.sent += 1
-        self.sent_at.append(time.monotonic())
-        state = "confirmed" if self.sent >= self.ok_from else "failed"
-        return Intent(key, purpose, state, b"", [], 0, None, "too early", meta or {})  # type: ignore[arg-type]
-
-    def rule(self, intent: Intent) -> str | None:
-        return "expire_after_deadline"
-
-
 def test_a_step_the_clock_refused_is_sent_again_only_after_the_next_block(tmp_path: Path) -> None:
     """Every evaluation of the same block refuses it again (each a whole evaluator run on a
     loaded node): the retry waits for a new block, here 1.5 s away, not the 0.5 s pause."""
-    intents = _TooEarly(TxnJournal(tmp_path / "j.sqlite"), _Chain(1.5), ok_from=2)
+    intents = _Refused(
+        TxnJournal(tmp_path / "j.sqlite"), "expire_after_deadline", ok_from=2, algod=_Chain(1.5)
+    )
     t0 = time.monotonic()
     got = intents.attempt(
-        "expire:7", "expire", lambda: None, job_id=7, retry_rule="expire_after_deadline"  # type: ignore[arg-type, return-value]
+        "expire:7",
+        "expire",
+        lambda: None,
+        job_id=7,
+        retry_rule="expire_after_deadline",  # type: ignore[arg-type, return-value]
     )
     assert got is not None and got.state == "confirmed" and intents.sent == 2
     assert intents.sent_at[1] - t0 >= 1.5
