@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from typing import Any, cast
 
 import msgpack
 from algosdk.v2client.algod import AlgodClient
@@ -124,7 +125,7 @@ class Intents:
         evaluation of the same block, and on a loaded node each costs a whole evaluator run
         (at 100 robots, expiries retried every 0.5 s were 47 refusals in 90 s)."""
         try:
-            start = int(self.algod.status()["last-round"])
+            start = self._last_round()
         except Exception:  # unreadable now: fall back to the plain pause
             time.sleep(RETRY_S)
             return
@@ -132,11 +133,14 @@ class Intents:
         stop = time.monotonic() + NEXT_BLOCK_WAIT_S
         while time.monotonic() < stop:
             try:
-                if int(self.algod.status()["last-round"]) > start:
+                if self._last_round() > start:
                     return
             except Exception:  # the outage policy above us handles it
                 return
             time.sleep(POLL_S)
+
+    def _last_round(self) -> int:
+        return int(cast(dict[str, Any], self.algod.status())["last-round"])
 
     @staticmethod
     def _done_soon(done: Callable[[], bool], *, waited: bool) -> bool:
