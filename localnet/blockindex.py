@@ -132,10 +132,12 @@ def fetch_block(algod: AlgodClient, rnd: int) -> dict[str, Any]:
     shared = getattr(algod, "decoded_block", None)
     if shared is not None:
         return cast(dict[str, Any], shared(rnd))
-    raw = algod.block_info(rnd, response_format="msgpack")
-    data = msgpack.unpackb(
-        cast(bytes, raw), raw=False, strict_map_key=False, unicode_errors="surrogateescape"
-    )
+    return decode_block(cast(bytes, algod.block_info(rnd, response_format="msgpack")))
+
+
+def decode_block(raw: bytes) -> dict[str, Any]:
+    """The block of a msgpack `GET /v2/blocks/{round}` answer (`fetch_block`)."""
+    data = msgpack.unpackb(raw, raw=False, strict_map_key=False, unicode_errors="surrogateescape")
     return cast(dict[str, Any], data["block"])
 
 

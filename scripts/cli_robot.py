@@ -81,6 +81,8 @@ def run(
     intent_listen: float = typer.Option(
         0.0,
         "--intent-listen",
+        min=0.0,
+        max=30.0,
         help="With --contention listen: the longest wait, s, between announcing a bid and "
         "sending it (this x price / reserve: cheaper bids go first), so that a rival who "
         "announced a lower one at the same time is heard first (0: at once).",

@@ -36,10 +36,10 @@ import time
 from collections import OrderedDict
 from typing import Any, cast
 
-import msgpack
 from algosdk.error import AlgodHTTPError
 from pydantic import BaseModel
 
+from mob.localnet.blockindex import decode_block
 from mob.robot_client.chain.keepalive import KeepAliveAlgodClient
 
 #: reads whose answer is a function of the ledger at the latest round (paths without /v2)
@@ -139,11 +139,7 @@ class RoundCachedAlgod(KeepAliveAlgodClient):
             if hit is not None:
                 self._decoded.move_to_end(rnd)
                 return hit
-        raw = self.block_info(rnd, response_format="msgpack")
-        data = msgpack.unpackb(
-            raw, raw=False, strict_map_key=False, unicode_errors="surrogateescape"
-        )
-        block = cast(dict[str, Any], data["block"])
+        block = decode_block(cast(bytes, self.block_info(rnd, response_format="msgpack")))
         with self._lock:
             self._decoded[rnd] = block
             while len(self._decoded) > BLOCKS_KEPT:

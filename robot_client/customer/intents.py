@@ -34,6 +34,16 @@ REFUSAL_SETTLE_S = 2.0  # how long a refusal's cause may take to become readable
 NEXT_BLOCK_WAIT_S = 5.0  # after a clock refusal: longest wait for the next block
 
 
+def _within(seconds: float, ok: Callable[[], bool]) -> bool:
+    """Whether `ok()` turns true within `seconds`, looking every POLL_S."""
+    stop = time.monotonic() + seconds
+    while time.monotonic() < stop:
+        time.sleep(POLL_S)
+        if ok():
+            return True
+    return False
+
+
 def _never() -> SignedGroup:
     raise JournalError("a recorded group must not be signed again")
 
@@ -130,14 +140,14 @@ class Intents:
             time.sleep(RETRY_S)
             return
         time.sleep(RETRY_S)
-        stop = time.monotonic() + NEXT_BLOCK_WAIT_S
-        while time.monotonic() < stop:
+
+        def moved_on() -> bool:
             try:
-                if self._last_round() > start:
-                    return
+                return self._last_round() > start
             except Exception:  # the outage policy above us handles it
-                return
-            time.sleep(POLL_S)
+                return True
+
+        _within(NEXT_BLOCK_WAIT_S, moved_on)
 
     def _last_round(self) -> int:
         return int(cast(dict[str, Any], self.algod.status())["last-round"])
@@ -148,16 +158,7 @@ class Intents:
         REFUSAL_SETTLE_S: a node may refuse a group because a rival's group of the same block
         got there first (a winner's own award) before that block is readable (algod's pool
         does; the embedded localnet answers after the block)."""
-        if done():
-            return True
-        if waited:
-            return False
-        stop = time.monotonic() + REFUSAL_SETTLE_S
-        while time.monotonic() < stop:
-            time.sleep(POLL_S)
-            if done():
-                return True
-        return False
+        return done() or (not waited and _within(REFUSAL_SETTLE_S, done))
 
     def rule(self, intent: Intent) -> str | None:
         """The contract rule that refused a failed intent (None: not a named rule)."""

@@ -322,13 +322,13 @@ class Auction:
         """The job's cell lies beyond `service_radius_m` (a PROCESS job has no place to go).
         Checked before the spec is read or anything priced: at a hundred robots, every robot
         pricing every job is what fills the fleet's core (issue 19)."""
-        return self._beyond(job.job_id, job.kind, job.cell)
+        return self._beyond(job.job_id, job.kind, h3.int_to_str(job.cell))
 
-    def _beyond(self, job_id: int, kind: int, cell: int) -> bool:
+    def _beyond(self, job_id: int, kind: int, cell: str) -> bool:
         radius = self.ctx.cfg.service_radius_m
         if radius is None or ChainKind(kind) is ChainKind.PROCESS:
             return False
-        cx, cy = self.ctx.frame.centre_xy(h3.int_to_str(cell))
+        cx, cy = self.ctx.frame.centre_xy(cell)
         away = math.dist((cx, cy), (self.books.pos[0], self.books.pos[1]))
         if away <= radius:
             return False
@@ -342,19 +342,20 @@ class Auction:
         box holds: recorded as declined (status only: nothing is committed) and never
         tracked, so its box is not read nor its record journalled by every robot of a fleet.
         A job of our own, or one that may invite us (we quoted its part), goes the full way."""
-        job_id, cell, kind = int(ev["job_id"]), int(ev["cell"]), int(ev["kind"])
+        job_id, kind = int(ev["job_id"]), int(ev["kind"])
         if ev["client"] == self.ctx.me.address:
             return False
         try:
             named = KINDS[ChainKind(kind)].value
         except ValueError:
             return False  # not a kind we know: the box read refuses it the usual way
-        if self.ctx.facts.quote(ev["client"], h3.int_to_str(cell), named) is not None:
+        cell = h3.int_to_str(int(ev["cell"]))
+        if self.ctx.facts.quote(ev["client"], cell, named) is not None:
             return False
         if not self._beyond(job_id, kind, cell):
             return False
         rec = self.books.record(job_id)
-        rec.client, rec.kind, rec.cell = ev["client"], named, h3.int_to_str(cell)
+        rec.client, rec.kind, rec.cell = ev["client"], named, cell
         rec.decline(DeclineReason.OUT_OF_RANGE)
         rec.outcome = Outcome.DECLINED
         return True
