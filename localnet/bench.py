@@ -232,8 +232,8 @@ def run_bench(
     senders: int = 16,
     duration_s: float = 8.0,
     seed: int = 0,
-    in_flight: int = 256,
-    async_txns: int = 4096,
+    in_flight: int = 2048,
+    async_txns: int = 16384,
     async_runs: list[AsyncRun] | None = None,
 ) -> list[BenchRow]:
     """Every row against the raw evaluator's p50 of this run. `in_flight` > 0 adds the async

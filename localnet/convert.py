@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import hashlib
 from typing import Any
 
 from algosdk import encoding
@@ -251,12 +252,22 @@ def restore_genesis(txn: dict[str, Any], has_gen_id: bool) -> dict[str, Any]:
     return txn
 
 
-def txid(txn: dict[str, Any]) -> str:
-    """Transaction id of a msgpack transaction map (with genesis fields restored)."""
+def txid(txn: dict[str, Any], *, is_canonical: bool = False) -> str:
+    """Transaction id of a msgpack transaction map (with genesis fields restored);
+    `is_canonical`: the map already went through `evaluator.canonical` (skips a pass)."""
     from mob.localnet.evaluator import canonical, pack
 
-    digest = encoding.checksum(b"TX" + pack(canonical(txn)))
+    digest = _sha512_256(b"TX" + pack(txn if is_canonical else canonical(txn)))
     return str(base64.b32encode(digest).decode().rstrip("="))
+
+
+def _sha512_256(data: bytes) -> bytes:
+    # OpenSSL's SHA-512/256 is ~5x cheaper than a pycryptodome hash object (every submission
+    # hashes its first transaction); the SDK's checksum where OpenSSL lacks it
+    try:
+        return hashlib.new("sha512_256", data).digest()
+    except ValueError:
+        return bytes(encoding.checksum(data))
 
 
 def apply_data_to_pending(

@@ -1,5 +1,6 @@
 """The HTTP plumbing shared by the three services (algod, KMD, indexer): routing, token check,
-error bodies, JSON/msgpack answers. Each service brings its route table and its error shape."""
+error bodies, JSON/msgpack answers. Each service brings its route table and its error shape;
+`localnet.http_server` carries the bytes."""
 
 from __future__ import annotations
 
@@ -8,10 +9,9 @@ import hmac
 import json
 import logging
 import re
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler
 from typing import Any
 from urllib.parse import parse_qs, unquote, urlparse
 
@@ -30,18 +30,23 @@ log = logging.getLogger(__name__)
 MAX_REQUEST_BYTES = 5 * 1024 * 1024  # one group never comes near this; refuse larger bodies
 
 Handler = Callable[["Request"], Any]
+#: runs a blocking callable on the server's worker threads and awaits its result
+RunSync = Callable[[Callable[[], Any]], Awaitable[Any]]
+#: a route served on the event loop itself: it must not block, and awaits instead (a batched
+#: submission waiting for its block, a long poll waiting for the next round)
+AsyncHandler = Callable[["Request", RunSync], Awaitable[Any]]
 
 
 class Request:
-    def __init__(
-        self, handler: BaseHTTPRequestHandler, match: re.Match[str], body: bytes, method: str
-    ) -> None:
-        parsed = urlparse(handler.path)
-        self.multi = parse_qs(parsed.query)
+    def __init__(self, target: str, match: re.Match[str], body: bytes, method: str) -> None:
+        path, query = split_target(target)
+        # most requests carry no query: parse_qs was a tenth of a submission's server time
+        self.multi = parse_qs(query) if query else {}
         self.query = {k: v[-1] for k, v in self.multi.items()}
         self.params = match.groupdict()
         self.body = body
         self.method = method
+        self.path = path
         self.format = self.query.get("format", "json")
 
     def json_body(self) -> dict[str, Any]:
@@ -74,13 +79,35 @@ class Answer:
     message: str
 
 
+@dataclass(frozen=True)
+class Reply:
+    """One HTTP answer: status, content type and body."""
+
+    status: int
+    ctype: str
+    payload: bytes
+
+
+@dataclass(frozen=True)
+class Route:
+    method: str
+    regex: re.Pattern[str]
+    pattern: str
+    fn: Handler | None = None
+    async_fn: AsyncHandler | None = None
+
+
 class Routes:
     def __init__(self) -> None:
-        self.table: list[tuple[str, re.Pattern[str], Handler, str]] = []
+        self.table: list[Route] = []
 
     def add(self, method: str, pattern: str, fn: Handler) -> None:
-        regex = "^" + re.sub(r"\{([\w-]+)\}", lambda m: f"(?P<{_group(m[1])}>[^/]+)", pattern)
-        self.table.append((method, re.compile(regex + "$"), fn, pattern))
+        """A route whose handler may block: it runs on a worker thread."""
+        self.table.append(Route(method, _compile(pattern), pattern, fn=fn))
+
+    def add_async(self, method: str, pattern: str, fn: AsyncHandler) -> None:
+        """A route served on the event loop (see `AsyncHandler`)."""
+        self.table.append(Route(method, _compile(pattern), pattern, async_fn=fn))
 
     def refuse(self, method: str, pattern: str, status: int, message: str) -> None:
         """Answer a route of the real service that this node does not serve, explicitly."""
@@ -91,18 +118,33 @@ class Routes:
 
         self.add(method, pattern, fn)
 
-    def find(self, method: str, path: str) -> tuple[Handler | None, re.Match[str] | None, bool]:
+    def find(self, method: str, path: str) -> tuple[Route | None, re.Match[str] | None, bool]:
         path_known = False
-        for m, regex, fn, _ in self.table:
-            match = regex.match(path)
+        for route in self.table:
+            match = route.regex.match(path)
             if match:
                 path_known = True
-                if m == method:
-                    return fn, match, True
+                if route.method == method:
+                    return route, match, True
         return None, None, path_known
 
     def patterns(self) -> list[tuple[str, str]]:
-        return [(m, p) for m, _, _, p in self.table]
+        return [(r.method, r.pattern) for r in self.table]
+
+
+def split_target(target: str) -> tuple[str, str]:
+    """(path, query) of a request target, as urlparse would split an origin-form target."""
+    if "://" in target or ";" in target or target.startswith("//"):  # rare forms: urlparse's
+        parsed = urlparse(target)
+        return parsed.path, parsed.query
+    rest = target.partition("#")[0]
+    path, _, query = rest.partition("?")
+    return path, query
+
+
+def _compile(pattern: str) -> re.Pattern[str]:
+    regex = "^" + re.sub(r"\{([\w-]+)\}", lambda m: f"(?P<{_group(m[1])}>[^/]+)", pattern)
+    return re.compile(regex + "$")
 
 
 def _group(name: str) -> str:
@@ -125,117 +167,83 @@ def algod_error(status: int, message: str) -> bytes:
     return json.dumps({"message": message}).encode()
 
 
-def make_handler(
-    routes: Routes,
-    *,
-    token: str,
-    token_header: str,
-    open_paths: frozenset[str] = frozenset(),
-    error_body: ErrorBody = algod_error,
-    unauthorized: str = "Invalid API Token",
-    server_name: str = "mob-localnet",
-    to_msgpack: Callable[[Any], Any] = lambda x: x,
-) -> type[BaseHTTPRequestHandler]:
-    class ServiceHandler(BaseHTTPRequestHandler):
-        protocol_version = "HTTP/1.1"
-        server_version = server_name
-        # headers and body leave in two writes: with Nagle on, the body waits for the
-        # client's ACK of the headers - one extra round trip, 5 s across the Earth link
-        disable_nagle_algorithm = True
+class Service:
+    """One service's rules over its routes: which paths need the token, how errors and answers
+    are encoded. Transport-free: `http_server.EventHTTPServer` feeds it parsed requests."""
 
-        def log_message(self, format: str, *args: Any) -> None:
-            log.debug("%s - %s", self.address_string(), format % args)
+    def __init__(
+        self,
+        routes: Routes,
+        *,
+        token: str,
+        token_header: str,
+        open_paths: frozenset[str] = frozenset(),
+        error_body: ErrorBody = algod_error,
+        unauthorized: str = "Invalid API Token",
+        server_name: str = "mob-localnet",
+        to_msgpack: Callable[[Any], Any] = lambda x: x,
+    ) -> None:
+        self.routes = routes
+        self.token = token.encode()
+        self.token_header = token_header.lower()
+        self.open_paths = open_paths
+        self.error_body = error_body
+        self.unauthorized = unauthorized
+        self.server_name = server_name
+        self.to_msgpack = to_msgpack
 
-        def do_GET(self) -> None:
-            self._dispatch("GET")
+    def route(
+        self, method: str, target: str, headers: Mapping[str, str], body: bytes
+    ) -> Reply | tuple[Route, Request]:
+        """The route and request of one HTTP request, or the answer that refuses it (token,
+        unknown path or method). `headers`: names in lower case."""
+        raw_path = split_target(target)[0]
+        path = (unquote(raw_path) if "%" in raw_path else raw_path).rstrip("/") or "/"
+        if path not in self.open_paths:
+            given = headers.get(self.token_header, "").encode("latin-1", "replace")
+            if not hmac.compare_digest(given, self.token):
+                return self.error(HTTPStatus.UNAUTHORIZED, self.unauthorized)
+        route, match, known = self.routes.find(method, path)
+        if route is None or match is None:
+            if known:
+                return self.error(HTTPStatus.METHOD_NOT_ALLOWED, "Method Not Allowed")
+            return self.error(HTTPStatus.NOT_FOUND, "Not Found")
+        return route, Request(target, match, body, method)
 
-        def do_POST(self) -> None:
-            self._dispatch("POST")
+    def failure(self, exc: BaseException, method: str, path: str) -> Reply:
+        """The answer to a handler's exception (one status per error of `localnet.errors`)."""
+        if isinstance(exc, RejectedError):
+            return self.error(HTTPStatus.BAD_REQUEST, exc.message)
+        if isinstance(exc, BadRequestError):
+            return self.error(HTTPStatus.BAD_REQUEST, str(exc))
+        if isinstance(exc, UnauthorizedError):
+            return self.error(HTTPStatus.UNAUTHORIZED, str(exc))
+        if isinstance(exc, NotFoundError):
+            return self.error(HTTPStatus.NOT_FOUND, str(exc))
+        if isinstance(exc, LocalnetError):
+            return self.error(HTTPStatus.INTERNAL_SERVER_ERROR, str(exc))
+        # keep serving whatever a request does
+        log.error("unhandled error on %s %s", method, path, exc_info=exc)
+        return self.error(HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {exc}")
 
-        def do_DELETE(self) -> None:
-            self._dispatch("DELETE")
+    def reply(self, result: Any, fmt: str) -> Reply:
+        """A handler's result as an answer, in the request's `format` (json or msgpack)."""
+        if isinstance(result, Answer):
+            return self.error(result.status, result.message)
+        if isinstance(result, Raw):
+            return Reply(200, "application/msgpack", bytes(result))
+        if isinstance(result, Text):
+            return Reply(200, "text/plain; version=0.0.4", result.encode())
+        if result is NULL:
+            return Reply(200, "application/json", b"null\n")
+        if result is None or result is EMPTY:
+            return Reply(200, "application/json", b"")
+        if fmt == "msgpack":
+            return Reply(200, "application/msgpack", msgpack.packb(self.to_msgpack(result)))
+        return Reply(200, "application/json", json.dumps(result).encode())
 
-        def do_PUT(self) -> None:
-            self._dispatch("PUT")
-
-        def _dispatch(self, method: str) -> None:
-            path = unquote(urlparse(self.path).path).rstrip("/") or "/"
-            length = int(self.headers.get("Content-Length") or 0)
-            if length > MAX_REQUEST_BYTES:
-                # Drain a moderately oversized body so the client reads our answer instead of
-                # a broken pipe; past 4x the limit just hang up after answering.
-                if length <= 4 * MAX_REQUEST_BYTES:
-                    left = length
-                    while left > 0:
-                        chunk = self.rfile.read(min(left, 1 << 20))
-                        if not chunk:
-                            break
-                        left -= len(chunk)
-                self._error(
-                    HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                    f"request body of {length} bytes exceeds the limit of {MAX_REQUEST_BYTES}",
-                )
-                self.close_connection = True
-                return
-            body = self.rfile.read(length) if length else b""
-            if path not in open_paths:
-                given = self.headers.get(token_header) or ""
-                if not hmac.compare_digest(given.encode(), token.encode()):
-                    self._error(HTTPStatus.UNAUTHORIZED, unauthorized)
-                    return
-            fn, match, known = routes.find(method, path)
-            if fn is None or match is None:
-                if known:
-                    self._error(HTTPStatus.METHOD_NOT_ALLOWED, "Method Not Allowed")
-                else:
-                    self._error(HTTPStatus.NOT_FOUND, "Not Found")
-                return
-            req = Request(self, match, body, method)
-            try:
-                result = fn(req)
-            except RejectedError as exc:
-                self._error(HTTPStatus.BAD_REQUEST, exc.message)
-            except BadRequestError as exc:
-                self._error(HTTPStatus.BAD_REQUEST, str(exc))
-            except UnauthorizedError as exc:
-                self._error(HTTPStatus.UNAUTHORIZED, str(exc))
-            except NotFoundError as exc:
-                self._error(HTTPStatus.NOT_FOUND, str(exc))
-            except LocalnetError as exc:
-                self._error(HTTPStatus.INTERNAL_SERVER_ERROR, str(exc))
-            except Exception as exc:  # keep serving whatever a request does
-                log.exception("unhandled error on %s %s", method, path)
-                self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"internal error: {exc}")
-            else:
-                self._ok(result, req.format)
-
-        def _ok(self, result: Any, fmt: str) -> None:
-            if isinstance(result, Answer):
-                self._error(result.status, result.message)
-            elif isinstance(result, Raw):
-                self._send(200, bytes(result), "application/msgpack")
-            elif isinstance(result, Text):
-                self._send(200, result.encode(), "text/plain; version=0.0.4")
-            elif result is NULL:
-                self._send(200, b"null\n", "application/json")
-            elif result is None or result is EMPTY:
-                self._send(200, b"", "application/json")
-            elif fmt == "msgpack":
-                self._send(200, msgpack.packb(to_msgpack(result)), "application/msgpack")
-            else:
-                self._send(200, json.dumps(result).encode(), "application/json")
-
-        def _error(self, status: int, message: str) -> None:
-            self._send(int(status), error_body(int(status), message), "application/json")
-
-        def _send(self, status: int, payload: bytes, ctype: str) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(payload)))
-            self.end_headers()
-            self.wfile.write(payload)
-
-    return ServiceHandler
+    def error(self, status: int, message: str) -> Reply:
+        return Reply(int(status), "application/json", self.error_body(int(status), message))
 
 
 def box_name(encoded: str) -> bytes:

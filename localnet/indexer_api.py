@@ -15,7 +15,6 @@ import base64
 import json
 from collections.abc import Callable
 from datetime import UTC, datetime
-from http.server import BaseHTTPRequestHandler
 from typing import TYPE_CHECKING, Any
 
 import msgpack
@@ -853,8 +852,8 @@ def _box_name(q: Request) -> bytes:
     return box_name(q.query.get("name", ""))
 
 
-def make_indexer_handler(svc: IndexerService, token: str) -> type[BaseHTTPRequestHandler]:
-    return httpapi.make_handler(
+def indexer_service(svc: IndexerService, token: str) -> httpapi.Service:
+    return httpapi.Service(
         build_indexer_routes(svc),
         token=token,
         token_header=TOKEN_HEADER,

@@ -25,7 +25,6 @@ import secrets
 import threading
 import time
 from dataclasses import dataclass
-from http.server import BaseHTTPRequestHandler
 from pathlib import Path
 from typing import Any
 
@@ -725,8 +724,8 @@ def _swagger(r: Routes) -> dict[str, Any]:
     }
 
 
-def make_kmd_handler(kmd: Kmd, token: str) -> type[BaseHTTPRequestHandler]:
-    return httpapi.make_handler(
+def kmd_service(kmd: Kmd, token: str) -> httpapi.Service:
+    return httpapi.Service(
         build_kmd_routes(kmd),
         token=token,
         token_header=TOKEN_HEADER,

@@ -8,6 +8,7 @@ block; a group go-algorand refuses is taken out and the others still commit.
 from __future__ import annotations
 
 import base64
+import contextlib
 import hashlib
 import json
 import logging
@@ -15,6 +16,7 @@ import os
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, InvalidStateError
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,10 +96,19 @@ class NodeConfig:
 class _Pending:
     stxns: list[bytes]
     txid: str
-    done: threading.Event = field(default_factory=threading.Event)
+    #: its round once in a block, or its refusal; every sender of the group waits on it
+    done: Future[int] = field(default_factory=Future)
     error: RejectedError | None = None
     round: int = 0
     queued: float = 0.0  # perf_counter when it joined the queue
+
+    def finish(self) -> None:
+        if self.done.done():
+            return
+        if self.error is not None:
+            self.done.set_exception(self.error)
+        else:
+            self.done.set_result(self.round)
 
 
 class LocalnetNode:
@@ -133,6 +144,8 @@ class LocalnetNode:
         self.max_timestamp_lag_s = max_timestamp_lag_s
         self._lock = threading.RLock()
         self._new_block = threading.Condition()
+        self._waiters_lock = threading.Lock()
+        self._block_waiters: list[tuple[int, Future[int]]] = []  # `block_after`
         self._queue: list[_Pending] = []
         self._waiting: dict[str, _Pending] = {}  # first txid -> its group, until it is done
         self._queue_cv = threading.Condition()
@@ -267,6 +280,7 @@ class LocalnetNode:
                     self.phases.add("block", time.perf_counter() - t0)
         with self._new_block:
             self._new_block.notify_all()
+        self._wake_block_waiters()
         log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
         return rnd, result
 
@@ -365,20 +379,75 @@ class LocalnetNode:
 
     # -- submission ----------------------------------------------------------------------------
     def submit(self, body: bytes) -> str:
-        """Validate one signed group (concatenated msgpack) and commit it; returns the first txid."""
+        """Validate one signed group (concatenated msgpack) and commit it; returns the first txid
+        once it is in a block (blocking; `submit_deferred` is the batching mode's own)."""
+        if self.block_interval_s > 0:
+            try:
+                return self.submit_deferred(body).result(timeout=120)
+            except TimeoutError:
+                raise NodeStateError(
+                    "block production stalled: group not evaluated within 120 s"
+                ) from None
         with self.phases.timed("submit"):
             with self.phases.timed("decode"):
                 stxns, first_txid = self._decode_group(body)
             try:
-                if self.block_interval_s > 0:
-                    return self._submit_batched(stxns, first_txid)
                 self._evaluate(stxns)
             except RejectedError as exc:
-                # algod answers a refused group with the pool's error wrapped by Remember.
-                if exc.message.startswith(REMEMBER_PREFIX):
-                    raise
-                raise RejectedError(REMEMBER_PREFIX + exc.message, exc.txid) from None
+                raise _remembered(exc) from None
             return first_txid
+
+    def submit_deferred(self, body: bytes) -> Future[str]:
+        """Batching mode: validate one signed group now (BadRequestError, RejectedError raise
+        here) and queue it; the future gives its first txid once its block is committed, or
+        its refusal. Waiting costs the caller no thread (the HTTP server awaits it)."""
+        if self.block_interval_s <= 0:
+            raise NodeStateError("submit_deferred needs batching mode (block_interval_s > 0)")
+        t0 = time.perf_counter()
+        try:
+            with self.phases.timed("decode"):
+                stxns, first_txid = self._decode_group(body)
+        except BaseException:
+            self.phases.add("submit", time.perf_counter() - t0)
+            raise
+        out: Future[str] = Future()
+
+        def answer(done: Future[int]) -> None:
+            self.phases.add("submit", time.perf_counter() - t0)
+            if out.cancelled():  # the sender gave up waiting
+                return
+            exc = done.exception()
+            if exc is None:
+                out.set_result(first_txid)
+            else:
+                out.set_exception(_remembered(exc) if isinstance(exc, RejectedError) else exc)
+
+        self._enqueue(stxns, first_txid).done.add_done_callback(answer)
+        return out
+
+    def block_after(self, rnd: int) -> Future[int]:
+        """A future that completes with the latest round once it is past `rnd` (the long poll
+        of `/v2/status/wait-for-block-after`, without a thread)."""
+        fut: Future[int] = Future()
+        with self._waiters_lock:
+            latest = self.latest_round()
+            if latest > rnd:
+                fut.set_result(latest)
+            else:
+                self._block_waiters.append((rnd, fut))
+        return fut
+
+    def _wake_block_waiters(self) -> None:
+        with self._waiters_lock:
+            latest = self.latest_round()
+            ready = [f for r, f in self._block_waiters if latest > r]
+            # the rest keep waiting, less those whose long poll timed out
+            self._block_waiters = [
+                (r, f) for r, f in self._block_waiters if latest <= r and not f.done()
+            ]
+        for f in ready:
+            with contextlib.suppress(InvalidStateError):  # cancelled by its timeout meanwhile
+                f.set_result(latest)
 
     def _decode_group(self, body: bytes) -> tuple[list[bytes], str]:
         if not body:
@@ -420,15 +489,16 @@ class LocalnetNode:
             groups.add(convert.as_bytes(txn.get("grp")))
         if len(groups) > 1 or (len(objects) > 1 and groups == {b""}):
             raise BadRequestError("transactions in one request must form one group (same group id)")
-        stxns = [pack(canonical(o)) for o in objects]
-        first = convert.txid(objects[0]["txn"])
+        canon = [canonical(o) for o in objects]
+        stxns = [pack(c) for c in canon]
+        first = convert.txid(canon[0].get("txn", {}), is_canonical=True)
         if self.index.txn_location(first) is not None:
             raise RejectedError(
                 f"TransactionPool.Remember: transaction already in ledger: {first}", first
             )
         return stxns, first
 
-    def _submit_batched(self, stxns: list[bytes], first_txid: str) -> str:
+    def _enqueue(self, stxns: list[bytes], first_txid: str) -> _Pending:
         with self._queue_cv:
             # The same group sent again while it waits for its block (a client that timed out
             # and resends, as algosdk users do) joins the first copy instead of a second one in
@@ -440,11 +510,7 @@ class LocalnetNode:
                 self._queue.append(pending)
                 self._queue_cv.notify()
         self._ensure_batcher()
-        if not pending.done.wait(120):
-            raise NodeStateError("block production stalled: group not evaluated within 120 s")
-        if pending.error is not None:
-            raise pending.error
-        return first_txid
+        return pending
 
     def _ensure_batcher(self) -> None:
         if self._batcher is None or not self._batcher.is_alive():
@@ -469,6 +535,12 @@ class LocalnetNode:
                     self.phases.add("queue", started - p.queued)
                 try:
                     self._commit_batch(batch)
+                except Exception as exc:  # the loop must outlive a failed batch
+                    log.exception("batch of %d groups failed", len(batch))
+                    for p in batch:
+                        if not p.done.done():
+                            p.error = RejectedError(f"evaluator failure: {exc}")
+                            p.finish()
                 finally:
                     with self._queue_cv:
                         for p in batch:
@@ -512,11 +584,11 @@ class LocalnetNode:
                 except Exception as exc:  # evaluator crash: fail every waiter, keep serving
                     for p in remaining:
                         p.error = RejectedError(f"evaluator failure: {exc}")
-                        p.done.set()
+                        p.finish()
                     return
                 for p in remaining:
                     p.round = rnd
-                    p.done.set()
+                    p.finish()
                 return
         finally:
             # A refused group is answered only once the rest of its batch is in a block: a
@@ -525,14 +597,14 @@ class LocalnetNode:
             # state the refusal contradicts (a client then took its award's refusal for a
             # real error: issue 19).
             for p in refused:
-                p.done.set()
+                p.finish()
 
     def _commit_single(self, p: _Pending) -> None:
         try:
             p.round, _ = self._evaluate(p.stxns)
         except RejectedError as exc:
             p.error = exc
-        p.done.set()
+        p.finish()
 
     @staticmethod
     def _culprit(batch: list[_Pending], exc: RejectedError) -> _Pending | None:
@@ -779,6 +851,13 @@ def _inner_created_apps(block: dict[str, Any]) -> set[bytes]:
     for stib in block.get("txns") or []:
         walk(stib, True)
     return found
+
+
+def _remembered(exc: RejectedError) -> RejectedError:
+    """algod answers a refused group with the pool's error wrapped by Remember."""
+    if exc.message.startswith(REMEMBER_PREFIX):
+        return exc
+    return RejectedError(REMEMBER_PREFIX + exc.message, exc.txid)
 
 
 def _decode_address(address: str) -> bytes:

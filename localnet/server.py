@@ -1,4 +1,4 @@
-"""algod v2 REST facade over a `LocalnetNode`, served with the standard library's HTTP server.
+"""algod v2 REST facade over a `LocalnetNode`, served by `localnet.http_server`.
 
 Only what algod itself serves, with algod's paths, status codes, error bodies and formats, so an
 unmodified `algosdk.v2client.algod.AlgodClient` cannot tell the difference for these routes.
@@ -7,7 +7,9 @@ unmodified `algosdk.v2client.algod.AlgodClient` cannot tell the difference for t
 from __future__ import annotations
 
 import argparse
+import asyncio
 import base64
+import contextlib
 import json
 import logging
 import os
@@ -16,7 +18,6 @@ import sys
 import threading
 from collections.abc import Callable
 from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +26,9 @@ import msgpack
 from mob.localnet import httpapi
 from mob.localnet.convert import b64_to_bytes
 from mob.localnet.disassemble import disassemble
-from mob.localnet.errors import BadRequestError
-from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, Text, box_name, uint
+from mob.localnet.errors import BadRequestError, NodeStateError
+from mob.localnet.http_server import EventHTTPServer
+from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, RunSync, Text, box_name, uint
 from mob.localnet.node import LocalnetNode
 
 log = logging.getLogger(__name__)
@@ -45,6 +47,8 @@ _Raw = Raw
 _uint = uint
 
 NOT_SERVED = "not served by the embedded localnet (see docs/localnet.md)"
+SUBMIT_TIMEOUT_S = 120.0  # a batched group not in a block by then: the node has stalled
+LONG_POLL_S = 60.0  # algod's wait-for-block-after gives up after a minute too
 
 
 def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None) -> Routes:
@@ -56,13 +60,9 @@ def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None)
     r.add("GET", "/metrics", lambda q: _metrics(node))
     r.add("GET", "/swagger.json", lambda q: _swagger(r))
     r.add("GET", "/v2/status", lambda q: node.status())
-    r.add(
-        "GET",
-        "/v2/status/wait-for-block-after/{round}",
-        lambda q: (node.wait_for_block_after(_uint(q.params["round"], "round")), node.status())[1],
-    )
+    r.add_async("GET", "/v2/status/wait-for-block-after/{round}", _waiter(node))
     r.add("GET", "/v2/transactions/params", lambda q: node.params())
-    r.add("POST", "/v2/transactions", lambda q: {"txId": node.submit(q.body)})
+    r.add_async("POST", "/v2/transactions", _submitter(node))
     r.add(
         "GET",
         "/v2/transactions/pending/{txid}",
@@ -145,6 +145,34 @@ def build_routes(node: LocalnetNode, shutdown: Callable[[], None] | None = None)
         r.add("POST", "/v2/shutdown", lambda q: (shutdown(), {})[1])
     _refuse_unserved(r)
     return r
+
+
+def _submitter(node: LocalnetNode) -> Callable[[Request, RunSync], Any]:
+    async def submit(q: Request, run_sync: RunSync) -> Any:
+        if node.block_interval_s <= 0:  # dev mode: one block per group, evaluated right here
+            return await run_sync(lambda: {"txId": node.submit(q.body)})
+        # Batching mode: validated on the loop (refusals answer at once), then the request
+        # waits for its block without holding a thread.
+        pending = node.submit_deferred(q.body)
+        try:
+            txid = await asyncio.wait_for(asyncio.wrap_future(pending), SUBMIT_TIMEOUT_S)
+        except TimeoutError:
+            raise NodeStateError(
+                f"block production stalled: group not evaluated within {SUBMIT_TIMEOUT_S:.0f} s"
+            ) from None
+        return {"txId": txid}
+
+    return submit
+
+
+def _waiter(node: LocalnetNode) -> Callable[[Request, RunSync], Any]:
+    async def wait_for_block_after(q: Request, run_sync: RunSync) -> Any:
+        rnd = _uint(q.params["round"], "round")
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.wrap_future(node.block_after(rnd)), LONG_POLL_S)
+        return await run_sync(node.status)
+
+    return wait_for_block_after
 
 
 def _refuse_unserved(r: Routes) -> None:
@@ -282,10 +310,10 @@ def _decode_body(q: _Request) -> dict[str, Any]:
     return data
 
 
-def make_handler(
+def algod_service(
     node: LocalnetNode, token: str, shutdown: Callable[[], None] | None = None
-) -> type[BaseHTTPRequestHandler]:
-    return httpapi.make_handler(
+) -> httpapi.Service:
+    return httpapi.Service(
         build_routes(node, shutdown),
         token=token,
         token_header=TOKEN_HEADER,
@@ -313,34 +341,29 @@ class LocalnetServer:
     ):
         self.node = LocalnetNode(data_dir, **node_kw)
         token = self.node.config.token
-        ThreadingHTTPServer.request_queue_size = 256  # many concurrent senders in batching mode
-        self.httpd = self._bind(host, port, make_handler(self.node, token, self._shutdown_soon))
-        self.kmd_httpd: ThreadingHTTPServer | None = None
-        self.indexer_httpd: ThreadingHTTPServer | None = None
+        self.httpd = EventHTTPServer(
+            host, port, algod_service(self.node, token, self._shutdown_soon)
+        )
+        self.kmd_httpd: EventHTTPServer | None = None
+        self.indexer_httpd: EventHTTPServer | None = None
         if kmd_port is not None:
-            from mob.localnet.kmd import Kmd, make_kmd_handler
+            from mob.localnet.kmd import Kmd, kmd_service
 
             self.kmd = Kmd(self.node.data_dir / "kmd", self.node.genesis)
-            self.kmd_httpd = self._bind(host, kmd_port, make_kmd_handler(self.kmd, token))
+            self.kmd_httpd = EventHTTPServer(host, kmd_port, kmd_service(self.kmd, token))
         if indexer_port is not None:
-            from mob.localnet.indexer_api import IndexerService, make_indexer_handler
+            from mob.localnet.indexer_api import IndexerService, indexer_service
 
             self.indexer = IndexerService(self.node)
-            self.indexer_httpd = self._bind(
-                host, indexer_port, make_indexer_handler(self.indexer, token)
+            self.indexer_httpd = EventHTTPServer(
+                host, indexer_port, indexer_service(self.indexer, token)
             )
         self.host, self.port = self.httpd.server_address[0], int(self.httpd.server_address[1])
         self._threads: list[threading.Thread] = []
         self._serving: set[int] = set()
         self.stopped = threading.Event()
 
-    @staticmethod
-    def _bind(host: str, port: int, handler: type[BaseHTTPRequestHandler]) -> ThreadingHTTPServer:
-        httpd = ThreadingHTTPServer((host, port), handler)
-        httpd.daemon_threads = True
-        return httpd
-
-    def _url(self, httpd: ThreadingHTTPServer | None) -> str:
+    def _url(self, httpd: EventHTTPServer | None) -> str:
         if httpd is None:
             return ""
         host = self.host.decode() if isinstance(self.host, bytes) else str(self.host)
@@ -358,14 +381,14 @@ class LocalnetServer:
     def indexer_url(self) -> str:
         return self._url(self.indexer_httpd)
 
-    def _servers(self) -> list[ThreadingHTTPServer]:
+    def _servers(self) -> list[EventHTTPServer]:
         return [h for h in (self.httpd, self.kmd_httpd, self.indexer_httpd) if h is not None]
 
     def serve_in_thread(self) -> None:
         for httpd in self._servers():
             self._serve_thread(httpd)
 
-    def _serve_thread(self, httpd: ThreadingHTTPServer) -> None:
+    def _serve_thread(self, httpd: EventHTTPServer) -> None:
         self._serving.add(id(httpd))
         t = threading.Thread(target=httpd.serve_forever, daemon=True)
         t.start()
@@ -396,6 +419,20 @@ class LocalnetServer:
         self.node.close()
 
 
+def _raise_open_files_limit() -> None:
+    """Every client connection is a file descriptor: take the hard limit, not the usual soft 1024
+    (the throughput benchmark keeps 2048 connections open)."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or soft < hard:
+        with contextlib.suppress(ValueError, OSError):
+            resource.setrlimit(
+                resource.RLIMIT_NOFILE,
+                (hard if hard != resource.RLIM_INFINITY else max(soft, 65536), hard),
+            )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="mob embedded Algorand localnet (algod v2 REST)")
     parser.add_argument("--data-dir", required=True, type=Path)
@@ -407,6 +444,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block-interval", type=float, default=0.0, help="batching mode, seconds")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
+    _raise_open_files_limit()
     logging.basicConfig(
         level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
     )

@@ -21,14 +21,14 @@ def bench_localnet(
     ),
     duration: float = typer.Option(8.0, "--duration", min=1.0, help="Seconds per throughput run."),
     in_flight: int = typer.Option(
-        256,
+        2048,
         "--in-flight",
         min=0,
         max=4096,
         help="Async rows: pre-signed groups posted at once (0: skip the async rows).",
     ),
     async_txns: int = typer.Option(
-        4096, "--async-txns", min=16, max=1_000_000, help="Async rows: transactions per row."
+        16384, "--async-txns", min=16, max=1_000_000, help="Async rows: transactions per row."
     ),
     seed: int = typer.Option(0, "--seed", help="Seed for notes and keys."),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),

@@ -502,3 +502,37 @@ def test_the_evaluator_no_longer_scans_for_asset_creators(tmp_path: Path) -> Non
     empty = ev.eval([])
     assert empty.accounts == {}
     assert int(ev.header(ev.latest_round())["tc"]) == 200_000
+
+
+def test_deferred_submission_validates_at_once_and_answers_with_its_block(tmp_path: Path) -> None:
+    from mob.localnet.errors import BadRequestError, NodeStateError, RejectedError
+    from mob.localnet.node import LocalnetNode
+
+    dev = LocalnetNode(tmp_path / "dev")
+    with pytest.raises(NodeStateError, match="batching mode"):
+        dev.submit_deferred(b"\x80")
+    dev.close()
+    node = LocalnetNode(tmp_path / "batch", block_interval_s=0.2)
+    try:
+        with pytest.raises(BadRequestError, match="malformed msgpack"):
+            node.submit_deferred(b"\xc1")  # refused before anything is queued
+        rnd = node.latest_round()
+        polled = node.block_after(rnd)
+        assert not polled.done() and node.block_after(rnd - 1).result(0) == rnd
+        sp = node._suggested_params()
+        _, target = account.generate_account()
+        stxn = transaction.PaymentTxn(node.dispenser.address, sp, target, 200_000).sign(
+            node.dispenser.private_key
+        )
+        import base64
+
+        from algosdk import encoding
+
+        body = base64.b64decode(encoding.msgpack_encode(stxn))
+        fut = node.submit_deferred(body)
+        assert fut.result(10) == stxn.get_txid()
+        assert polled.result(10) > rnd and node.latest_round() > rnd
+        with pytest.raises(RejectedError, match="already in ledger"):  # at once, as algod's pool
+            node.submit_deferred(body)
+    finally:
+        node.close()
