@@ -549,6 +549,15 @@ def bench_market(
         "that a rival's lower bid announced at the same time holds ours (`intent_listen_s`; "
         "0: send right after the announcement).",
     ),
+    retry_no_bids: int = typer.Option(
+        0,
+        "--retry-no-bids",
+        min=0,
+        max=10,
+        help="With --robots: each order requests a job that drew no bid again, up to N times "
+        "(`mob order run --retries N --retry-no-bids`; ours). 0: an empty auction ends the "
+        "order, as in the thesis.",
+    ),
     keep: bool = typer.Option(
         False,
         "--keep",
@@ -579,6 +588,7 @@ def bench_market(
             "min_in_range": min_in_range,
             "capacity": capacity,
             "listen_s": listen_s,
+            "retry_no_bids": retry_no_bids,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning, keep)
         return
@@ -687,7 +697,7 @@ def _bench_market_scale(
     for r in rows:
         use = {u.role: u for u in r.processes}
         fl, ln = use.get("fleet"), use.get("localnet")
-        t.add_row(str(r.robots), str(r.jobs), str(r.clients), f"{r.settled}/{r.jobs}",
+        t.add_row(str(r.robots), str(r.jobs), str(r.clients), _settled(r),
                   f"{r.wall_s:.1f}", f"{r.auctions_per_s:.3f}", str(r.txns), f"{r.txns_per_s:.1f}",
                   str(r.blocks), str(r.p50_settle_s), str(r.p95_settle_s),
                   "balanced" if r.audit_balanced else str(r.audit_balanced),
@@ -710,6 +720,14 @@ def _bench_market_scale(
     console.print(f"reproduce: {cmd}")
     if failed:
         raise typer.Exit(1)
+
+
+def _settled(r: Any) -> str:
+    """Settled of all jobs; with --retry-no-bids also how many the first request settled and
+    how many requests the orders made."""
+    if not r.retry_no_bids:
+        return f"{r.settled}/{r.jobs}"
+    return f"{r.settled}/{r.jobs} ({r.first_attempt_settled} first; {r.requests} requests)"
 
 
 def _in_range(r: Any) -> str:

@@ -250,6 +250,12 @@ def run_order(
         help="No re-auction starts later than this many s after the order was placed "
         "(default: no limit).",
     ),
+    retry_no_bids: bool = typer.Option(
+        False,
+        "--retry-no-bids",
+        help="With --retries: also request again a job that drew no bid (ours, not the "
+        "thesis's: robots busy or a congested node); same task and reserve.",
+    ),
     as_json: bool = JsonOpt,
 ) -> None:
     """Request a task, watch the auction, award, fund by rekey, verify the NFT, pay or reject.
@@ -279,10 +285,13 @@ def run_order(
         pol = _policy(policy or "verify") if auto else None
         if retry_reserve not in ("same", "raise"):
             fail(f"--retry-reserve: {retry_reserve!r} must be same or raise")
+        if retry_no_bids and not retries:
+            fail("--retry-no-bids: only applies with --retries N (N >= 1)")
         retry = RetryPolicy(
             retries=retries,
             reserve="raise" if retry_reserve == "raise" else "same",
             deadline_s=retry_deadline,
+            no_bids=retry_no_bids,
         )
         area = None
         if region is not None:

@@ -99,7 +99,11 @@ class Intents:
         after a refusal by `retry_rule` (the chain's clock is behind a deadline). Returns the
         confirmed intent, None when `done()`, the failed intent for a rule in `give_up`; any
         other refusal raises `OrderError` naming the rule."""
-        stop_at = time.monotonic() + TIME_RULE_WAIT_S
+        # The clock's lag is timed from its first refusal, not from here: on a loaded node one
+        # send can take 30 s itself (a batch's reruns), and an award refused by a block
+        # proposed before its deadline must still get its retry (issue 19: an order failed
+        # `award_after_deadline` once, its only send having taken 29.9 s).
+        stop_at: float | None = None
         while True:
             mine = [
                 i for i in self.journal.intents(purpose=purpose) if i.key.startswith(prefix + ":")
@@ -121,7 +125,9 @@ class Intents:
                 return None
             if rule in give_up:
                 return intent
-            if rule is None or rule != retry_rule or time.monotonic() > stop_at:
+            if stop_at is None and rule is not None and rule == retry_rule:
+                stop_at = time.monotonic() + TIME_RULE_WAIT_S
+            if rule is None or rule != retry_rule or stop_at is None or time.monotonic() > stop_at:
                 raise OrderError(
                     f"{purpose}: the chain refused job {job_id}'s group "
                     f"({rule or intent.error}); fix it and run `mob order resume`"

@@ -5,8 +5,9 @@ When an attempt ends liquidated (no delivery before the execution deadline) or r
 delivery failed verification), the order requests the same task again - the same spec, so the
 same spec CID - refusing on chain the robots that failed it before (`request_job(excluded)`,
 rule `bid_not_excluded`), with the reserve kept or raised by the collateral the client
-received, until an attempt settles or the retries or the deadline run out. Pure rules here; the
-journalled transition is `OrderRun._reauction`.
+received, until an attempt settles or the retries or the deadline run out. With `no_bids` (ours)
+a job that drew no bid is requested again too. Pure rules here; the journalled transition is
+`OrderRun._reauction`.
 """
 
 from __future__ import annotations
@@ -41,6 +42,12 @@ class RetryPolicy(BaseModel):
         le=30 * 86_400,
         description="no new attempt starts later than this many s after the order was placed",
     )
+    no_bids: bool = Field(
+        default=False,
+        description="also request again a job that ended without a bid (ours, not the "
+        "thesis's: a client whose auction closed empty - robots busy, a congested node - tries "
+        "again with the same task and reserve)",
+    )
 
 
 class Attempt(BaseModel):
@@ -60,11 +67,16 @@ class Attempt(BaseModel):
     timeline_s: dict[str, float] = Field(default_factory=dict)
 
 
+def retry_outcomes(policy: RetryPolicy) -> frozenset[str]:
+    """The outcomes of an attempt that start another under `policy`."""
+    return RETRY_OUTCOMES | {"no_bids"} if policy.no_bids else RETRY_OUTCOMES
+
+
 def why_not_retry(
     policy: RetryPolicy, outcome: str, attempt: int, placed: float, now: float
 ) -> str | None:
     """None when attempt `attempt` (0-based) ending `outcome` starts another; else why not."""
-    if outcome not in RETRY_OUTCOMES:
+    if outcome not in retry_outcomes(policy):
         return f"the job ended {outcome}"
     if attempt >= policy.retries:
         return f"no retries left ({policy.retries} allowed)"

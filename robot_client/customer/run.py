@@ -58,11 +58,11 @@ from mob.robot_client.customer.auction import BidWatch, announce_job, confirm_no
 from mob.robot_client.customer.intents import POLL_S, Intents
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.reauction import (
-    RETRY_OUTCOMES,
     Attempt,
     RetryPolicy,
     next_excluded,
     next_reserve,
+    retry_outcomes,
     why_not_retry,
 )
 from mob.robot_client.customer.record import (
@@ -364,7 +364,7 @@ class OrderRun:
             self.rec.retry, outcome, self.res.attempt, self.rec.created, time.time()
         )
         if why is not None:
-            if outcome in RETRY_OUTCOMES and self.rec.retry.retries:
+            if outcome in retry_outcomes(self.rec.retry) and self.rec.retry.retries:
                 log.info("order %s: not re-auctioned: %s", self.rec.name, why)
             return False
         old = self.res

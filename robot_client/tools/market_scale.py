@@ -100,6 +100,15 @@ class ScaleOptions(BaseModel):
         "up to this long - this x price / reserve - then send unless a lower rival was heard)",
     )
 
+    retry_no_bids: int = Field(
+        default=0,
+        ge=0,
+        le=10,
+        description="each order requests a job that drew no bid again, up to this many "
+        "times (`mob order run --retries N --retry-no-bids`; 0: an empty auction ends the "
+        "order, as in the thesis)",
+    )
+
     @model_validator(mode="after")
     def _clients_have_jobs(self) -> ScaleOptions:
         if self.clients > self.jobs:
@@ -148,6 +157,9 @@ class ScaleRow(BaseModel):
     eval_s: float = 0.0
     rejected_runs: int = 0  # runs whose block go-algorand refused (a group taken out, re-run)
     rejected_s: float = 0.0
+    retry_no_bids: int = 0  # the orders' retries of an empty auction
+    first_attempt_settled: int = 0  # settled by the first request
+    requests: int = 0  # job requests over all orders and attempts (jobs + re-requests)
 
     @property
     def passed(self) -> bool:
@@ -246,7 +258,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     from mob.engine.datasheet import table_4_7
     from mob.engine.task import TaskKind
     from mob.localnet.phases import fetch_phases
-    from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy
+    from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy, RetryPolicy
     from mob.robot_client.robot.config import DaemonConfig
     from mob.robot_client.robot.fleet import FleetConfig
     from mob.robot_client.tools.market_demo import (
@@ -345,6 +357,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         lock = threading.Lock()
         done = 0
 
+        retry = RetryPolicy(retries=opts.retry_no_bids, no_bids=True)
+
         def order(j: int) -> OrderResult:
             nonlocal done
             time.sleep(opts.stagger_s * j)
@@ -358,7 +372,9 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             )
             t = time.monotonic()
             try:
-                res = buyers[j % opts.clients].run(req, policy=Policy.VERIFY, name=f"order-{j}")
+                res = buyers[j % opts.clients].run(
+                    req, policy=Policy.VERIFY, name=f"order-{j}", retry=retry
+                )
             except Exception as exc:  # one failed order is a row's finding, not its end
                 say(f"order {j} failed: {type(exc).__name__}: {exc}")
                 log.warning("order %d failed", j, exc_info=True)  # where, for the kept logs
@@ -375,7 +391,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
                 done += 1
                 if res.outcome == "settled":
                     settle_s.append(time.monotonic() - t)
-                say(f"{done}/{opts.jobs} final: order {j} {res.outcome}")
+                again = f" (attempt {res.attempt + 1})" if res.attempt else ""
+                say(f"{done}/{opts.jobs} final: order {j} {res.outcome}{again}")
             return res
 
         t_start = time.monotonic()
@@ -469,6 +486,9 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             eval_s=round(eval_s, 1),
             rejected_runs=rejected_runs,
             rejected_s=round(rejected_s, 1),
+            retry_no_bids=opts.retry_no_bids,
+            first_attempt_settled=sum(r.outcome == "settled" and not r.attempt for r in results),
+            requests=sum(1 + r.attempt for r in results if r.job_id or r.attempts),
         )
     finally:
         demo.close()

@@ -94,3 +94,54 @@ def test_a_step_the_clock_refused_is_sent_again_only_after_the_next_block(tmp_pa
     )
     assert got is not None and got.state == "confirmed" and intents.sent == 2
     assert intents.sent_at[1] - t0 >= 1.5
+
+
+class _Slow(_Refused):
+    """Each send takes `send_s` before its answer (a loaded node's batch of reruns)."""
+
+    def __init__(self, journal: TxnJournal, send_s: float, **kw: object) -> None:
+        super().__init__(journal, **kw)  # type: ignore[arg-type]
+        self.send_s = send_s
+
+    def act(self, *args: object, **kw: object) -> Intent:
+        time.sleep(self.send_s)
+        return super().act(*args, **kw)  # type: ignore[arg-type]
+
+
+def test_a_clock_refusal_after_a_slow_send_is_still_retried(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The clock's lag is timed from its first refusal: a send that itself took longer than
+    TIME_RULE_WAIT_S (here 0.3 s against 0.2 s) still gets its retry, and it confirms."""
+    import mob.robot_client.customer.intents as mod
+
+    monkeypatch.setattr(mod, "TIME_RULE_WAIT_S", 0.2)
+    monkeypatch.setattr(mod, "NEXT_BLOCK_WAIT_S", 0.1)
+    intents = _Slow(
+        TxnJournal(tmp_path / "j.sqlite"),
+        0.3,
+        rule="award_after_deadline",
+        ok_from=2,
+        algod=_Chain(0.0),
+    )
+    got = intents.attempt(
+        "award:7",
+        "award",
+        lambda: None,
+        job_id=7,
+        retry_rule="award_after_deadline",  # type: ignore[arg-type, return-value]
+    )
+    assert got is not None and got.state == "confirmed" and intents.sent == 2
+    # and a clock that never catches up still ends in one line naming the rule
+    never = _Slow(
+        TxnJournal(tmp_path / "k.sqlite"), 0.05, rule="award_after_deadline", algod=_Chain(0.0)
+    )
+    with pytest.raises(OrderError, match="award_after_deadline"):
+        never.attempt(
+            "award:8",
+            "award",
+            lambda: None,
+            job_id=8,
+            retry_rule="award_after_deadline",  # type: ignore[arg-type, return-value]
+        )
+    assert never.sent >= 2

@@ -363,6 +363,7 @@ def test_order_cli_names_the_bad_field(tmp_path: Path) -> None:
         (["run", "--cell", cell, "--reserve", "1", "--name", "../x"], "--name"),
         (["run", "--cell", cell, "--reserve", "1", "--auto", "--policy", "maybe"], "--policy"),
         (["run", "--cell", cell, "--reserve", "1", "--policy", "accept"], "--policy"),
+        (["run", "--cell", cell, "--reserve", "1", "--retry-no-bids"], "--retry-no-bids"),
         (["resume", "../escape"], "name"),
         (["run", "--cell", "zz", "--reserve", "1"], "--cell"),
         (["run", "--cell", cell, "--reserve", "1", "--state-dir", str(a_file)], "--state-dir"),

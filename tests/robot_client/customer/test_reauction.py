@@ -48,15 +48,44 @@ ADDRS = [generate_account()[1] for _ in range(8)]  # type: ignore[no-untyped-cal
 OUTCOMES = st.sampled_from(["settled", "liquidated", "rejected", "no_bids", "lapsed", "closed"])
 
 
-@given(OUTCOMES, st.integers(0, 10), st.integers(0, 10), st.floats(0, 1e6))
+@given(OUTCOMES, st.integers(0, 10), st.integers(0, 10), st.floats(0, 1e6), st.booleans())
 def test_retry_only_a_failed_robot_within_the_policy(
-    outcome: str, attempt: int, retries: int, elapsed: float
+    outcome: str, attempt: int, retries: int, elapsed: float, no_bids: bool
 ) -> None:
-    policy = RetryPolicy(retries=retries, deadline_s=100.0)
+    policy = RetryPolicy(retries=retries, deadline_s=100.0, no_bids=no_bids)
     why = why_not_retry(policy, outcome, attempt, 1_000.0, 1_000.0 + elapsed)
-    retry = outcome in RETRY_OUTCOMES and attempt < retries and elapsed <= 100.0
+    failed = outcome in RETRY_OUTCOMES or (no_bids and outcome == "no_bids")
+    retry = failed and attempt < retries and elapsed <= 100.0
     assert (why is None) == retry
-    assert outcome in RETRY_OUTCOMES or why == f"the job ended {outcome}"
+    assert failed or why == f"the job ended {outcome}"
+    # an empty auction is requested again only when the policy asks for it
+    assert outcome != "no_bids" or no_bids or why == "the job ended no_bids"
+
+
+def test_an_empty_auction_is_requested_again_with_retry_no_bids(
+    localnet: LocalnetHandle, ipfs_node: NodeStatus, tmp_path: Path
+) -> None:
+    """Nobody bids (no robot runs): with `no_bids` the order requests the same task again,
+    each attempt expires, and the result carries the chain of attempts."""
+    assert ipfs_node.api
+    tc, client = new_market(localnet)
+    algod = localnet.algod()
+    cell = cell_near(14.0, -14.0)
+    req = OrderRequest(cell=cell, reserve_microalgo=300_000_000, bid_window_s=3)
+    with IpfsClient(ipfs_node.api) as ipfs:
+        buyer = Buyer(algod, tc.app_id, client, ipfs=ipfs)
+        res = buyer.run(
+            req,
+            policy=Policy.VERIFY,
+            state_dir=tmp_path / "order",
+            retry=RetryPolicy(retries=2, no_bids=True),
+        )
+    assert res.outcome == "no_bids" and res.attempt == 2
+    assert [a.outcome for a in res.attempts] == ["no_bids", "no_bids"]
+    ids = [a.job_id for a in res.attempts] + [res.job_id]
+    assert ids == list(range(ids[0], ids[0] + 3))  # one request per attempt, nothing more
+    assert not any(tc.job_exists(j) for j in ids)  # each expired: its box and MBR back
+    assert "reauctioned" in res.timeline_s
 
 
 @given(st.integers(1, MAX_PRICE), st.integers(0, MAX_PRICE))

@@ -34,10 +34,20 @@ def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     said: list[str] = []
     # one able robot in range of each job: the others decline it unpriced, out of range
     opts = ScaleOptions(
-        robots=3, jobs=2, clients=2, seed=1, bid_window_s=10, review_window_s=3, min_in_range=1
+        robots=3,
+        jobs=2,
+        clients=2,
+        seed=1,
+        bid_window_s=10,
+        review_window_s=3,
+        min_in_range=1,
+        retry_no_bids=1,
     )
     row = run_scale_row(opts, tmp_path, said.append)
     assert row.all_final and row.settled == 2, (row.outcomes, said[-5:])
+    # every order's requests are counted; an attempt after an empty auction is still settled
+    assert row.retry_no_bids == 1 and row.first_attempt_settled <= row.settled
+    assert row.jobs <= row.requests <= 2 * row.jobs
     assert row.service_radius_m is not None and row.in_range_min == 1
     _declines_match_distances(tmp_path, row.service_radius_m)
     assert row.contention == "listen" and row.fleet_exit == 0, said[-5:]
