@@ -683,7 +683,14 @@ def _bench_market_scale(
                 say(f"kept {root} (ledger, journals, fleet.log)")
     failed = [r for r in rows if not r.passed]
     if as_json:
-        print_json({"command": cmd, "seed": seed, "rows": [r.model_dump() for r in rows]})
+        print_json(
+            {
+                "command": cmd,
+                "seed": seed,
+                "rows": [r.model_dump() for r in rows],
+                "marginal_rss_per_agent_mb": _marginal_rss(rows),
+            }
+        )
         if failed:  # stdout stays one document; the verdict goes to stderr
             err_console.print(f"{len(failed)} row(s) failed: not every job final, the audit "
                               "unbalanced or the fleet exited non-zero")  # fmt: skip
@@ -717,9 +724,31 @@ def _bench_market_scale(
                 f"{r.wall_s:.0f} s on {r.rejected_runs} refused blocks (each refused group, a "
                 "losing bid mostly, costs one whole evaluator run): that saturates first"
             )
+    marginal = _marginal_rss(rows)
+    if marginal is not None:
+        console.print(
+            f"each robot agent beyond the baseline's adds {marginal:.1f} MB to the fleet's peak "
+            "RSS (the rows' difference over their difference in agents; goal <= 20 MB)"
+        )
     console.print(f"reproduce: {cmd}")
     if failed:
         raise typer.Exit(1)
+
+
+def _marginal_rss(rows: list[Any]) -> float | None:
+    """MB of fleet peak RSS per agent beyond the first row's (the baseline's): what one more
+    agent costs, without the interpreter and libraries every fleet pays once."""
+    if len(rows) < 2:
+        return None
+
+    def peak(r: Any) -> float | None:
+        return next((float(u.peak_rss_mb) for u in r.processes if u.role == "fleet"), None)
+
+    m0, m1 = peak(rows[0]), peak(rows[-1])
+    n0, n1 = int(rows[0].robots), int(rows[-1].robots)
+    if m0 is None or m1 is None or n1 <= n0:
+        return None
+    return round((m1 - m0) / (n1 - n0), 1)
 
 
 def _settled(r: Any) -> str:

@@ -85,15 +85,20 @@ def test_a_step_the_clock_refused_is_sent_again_only_after_the_next_block(tmp_pa
         TxnJournal(tmp_path / "j.sqlite"), "expire_after_deadline", ok_from=2, algod=_Chain(1.5)
     )
     t0 = time.monotonic()
-    got = intents.attempt(
-        "expire:7",
-        "expire",
-        lambda: None,
-        job_id=7,
-        retry_rule="expire_after_deadline",  # type: ignore[arg-type, return-value]
-    )
+    got = _clock_step(intents, "expire", 7)
     assert got is not None and got.state == "confirmed" and intents.sent == 2
     assert intents.sent_at[1] - t0 >= 1.5
+
+
+def _clock_step(intents: Intents, purpose: str, job_id: int) -> Intent | None:
+    """One step that the chain's clock refuses (`<purpose>_after_deadline`) until it does not."""
+    return intents.attempt(
+        f"{purpose}:{job_id}",
+        purpose,
+        lambda: None,  # type: ignore[arg-type, return-value]
+        job_id=job_id,
+        retry_rule=f"{purpose}_after_deadline",
+    )
 
 
 class _Slow(_Refused):
@@ -124,24 +129,12 @@ def test_a_clock_refusal_after_a_slow_send_is_still_retried(
         ok_from=2,
         algod=_Chain(0.0),
     )
-    got = intents.attempt(
-        "award:7",
-        "award",
-        lambda: None,
-        job_id=7,
-        retry_rule="award_after_deadline",  # type: ignore[arg-type, return-value]
-    )
+    got = _clock_step(intents, "award", 7)
     assert got is not None and got.state == "confirmed" and intents.sent == 2
     # and a clock that never catches up still ends in one line naming the rule
     never = _Slow(
         TxnJournal(tmp_path / "k.sqlite"), 0.05, rule="award_after_deadline", algod=_Chain(0.0)
     )
     with pytest.raises(OrderError, match="award_after_deadline"):
-        never.attempt(
-            "award:8",
-            "award",
-            lambda: None,
-            job_id=8,
-            retry_rule="award_after_deadline",  # type: ignore[arg-type, return-value]
-        )
+        _clock_step(never, "award", 8)
     assert never.sent >= 2

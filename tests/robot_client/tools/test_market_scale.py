@@ -113,3 +113,18 @@ def test_the_automatic_radius_is_the_smallest_that_leaves_every_job_k_able_robot
     # the starts lie on the jobs' disc, and a given radius is kept as it is
     assert len(place.starts) == robots
     assert place_robots(seed, cams, cells, imaging, 7.5, k).service_radius_m == 7.5
+
+
+def test_the_marginal_rss_is_the_rows_difference_per_added_agent() -> None:
+    from types import SimpleNamespace
+
+    from mob.scripts.cli_bench import _marginal_rss
+
+    def row(robots: int, fleet_mb: float | None) -> SimpleNamespace:
+        use = [] if fleet_mb is None else [SimpleNamespace(role="fleet", peak_rss_mb=fleet_mb)]
+        return SimpleNamespace(robots=robots, processes=use)
+
+    assert _marginal_rss([row(10, 221.2), row(100, 2343.4)]) == 23.6
+    assert _marginal_rss([row(10, 221.2)]) is None  # no baseline row: nothing to subtract
+    assert _marginal_rss([row(10, None), row(100, 2343.4)]) is None
+    assert _marginal_rss([row(10, 221.2), row(10, 300.0)]) is None
