@@ -175,17 +175,28 @@ def test_a_flood_from_one_key_is_rate_limited_counted_and_logged_in_aggregate(
             sign_message("bid", BidNotice(market=1001, job_id=7, price_microalgo=i), sk)
             for i in range(10_000)
         ]
+        import zenoh
+
         for data in payloads:
-            flooder.session.put(key_expr(1001, "bid", 7, "x"), data)
-        # everything that arrives is either delivered or dropped; wait until it settles
-        last = -1
-        while (n := len(got) + listener.drops.total) != last:
-            last = n
-            time.sleep(0.5)
+            # BLOCK: zenoh's default (DROP) sheds puts when its queue is full, and on a loaded
+            # machine that was 589 of 10 000 once - not what this test is about
+            flooder.session.put(
+                key_expr(1001, "bid", 7, "x"),
+                data,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+        # everything that arrives is either delivered or dropped; wait until it settles (no
+        # change for 2 s: a starved listener delivers in bursts)
+        last, still_since = -1, time.monotonic()
+        while time.monotonic() - still_since < 2.0 and time.monotonic() - t0 < 60:
+            n = len(got) + listener.drops.total
+            if n != last:
+                last, still_since = n, time.monotonic()
+            time.sleep(0.1)
         elapsed = time.monotonic() - t0
         delivered = [j for j in got if j == 7]
         assert len(delivered) <= 10 + 5.0 * elapsed + 1
-        assert listener.drops.total >= 10_000 - len(delivered) - 500  # zenoh may shed a few
+        assert listener.drops.total >= 10_000 - len(delivered) - 50  # exact when measured
         assert set(listener.drops.stats()) == {"rate"}
         assert len(listener.dropped) <= 20 and stranger in listener.dropped[-1]
     lines = [r for r in caplog.records if "dropped" in r.getMessage()]
