@@ -58,6 +58,7 @@ ALGOKIT_TOKEN = "a" * 64
 _UNREPORTED_FIELDS = ("fadd", "asnd", "close", "aclose")
 # algod's texts where clients match on them.
 REMEMBER_PREFIX = "TransactionPool.Remember: "
+SUBMIT_TIMEOUT_S = 120.0  # a batched group not in a block by then: the node has stalled
 TXN_NOT_FOUND = (
     "could not find the transaction in the transaction pool or in the last 1000 confirmed rounds"
 )
@@ -143,7 +144,6 @@ class LocalnetNode:
         self.block_interval_s = block_interval_s
         self.max_timestamp_lag_s = max_timestamp_lag_s
         self._lock = threading.RLock()
-        self._new_block = threading.Condition()
         self._waiters_lock = threading.Lock()
         self._block_waiters: list[tuple[int, Future[int]]] = []  # `block_after`
         self._queue: list[_Pending] = []
@@ -278,8 +278,6 @@ class LocalnetNode:
                 self._depth -= 1
                 if not self._depth:
                     self.phases.add("block", time.perf_counter() - t0)
-        with self._new_block:
-            self._new_block.notify_all()
         self._wake_block_waiters()
         log.debug("round %d: %d txns in %.0f ms", rnd, len(stxns), result.elapsed_s * 1000)
         return rnd, result
@@ -367,27 +365,15 @@ class LocalnetNode:
                     targets.add(_app_address(int(app)))
         return targets
 
-    def wait_for_block_after(self, rnd: int, timeout_s: float = 60.0) -> int:
-        deadline = time.monotonic() + timeout_s
-        with self._new_block:
-            while self.latest_round() <= rnd:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._new_block.wait(left)
-        return self.latest_round()
-
     # -- submission ----------------------------------------------------------------------------
     def submit(self, body: bytes) -> str:
         """Validate one signed group (concatenated msgpack) and commit it; returns the first txid
         once it is in a block (blocking; `submit_deferred` is the batching mode's own)."""
         if self.block_interval_s > 0:
             try:
-                return self.submit_deferred(body).result(timeout=120)
+                return self.submit_deferred(body).result(timeout=SUBMIT_TIMEOUT_S)
             except TimeoutError:
-                raise NodeStateError(
-                    "block production stalled: group not evaluated within 120 s"
-                ) from None
+                raise stalled() from None
         with self.phases.timed("submit"):
             with self.phases.timed("decode"):
                 stxns, first_txid = self._decode_group(body)
@@ -537,10 +523,7 @@ class LocalnetNode:
                     self._commit_batch(batch)
                 except Exception as exc:  # the loop must outlive a failed batch
                     log.exception("batch of %d groups failed", len(batch))
-                    for p in batch:
-                        if not p.done.done():
-                            p.error = RejectedError(f"evaluator failure: {exc}")
-                            p.finish()
+                    _fail_all(batch, exc)
                 finally:
                     with self._queue_cv:
                         for p in batch:
@@ -582,9 +565,7 @@ class LocalnetNode:
                     remaining.remove(culprit)
                     continue
                 except Exception as exc:  # evaluator crash: fail every waiter, keep serving
-                    for p in remaining:
-                        p.error = RejectedError(f"evaluator failure: {exc}")
-                        p.finish()
+                    _fail_all(remaining, exc)
                     return
                 for p in remaining:
                     p.round = rnd
@@ -851,6 +832,21 @@ def _inner_created_apps(block: dict[str, Any]) -> set[bytes]:
     for stib in block.get("txns") or []:
         walk(stib, True)
     return found
+
+
+def _fail_all(pendings: list[_Pending], exc: Exception) -> None:
+    """Answer every group not answered yet with the evaluator's failure."""
+    for p in pendings:
+        if not p.done.done():
+            p.error = RejectedError(f"evaluator failure: {exc}")
+            p.finish()
+
+
+def stalled() -> NodeStateError:
+    """What a submission waiting longer than SUBMIT_TIMEOUT_S for its block answers."""
+    return NodeStateError(
+        f"block production stalled: group not evaluated within {SUBMIT_TIMEOUT_S:.0f} s"
+    )
 
 
 def _remembered(exc: RejectedError) -> RejectedError:

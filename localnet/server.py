@@ -26,10 +26,10 @@ import msgpack
 from mob.localnet import httpapi
 from mob.localnet.convert import b64_to_bytes
 from mob.localnet.disassemble import disassemble
-from mob.localnet.errors import BadRequestError, NodeStateError
+from mob.localnet.errors import BadRequestError
 from mob.localnet.http_server import EventHTTPServer
 from mob.localnet.httpapi import EMPTY, NULL, Raw, Request, Routes, RunSync, Text, box_name, uint
-from mob.localnet.node import LocalnetNode
+from mob.localnet.node import SUBMIT_TIMEOUT_S, LocalnetNode, stalled
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +47,6 @@ _Raw = Raw
 _uint = uint
 
 NOT_SERVED = "not served by the embedded localnet (see docs/localnet.md)"
-SUBMIT_TIMEOUT_S = 120.0  # a batched group not in a block by then: the node has stalled
 LONG_POLL_S = 60.0  # algod's wait-for-block-after gives up after a minute too
 
 
@@ -157,9 +156,7 @@ def _submitter(node: LocalnetNode) -> Callable[[Request, RunSync], Any]:
         try:
             txid = await asyncio.wait_for(asyncio.wrap_future(pending), SUBMIT_TIMEOUT_S)
         except TimeoutError:
-            raise NodeStateError(
-                f"block production stalled: group not evaluated within {SUBMIT_TIMEOUT_S:.0f} s"
-            ) from None
+            raise stalled() from None
         return {"txId": txid}
 
     return submit
@@ -425,12 +422,12 @@ def _raise_open_files_limit() -> None:
     import resource
 
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if hard == resource.RLIM_INFINITY or soft < hard:
+    if soft == resource.RLIM_INFINITY:
+        return
+    target = 65536 if hard == resource.RLIM_INFINITY else hard
+    if soft < target:
         with contextlib.suppress(ValueError, OSError):
-            resource.setrlimit(
-                resource.RLIMIT_NOFILE,
-                (hard if hard != resource.RLIM_INFINITY else max(soft, 65536), hard),
-            )
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -125,9 +125,10 @@ class Intents:
                 return None
             if rule in give_up:
                 return intent
-            if stop_at is None and rule is not None and rule == retry_rule:
+            clock = rule is not None and rule == retry_rule
+            if clock and stop_at is None:
                 stop_at = time.monotonic() + TIME_RULE_WAIT_S
-            if rule is None or rule != retry_rule or stop_at is None or time.monotonic() > stop_at:
+            if not clock or time.monotonic() > (stop_at or 0.0):
                 raise OrderError(
                     f"{purpose}: the chain refused job {job_id}'s group "
                     f"({rule or intent.error}); fix it and run `mob order resume`"
