@@ -122,10 +122,17 @@ def bench_sim(
     workers: int | None = typer.Option(
         None, "--workers", help="Pool size of the experiment timing, >= 1 (default: every core)."
     ),
+    full_run: bool = typer.Option(
+        False,
+        "--full-run",
+        help="Time the whole of Table 6.6 (mob sim connectivity --full, no cache; about 5 min "
+        "on 2 cores) instead of extrapolating it from the subset.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print rows as JSON."),
 ) -> None:
-    """Simulation core steps/s vs a naive baseline, scaling to 1000 robots, where a run's time
-    goes, the executor speed-up and the full Table 6.6 time."""
+    """Simulation core steps/s vs a naive baseline and vs the plain-Python step, every
+    approach's run compiled vs plain Python, scaling to 1000 robots, where a run's time goes,
+    the executor speed-up and the full Table 6.6 time (extrapolated, or timed: --full-run)."""
     import os
 
     from mob.scripts.common import console, fail, make_table, print_json
@@ -134,10 +141,15 @@ def bench_sim(
     if workers is not None and workers < 1:
         fail(f"--workers must be >= 1 (got {workers})")
 
-    report = run_bench(seed=seed, max_robots=max_robots, experiment=experiment, workers=workers)
+    report = run_bench(
+        seed=seed, max_robots=max_robots, experiment=experiment, workers=workers,
+        full_run=full_run,
+    )  # fmt: skip
     cmd = f"mob bench sim --seed {seed} --max-robots {max_robots}"
     if not experiment:
         cmd += " --no-experiment"
+    if full_run:
+        cmd += " --full-run"
     if workers is not None:
         cmd += f" --workers {workers}"
     if as_json:
@@ -155,11 +167,13 @@ def bench_sim(
             "x real time",
             "x real (cpu)",
             "x baseline",
+            "x Python",
         ),
         left=("case",),
     )
     for r in report.core:
         ratio = "" if r.ratio_vs_baseline is None else f"{r.ratio_vs_baseline:.1f}"
+        vs_py = "" if r.ratio_vs_python is None else f"{r.ratio_vs_python:.1f}"
         table.add_row(
             r.case,
             str(r.steps),
@@ -170,6 +184,7 @@ def bench_sim(
             f"{r.realtime_factor:.0f}",
             f"{r.realtime_factor_cpu:.0f}",
             ratio,
+            vs_py,
         )
     console.print(table)
     scale = make_table(
@@ -209,7 +224,11 @@ def bench_sim(
         console.print(ex)
     if report.full_run is not None:
         f = report.full_run
-        label = f"extrapolated from {f.measured_runs} measured runs" if f.extrapolated else "run"
+        label = (
+            f"extrapolated from {f.measured_runs} measured runs"
+            if f.extrapolated
+            else "timed: the whole run"
+        )
         console.print(
             f"full Table 6.6 ({f.runs} runs) on the pool: {f.seconds / 60:.1f} min at this run's"
             f" wall-clock pace, {f.seconds_idle / 60:.1f} min on {f.cores} idle cores (CPU per"

@@ -160,7 +160,9 @@ def connectivity(
     runs: int = typer.Option(1, "--runs", min=1, help="Runs per scenario and approach."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of terrain, waypoints and runs."),
     full: bool = typer.Option(
-        False, "--full", help="The thesis protocol 6.4.4: 94 scenarios x 10 runs (hours)."
+        False,
+        "--full",
+        help="The thesis protocol 6.4.4: 94 scenarios x 10 runs (about 5 min on 2 cores).",
     ),
     duration: float = typer.Option(600.0, "--duration", min=1.0, help="Seconds per run."),
     approaches: str = typer.Option(

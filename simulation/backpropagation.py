@@ -46,6 +46,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mob.simulation import two_ray
 from mob.simulation.errors import PlanningError, SimulationError
+from mob.simulation.watch import AHEAD_FRESH_S, AHEAD_M, Watch
 from mob.simulation.world import LANDER, World
 
 log = logging.getLogger(__name__)
@@ -452,13 +453,13 @@ class ScienceAgent(BPAgent):
         self.navigating = False
         self.w.fleet.stop(self.idx)
 
-    def _ahead_linked(self, lookahead_m: float = 1.0) -> bool:
+    def _ahead_linked(self, lookahead_m: float = AHEAD_M) -> bool:
         """Would R_o, one metre further along its path, still hear a connected node?
 
         Re-evaluated every 0.5 s (R_o covers 0.5 m of its 1 m look-ahead meanwhile)."""
         w = self.w
         tgt = w.fleet.target[self.idx]
-        if w.t - self._ahead_t < 0.45 and np.array_equal(tgt, self._ahead_target):
+        if w.t - self._ahead_t < AHEAD_FRESH_S and np.array_equal(tgt, self._ahead_target):
             return self._ahead_ok
         self._ahead_t = w.t
         self._ahead_target = tgt.copy()
@@ -550,6 +551,7 @@ class BackPropagation:
         self.agents: dict[int, BPAgent] = {SCIENCE: self.science}
         for k in range(2, world.n):
             self.agents[k] = BPAgent(k, world, self.cfg, self.stats)
+        self._by_idx = sorted(self.agents.values(), key=lambda a: a.idx)
         self._started = False
 
     @property
@@ -563,6 +565,92 @@ class BackPropagation:
     @property
     def failsafes(self) -> int:
         return self.stats.failsafes
+
+    def watch(self) -> Watch | None:
+        """Until when `on_step` only waits (for `World.kernel`); None: it may act next step.
+
+        It waits while no message is due, no fail-safe or plan timer ends, nobody's link to
+        L or motion changes and R_o is short of its waypoint; meanwhile each connected robot
+        only remembers where it is (`last_connected`). BP+'s gate also holds while R_o's
+        route stays on the same side of the desired rate and its look-ahead answer is fresh.
+        """
+        w, cfg = self.w, self.cfg
+        if cfg.measured_latency or not self._started:
+            return None
+        wake = w.bus.next_due()
+        mask = np.zeros(w.fleet.n, dtype=bool)
+        for agent in self.agents.values():
+            moving = bool(w.fleet.moving[agent.idx])
+            if w.reach[agent.node]:
+                if agent.held or agent.disconnected_since is not None:
+                    return None
+                if agent.failsafe and not moving:
+                    return None
+                mask[agent.idx] = not moving or not agent.failsafe
+            else:
+                if agent.disconnected_since is None:
+                    return None
+                if not agent.failsafe:
+                    wake = min(wake, agent.disconnected_since + cfg.failsafe_delay_s
+                               + cfg.failsafe_hold_s)  # fmt: skip
+                    if cfg.failsafe_hold_s > 0 and not agent.held:
+                        wake = min(wake, agent.disconnected_since + cfg.failsafe_delay_s)
+        sci = self.science
+        goal = None
+        slow_bps = None
+        ahead = None
+        if not (sci.done or sci.failsafe) and w.reach[SCIENCE]:
+            g = sci.waypoints[sci.wp]
+            goal = (float(g[0]), float(g[1]))
+            moving = bool(w.fleet.moving[sci.idx])
+            if sci.pending_since is None:
+                if not moving:
+                    return None  # idle short of the goal: a request starts
+            else:
+                wake = min(wake, sci.pending_since + cfg.plan_timeout_s)
+            if cfg.improved:
+                # ScienceAgent.tick's gate on the current state: it must leave R_o's speed
+                # cap as it is, with every input it reads watched.
+                slow_bps = w.radio.desired_rate_mbps * 1e6
+                slow = w.capacity_to(SCIENCE) < slow_bps
+                busy = sci.pending_since is not None or sci._relays_moving()
+                wait = slow and busy
+                if not wait and moving:
+                    ahead_bad = True
+                    if not slow:
+                        # The gate reads the look-ahead: the kernel refreshes it when stale
+                        # and hands back when its answer changes.
+                        ahead = np.array([sci._ahead_t, *sci._ahead_target.tolist(),
+                                          float(sci._ahead_ok)])  # fmt: skip
+                        ahead_bad = not sci._ahead_ok
+                    if ahead_bad:
+                        if not busy:
+                            return None  # the gate stops R_o
+                        wait = True
+                if w.fleet.speed_cap[sci.idx] != (0.0 if wait else math.inf):
+                    return None
+        lc = np.array([a.last_connected for a in self._by_idx])
+
+        def write_back() -> None:
+            for a in self._by_idx:
+                if mask[a.idx]:
+                    a.last_connected = lc[a.idx].copy()
+            if ahead is not None:
+                sci._ahead_t = float(ahead[0])
+                sci._ahead_target = ahead[1:3].copy()
+
+        return Watch(
+            wake_t=wake,
+            reach=True,
+            moving=True,
+            goal=goal,
+            goal_tol_m=cfg.arrive_tol_m,
+            last_connected_mask=mask,
+            last_connected=lc,
+            slow_bps=slow_bps,
+            ahead=ahead,
+            on_skipped=write_back,
+        )
 
     def on_step(self) -> None:
         w = self.w

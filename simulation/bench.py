@@ -4,8 +4,10 @@ Every timing is the best of 3 repetitions (the machine is shared).
 
 1. Real-time factor of a 600 s, 4-robot, 10 Hz run of the core (kinematics + link table +
    reachability + L-R_o capacity every step), against a naive baseline measured in the same
-   run (per-pair Python loop, no LOS cache, networkx reachability and widest path).
-2. The same 600 s with each connectivity controller (BP, BP+, FBA1) in the loop.
+   run (per-pair Python loop, no LOS cache, networkx reachability and widest path): the
+   plain-Python step and the compiled one (`world_kernel`).
+2. One experiment run (600 s, Table 6.6's protocol) of every approach on the plain-Python
+   path and compiled, in the same run: the compiled loop's speed-up on the real workload.
 3. Time per step against fleet size, up to 1000 robots (k-d tree pruning above 48 nodes).
 4. Where one experiment run's time goes (cProfile of one scenario, every approach).
 5. A measured subset of Table 6.6 (both terrain levels, every approach) run serially and on the
@@ -31,12 +33,13 @@ from mob.simulation.connectivity_experiment import (
     START_OFFSETS,
     TABLE_6_4,
     ConnectivityConfig,
-    _controller,
     make_scenario,
+    run_once,
 )
 from mob.simulation.kinematics import RobotSpec
 from mob.simulation.line_of_sight import line_of_sight
 from mob.simulation.terrain import TerrainParams, generate_terrain
+from mob.simulation.watch import Watch
 from mob.simulation.world import World
 
 log = logging.getLogger(__name__)
@@ -51,6 +54,7 @@ class BenchRow(BaseModel):
     realtime_factor: float  # on wall clock
     realtime_factor_cpu: float
     ratio_vs_baseline: float | None = None
+    ratio_vs_python: float | None = None  # compiled rows: plain-Python wall / compiled wall
 
 
 class ScalingRow(BaseModel):
@@ -80,7 +84,7 @@ class ExperimentRow(BaseModel):
 
 class FullRunEstimate(BaseModel):
     runs: int  # 94 scenarios x 10 runs x 5 approaches x 2 terrain levels
-    measured_runs: int
+    measured_runs: int  # = runs when the full run itself was timed (`--full-run`)
     seconds: float  # at the pool's measured wall-clock pace (as loaded as the machine was)
     seconds_idle: float  # CPU-bound: the measured CPU per run spread over `cores` idle cores
     cores: int
@@ -183,6 +187,18 @@ def _core_run(seed: int, steps: int) -> Callable[[], None]:
     return run
 
 
+def _core_compiled(seed: int, steps: int) -> Callable[[], None]:
+    world, _ = _tour_world(seed)
+    kern = world.kernel(every=1, n_log=steps + 1)
+
+    def run() -> None:
+        # No controller: one call steps the whole run, logging the capacity every step.
+        kern.advance(steps, Watch())
+        kern.capacities_mbps()
+
+    return run
+
+
 def _baseline_run(seed: int, steps: int) -> Callable[[], None]:
     world, _ = _tour_world(seed)
 
@@ -195,16 +211,11 @@ def _baseline_run(seed: int, steps: int) -> Callable[[], None]:
     return run
 
 
-def _experiment_run(name: str, cfg: ConnectivityConfig, steps: int) -> Callable[[], None]:
+def _experiment_run(name: str, cfg: ConnectivityConfig, compiled: bool) -> Callable[[], None]:
     sc = make_scenario(cfg, 0)
-    world = World(sc.terrain, cfg.radio, list(TABLE_6_4), START_OFFSETS, dt=cfg.dt)
-    ctrl = _controller(name, world, sc.waypoints, cfg)
 
     def run() -> None:
-        for _ in range(steps):
-            ctrl.on_step()
-            world.step()
-            world.capacity_to(1)
+        run_once(sc, name, cfg, 0, compiled=compiled)
 
     return run
 
@@ -223,12 +234,18 @@ def bench_core(seed: int = 0, baseline_steps: int = 600, repeat: int = 3) -> lis
             bw,
         )
     ]
-    fw, fc = _measure(repeat, lambda: _core_run(seed, steps))
-    rows.append(_row("core: 4 robots + L, 10 Hz, 600 s", steps, fw, fc, bw))
+    pw, pc = _measure(repeat, lambda: _core_run(seed, steps))
+    rows.append(_row("core: 4 robots + L, 10 Hz, 600 s (plain Python)", steps, pw, pc, bw))
+    cw, cc = _measure(repeat, lambda: _core_compiled(seed, steps))
+    row = _row("core: the same, compiled (world_kernel)", steps, cw, cc, bw)
+    rows.append(row.model_copy(update={"ratio_vs_python": pw / cw}))
     cfg = ConnectivityConfig(seed=seed)
-    for name in ("BP", "BP+", "FBA1"):
-        w, c = _measure(repeat, lambda name=name: _experiment_run(name, cfg, steps))  # type: ignore[misc]
-        rows.append(_row(f"experiment run with {name}", steps, w, c, bw))
+    for name in cfg.approaches:
+        w, c = _measure(repeat, lambda name=name: _experiment_run(name, cfg, False))  # type: ignore[misc]
+        rows.append(_row(f"experiment run with {name} (plain Python)", steps, w, c, bw))
+        w2, c2 = _measure(repeat, lambda name=name: _experiment_run(name, cfg, True))  # type: ignore[misc]
+        row = _row(f"experiment run with {name}, compiled", steps, w2, c2, bw)
+        rows.append(row.model_copy(update={"ratio_vs_python": w / w2}))
     return rows
 
 
@@ -273,7 +290,9 @@ def bench_scaling(
 _SPLIT_PARTS: tuple[tuple[str, tuple[tuple[str, str], ...], str], ...] = (
     ("terrain generation (once per scenario)",
      (("connectivity_experiment.py", "make_scenario"),), "5 runs share it"),
-    ("kinematics (Fleet.step)", (("kinematics.py", "step"),), ""),
+    ("compiled world steps (world_kernel)", (("world_kernel.py", "advance"),),
+     "kinematics, link table, LOS cache, reach, 1 Hz log"),
+    ("kinematics (Fleet.step, Python path)", (("kinematics.py", "step"),), ""),
     ("link table (two-ray + LOS cache)", (("mesh.py", "links"),), "includes its LOS"),
     ("components / reach", (("world.py", "_components"),), ""),
     ("widest-route capacity", (("mesh.py", "widest_capacity"),), ""),
@@ -291,8 +310,6 @@ def bench_split(seed: int = 0) -> list[SplitRow]:
     run's time goes (profiling slows Python code ~2x; the shares are what matters)."""
     import cProfile
     import pstats
-
-    from mob.simulation.connectivity_experiment import run_once
 
     cfg = ConnectivityConfig(seed=seed)
     make_scenario(cfg, 0)  # first-call warm-up (imports, caches) stays out of the profile
@@ -387,12 +404,43 @@ def _cpu_with_children() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def bench_full_run(seed: int = 0, workers: int | None = None) -> FullRunEstimate:
+    """`mob sim connectivity --full` itself (both levels, no cache), timed."""
+    from mob.simulation.connectivity_experiment import run_experiments
+    from mob.simulation.executor import ExecutorSpec
+    from mob.simulation.shadow import TERRAIN_LEVELS
+
+    cfgs = [
+        ConnectivityConfig(scenarios=94, runs=10, seed=seed, terrain=TERRAIN_LEVELS[lv],
+                           terrain_label=lv)
+        for lv in ("low", "high")
+    ]  # fmt: skip
+    pool = ExecutorSpec(kind="pool", workers=workers)
+    c0 = _cpu_with_children()
+    w0 = time.perf_counter()
+    run_experiments(cfgs, executor=pool)
+    wall = time.perf_counter() - w0
+    cpu = _cpu_with_children() - c0
+    full = 94 * 10 * 5 * 2
+    return FullRunEstimate(runs=full, measured_runs=full, seconds=wall,
+                           seconds_idle=cpu / pool.n_workers, cores=pool.n_workers,
+                           extrapolated=False,
+                           command=f"mob sim connectivity --full --seed {seed} --no-cache")  # fmt: skip
+
+
 def run_bench(
-    seed: int = 0, max_robots: int = 1000, experiment: bool = True, workers: int | None = None
+    seed: int = 0,
+    max_robots: int = 1000,
+    experiment: bool = True,
+    workers: int | None = None,
+    full_run: bool = False,
 ) -> BenchReport:
+    """Every section; `full_run` times the whole of Table 6.6 instead of extrapolating."""
     sizes = tuple(s for s in (4, 16, 64, 256, 1000) if s <= max_robots)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
     exp_rows, full = bench_experiment(seed, workers=workers) if experiment else ([], None)
+    if full_run:
+        full = bench_full_run(seed, workers)
     return BenchReport(
         seed=seed,
         load_average_1m=load,

@@ -209,8 +209,9 @@ def run_once(
     cfg: ConnectivityConfig,
     run: int,
     fleet: tuple[RobotSpec, ...] = TABLE_6_4,
+    compiled: bool = True,
 ) -> tuple[RunMetrics, RunSeries]:
-    """One 600 s run of one approach on one scenario."""
+    """One 600 s run of one approach on one scenario (`compiled`: see `run_controller`)."""
     seed = derive_seed(cfg.seed, "run", scenario.index, run)
     rng = np.random.default_rng(seed)
     starts = START_OFFSETS[: len(fleet)] + rng.normal(0.0, cfg.start_jitter_m, (len(fleet), 2))
@@ -225,6 +226,7 @@ def run_once(
         scenario=scenario.index,
         run=run,
         seed=cfg.seed,
+        compiled=compiled,
     )
 
 
@@ -250,8 +252,13 @@ def run_controller(
     scenario: int = 0,
     run: int = 0,
     seed: int = 0,
+    compiled: bool = True,
 ) -> tuple[RunMetrics, RunSeries]:
-    """Step `world` under `ctrl` for `duration_s`, logging every `log_period_s`."""
+    """Step `world` under `ctrl` for `duration_s`, logging every `log_period_s`.
+
+    `compiled` (default) steps small worlds with `world_kernel`, which skips the steps where
+    the controller's `watch()` says it would not act; the plain-Python loop gives the same
+    floats (tests/simulation/test_world_kernel.py) and is the benchmark's baseline."""
     steps = round(duration_s / world.dt)
     every = max(round(log_period_s / world.dt), 1)
     n_log = steps // every + 1
@@ -269,15 +276,20 @@ def run_controller(
         tasks[k] = ctrl.tasks
 
     log_sample(0)
-    k = 1
-    idle = 0
-    for s in range(1, steps + 1):
-        ctrl.on_step()
-        idle += not world.fleet.moving[0] or world.fleet.speed_cap[0] <= 0.0
-        world.step()
-        if s % every == 0 and k < n_log:
-            log_sample(k)
-            k += 1
+    if not compiled and hasattr(ctrl, "compiled"):
+        ctrl.compiled = False  # the plain-Python baseline end to end (FBA's control too)
+    if compiled and world.kernel_eligible:
+        idle = _run_compiled(world, ctrl, steps, every, n_log, (t, reach, cap, dist, tasks))
+    else:
+        k = 1
+        idle = 0
+        for s in range(1, steps + 1):
+            ctrl.on_step()
+            idle += not world.fleet.moving[0] or world.fleet.speed_cap[0] <= 0.0
+            world.step()
+            if s % every == 0 and k < n_log:
+                log_sample(k)
+                k += 1
     mean_cap, min_cap = capacity_stats(cap, reach)
     dts = np.asarray(ctrl.decision_times_s) * 1e3
     metrics = RunMetrics(
@@ -300,6 +312,36 @@ def run_controller(
         failsafes=int(getattr(ctrl, "failsafes", 0)),
     )
     return metrics, RunSeries(t, reach, cap, dist, tasks)
+
+
+def _run_compiled(
+    world: World,
+    ctrl: Controller,
+    steps: int,
+    every: int,
+    n_log: int,
+    logs: tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64],
+                NDArray[np.float64], NDArray[np.int64]],
+) -> int:  # fmt: skip
+    """`run_controller`'s loop on the world kernel; fills the log rows, returns idle steps."""
+    kern = world.kernel(every, n_log)
+    watch = getattr(ctrl, "watch", None)
+    s = 1
+    while s <= steps:
+        ctrl.on_step()
+        w = watch() if watch is not None else None
+        s += kern.advance(steps - s + 1, w, int(ctrl.tasks))
+        if w is not None and w.on_skipped is not None:
+            w.on_skipped()
+    t, reach, cap, dist, tasks = logs
+    k = kern.logged
+    lg = kern.log
+    t[1:k] = lg.t[1:k]
+    reach[1:k] = lg.reach[1:k]
+    cap[1:k] = kern.capacities_mbps()[1:k]
+    dist[1:k] = [float(row.sum()) for row in lg.odo[1:k]]
+    tasks[1:k] = lg.tasks[1:k]
+    return kern.idle_steps
 
 
 @dataclass(frozen=True)

@@ -98,6 +98,9 @@ class Fleet:
         self.target = p.copy()
         self.moving = np.zeros(self.n, dtype=bool)
         self._paths: list[list[NDArray[np.float64]]] = [[] for _ in range(self.n)]
+        # Bumped whenever a path is set, cleared or consumed here (the world kernel keeps
+        # its own copy of the paths and re-reads them only when this changes).
+        self.path_gen = 0
         self._z = terrain.height_at(p)
         self._z_exact = False  # `_step_small` has not yet re-read heights point by point
         self._planners: dict[float, Planner] = {}
@@ -110,8 +113,13 @@ class Fleet:
 
     def set_path(self, i: int, path: ArrayLike) -> None:
         """Follow `path` (K, 2); its first row may be the current position."""
-        pts = [np.asarray(q, dtype=np.float64) for q in np.asarray(path, dtype=np.float64)]
-        while pts and float(np.hypot(*(pts[0] - self.pos[i]))) < 1e-9:
+        pts = list(np.array(path, dtype=np.float64))
+        self.path_gen += 1
+        px, py = self.pos[i].tolist()
+        while pts:
+            qx, qy = pts[0].tolist()
+            if float(np.hypot(qx - px, qy - py)) >= 1e-9:
+                break
             pts.pop(0)
         self._paths[i] = pts
         if pts:
@@ -127,6 +135,7 @@ class Fleet:
         return path
 
     def stop(self, i: int) -> None:
+        self.path_gen += 1
         self._paths[i] = []
         self.moving[i] = False
         self.target[i] = self.pos[i]
@@ -141,6 +150,7 @@ class Fleet:
         """Advance every moving robot by one time step (vectorised)."""
         if not self.moving.any():
             return
+        self.path_gen += 1
         if self.n <= SMALL_FLEET:
             self._step_small(dt)
             return

@@ -35,6 +35,39 @@ def line_of_sight(
         pa = np.broadcast_to(pa, (n, 2))
     if len(pb) != n:
         pb = np.broadcast_to(pb, (n, 2))
+    ha = np.ascontiguousarray(np.broadcast_to(np.asarray(h_a, dtype=np.float64), (n,)))
+    hb = np.ascontiguousarray(np.broadcast_to(np.asarray(h_b, dtype=np.float64), (n,)))
+    step = step_m or terrain.resolution_m / 2.0
+    # The compiled test (los_kernel.los_rays) makes the same float operations as the numpy
+    # profile below would: tests/simulation/test_line_of_sight.py compares the two.
+    from mob.simulation.los_kernel import los_rays
+
+    out = np.empty(n, dtype=bool)
+    los_rays(
+        terrain.heights, terrain.x0, terrain.y0, 1.0 / terrain.resolution_m, step,
+        np.ascontiguousarray(pa), np.ascontiguousarray(pb), ha, hb, out,
+    )  # fmt: skip
+    return out
+
+
+def line_of_sight_numpy(
+    terrain: Terrain,
+    a: ArrayLike,
+    b: ArrayLike,
+    h_a: ArrayLike,
+    h_b: ArrayLike,
+    step_m: float | None = None,
+) -> NDArray[np.bool_]:
+    """`line_of_sight` as whole profiles in numpy (the reference of the compiled test)."""
+    pa = np.atleast_2d(np.asarray(a, dtype=np.float64))
+    pb = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    n = max(len(pa), len(pb))
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    if len(pa) != n:
+        pa = np.broadcast_to(pa, (n, 2))
+    if len(pb) != n:
+        pb = np.broadcast_to(pb, (n, 2))
     ha = np.asarray(h_a, dtype=np.float64)
     hb = np.asarray(h_b, dtype=np.float64)
     step = step_m or terrain.resolution_m / 2.0

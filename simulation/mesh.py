@@ -141,6 +141,7 @@ class RadioMesh:
         self._pw_l = [0.0] * npairs
         self._strong_l = [False] * npairs
         self._last_table: LinkTable | None = None
+        self._one_consts: dict[tuple[int, int, bool], tuple[float, float, float, float, float]] = {}
 
     def _pairs(self, pos: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         if self.n <= DENSE_LIMIT:
@@ -302,6 +303,10 @@ class RadioMesh:
         """Would antennas ia at points a and ib at points b be linked (and fast enough)?"""
         pa = np.atleast_2d(np.asarray(a, dtype=np.float64))
         pb = np.atleast_2d(np.asarray(b, dtype=np.float64))
+        if len(pa) == 1 and len(pb) == 1 and self.n <= DENSE_LIMIT:
+            ax, ay = pa[0].tolist()
+            bx, by = pb[0].tolist()
+            return np.array([self._link_ok_one(ax, ay, bx, by, ia, ib, need_rate)])
         n = max(len(pa), len(pb))
         pa = np.broadcast_to(pa, (n, 2))
         pb = np.broadcast_to(pb, (n, 2))
@@ -333,6 +338,39 @@ class RadioMesh:
                     return ok
             ok[k] = line_of_sight(self.terrain, qa, qb, self.height[ia], self.height[ib])
         return ok
+
+    def link_consts(
+        self, ia: int, ib: int, *, need_rate: bool
+    ) -> tuple[float, float, float, float, float]:
+        """(P_t G G, h_a^2, h_b^2, d_c, power needed) of the pair, as `link_ok` forms them."""
+        ht, hr = float(self.height[ia]), float(self.height[ib])
+        base = float(min(self.p_t[ia], self.p_t[ib])) * float(self.gain[ia] * self.gain[ib])
+        need = self.radio.rate_power_w if need_rate else self.threshold_w
+        return (base * 1.0, ht * ht, hr * hr, 4.0 * math.pi * ht * hr / self.wavelength, need)
+
+    def _link_ok_one(
+        self, ax: float, ay: float, bx: float, by: float, ia: int, ib: int, need_rate: bool
+    ) -> bool:
+        """`link_ok` of one pair of points in plain Python (R_o's look-ahead asks it every
+        0.5 s): `two_ray.received_power_w`'s operations in its order, so the same answer."""
+        key = (ia, ib, need_rate)
+        c = self._one_consts.get(key)
+        if c is None:
+            c = self._one_consts[key] = self.link_consts(ia, ib, need_rate=need_rate)
+        base, ht2, hr2, dc, need = c
+        d = float(np.hypot(bx - ax, by - ay))  # numpy's hypot (math.hypot rounds differently)
+        ds = d if d > 1e-2 else 1e-2
+        if ds >= dc:
+            power = base * ht2 * hr2 / ds**4
+        else:
+            x = self.wavelength / (4.0 * math.pi * ds)
+            power = base * (x * x)
+        if not power >= need or (need_rate and not power >= self.threshold_w):
+            return False
+        q = self.los_tolerance_m
+        qa = np.array([(math.floor(ax / q) + 0.5) * q, (math.floor(ay / q) + 0.5) * q])
+        qb = np.array([(math.floor(bx / q) + 0.5) * q, (math.floor(by / q) + 0.5) * q])
+        return self._los_one(qa, qb, ia, ib)
 
     def _los_one(self, qa: NDArray[np.float64], qb: NDArray[np.float64], ia: int, ib: int) -> bool:
         """LOS of one pair of snapped points, remembered on the terrain.

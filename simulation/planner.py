@@ -9,6 +9,7 @@ segment that replaces it is itself clear.
 from __future__ import annotations
 
 import logging
+import math
 from functools import cached_property
 
 import numpy as np
@@ -35,6 +36,7 @@ class Planner:
         cost = 1.0 + slope_weight * (slope / max_slope_deg) ** 2
         cost[slope > max_slope_deg] = np.inf
         self.cost = cost
+        self._half_px = terrain.resolution_m / 2.0
 
     def segment_clear(self, a: ArrayLike, b: ArrayLike) -> bool:
         """True when every sample of the segment a-b is on the raster and within the slope limit."""
@@ -88,11 +90,27 @@ class Planner:
         """Waypoints (K, 2) from start to goal, first row = start, last row = goal."""
         s = np.asarray(start, dtype=np.float64)
         g = np.asarray(goal, dtype=np.float64)
-        for name, p in (("start", s), ("goal", g)):
-            if not bool(self.terrain.contains(p)):
-                raise OutOfTerrainError(f"{name} {p.tolist()} is outside the terrain")
-        if self.segment_clear(s, g):
-            return np.stack([s, g])
+        if s.shape == (2,) and g.shape == (2,):
+            # The relays re-plan every control period: the same tests on Python floats.
+            x_min, y_min, x_max, y_max = self.terrain.bounds
+            (sx, sy), (gx, gy) = s.tolist(), g.tolist()
+            for name, x, y in (("start", sx, sy), ("goal", gx, gy)):
+                if not (x_min <= x <= x_max and y_min <= y <= y_max):
+                    raise OutOfTerrainError(f"{name} {[x, y]} is outside the terrain")
+            n = max(math.ceil(float(np.hypot(gx - sx, gy - sy)) / (self._half_px)), 1)
+            clear = (
+                self._short_segment_clear(s, g, n)
+                if n <= SHORT_SEGMENT_SAMPLES
+                else self.segment_clear(s, g)
+            )
+            if clear:
+                return np.array([[sx, sy], [gx, gy]])
+        else:
+            for name, p in (("start", s), ("goal", g)):
+                if not bool(self.terrain.contains(p)):
+                    raise OutOfTerrainError(f"{name} {p.tolist()} is outside the terrain")
+            if self.segment_clear(s, g):
+                return np.stack([s, g])
         sc = self.terrain.cell_of(s)
         gc = self.terrain.cell_of(g)
         cost = self.cost.copy()

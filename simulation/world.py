@@ -11,17 +11,21 @@ from __future__ import annotations
 
 import heapq
 import logging
+import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csgraph
 
-from mob.simulation.kinematics import Fleet, RobotSpec
-from mob.simulation.mesh import DENSE_LIMIT, LinkTable, RadioMesh, widest_capacity
+from mob.simulation.kinematics import SMALL_FLEET, Fleet, RobotSpec
+from mob.simulation.mesh import DENSE_LIMIT, SMALL_LIMIT, LinkTable, RadioMesh, widest_capacity
 from mob.simulation.terrain import Terrain
 from mob.simulation.two_ray import Antenna, RadioParams
+
+if TYPE_CHECKING:
+    from mob.simulation.world_kernel import WorldKernel
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +54,10 @@ class MessageBus:
         self._seq += 1
         self.sent += 1
         heapq.heappush(self._q, _Envelope(t + delay_s, self._seq, src, dst, payload))
+
+    def next_due(self) -> float:
+        """Delivery time of the next message (inf when none is queued)."""
+        return self._q[0].deliver_t if self._q else math.inf
 
     def due(self, t: float, comp: NDArray[np.int64]) -> list[tuple[int, int, Any]]:
         out = []
@@ -105,6 +113,7 @@ class World:
         self.comp = np.full(self.n, -1, dtype=np.int64)  # no labels yet
         self._cap_cache: float | None = None
         self._hops_cache: NDArray[np.float64] | None = None
+        self._kernel: WorldKernel | None = None
         self.seen_pos[:] = self.positions()[None, :, :] if self.n <= DENSE_LIMIT else 0.0
         self._prev_pos = self.positions().copy()
         self.update_radio()
@@ -225,7 +234,24 @@ class World:
             self._cap_cache = cap
         return cap
 
+    @property
+    def kernel_eligible(self) -> bool:
+        """Small enough for `world_kernel` (the plain-Python small paths it repeats)."""
+        return self.n <= SMALL_LIMIT and self.fleet.n <= SMALL_FLEET
+
+    def kernel(self, every: int = 10, n_log: int = 0) -> WorldKernel:
+        """The compiled stepper of this world (`world_kernel`), attached until `step`."""
+        from mob.simulation.world_kernel import WorldKernel
+
+        if self._kernel is None:
+            self._kernel = WorldKernel(self, every, n_log)
+        return self._kernel
+
     def step(self) -> None:
+        if self._kernel is not None:
+            # Back to the Python step: it continues from the kernel's state.
+            self._kernel.release()
+            self._kernel = None
         self.fleet.step(self.dt)
         self.t += self.dt
         self.update_radio()
