@@ -497,6 +497,12 @@ def bench_market(
         help="With --robots: the fleet's agents share each round's reads (one cached client); "
         "--no-shared-reads sends every agent's reads to the node, for comparison.",
     ),
+    shared_mesh: bool = typer.Option(
+        True,
+        "--shared-mesh/--no-shared-mesh",
+        help="With --robots: the fleet's agents share one Zenoh session to the router (each "
+        "keeps its own key and subscriptions); --no-shared-mesh opens one per agent.",
+    ),
     poll_s: float = typer.Option(
         1.0, "--poll-s", min=0.05, max=30.0, help="With --robots: each agent's poll period, s."
     ),
@@ -597,6 +603,7 @@ def bench_market(
             fail(f"--contention: {contention!r} is not one of none, listen")
         tuning = {
             "shared_reads": shared_reads,
+            "shared_mesh": shared_mesh,
             "poll_s": poll_s,
             "bid_window_s": bid_window_s,
             "contention": contention,

@@ -1,12 +1,14 @@
 """The compiled step of a small world: many `World.step`s in one call, same arithmetic.
 
 A connectivity run is 6 000 steps of a 5-node world, and in most of them no controller does
-anything but wait: R_o drives, relays hold, the mesh keeps its links. `World.advance` runs
-those steps here, in one numba-compiled loop, and hands control back to the controller at the
-first step where it may act (a `Watch` says which): a time (a message is due, a control period
-starts, a fail-safe timer ends), a change of who is reachable or who is moving, R_o reaching
-its goal. What a controller does in a skipped step without acting (remembering the last
-connected position) is done here too.
+anything but wait: R_o drives, relays hold, the mesh keeps its links. `WorldKernel.advance`
+(`World.kernel()`) runs those steps here, in one numba-compiled loop, and hands control back
+to the controller at the first step where it may act (its `Watch` says when): a time (a
+message is due, a control period starts, a fail-safe timer ends), a change of who is
+reachable or who is moving, R_o reaching its goal, BP+'s rate gate flipping or its look-ahead
+answer changing. What a controller does in a skipped step without acting (remembering the last
+connected position, refreshing BP+'s look-ahead) is done here too. `fba_control` is FBA's
+control period (forces and straight-line goals); detours stay with the Python planner.
 
 Every operation repeats `Fleet._step_small`, `RadioMesh._links_small`, `line_of_sight`,
 `World._union_find` and the knowledge freeze of `World.update_radio` operation for operation,

@@ -336,7 +336,11 @@ Handler = Callable[[Envelope, Any], None]
 class MeshTransport:
     """A Zenoh session that publishes signed messages and delivers only verified ones."""
 
-    def __init__(self, config: MeshConfig, private_key: str | None = None) -> None:
+    def __init__(
+        self, config: MeshConfig, private_key: str | None = None, session: Any = None
+    ) -> None:
+        """`session`: an open Zenoh session to publish and subscribe on instead of opening one
+        (a fleet's agents share one per router: `MeshSessions`); it is left open by `close`."""
         import zenoh
 
         self.config = config
@@ -348,8 +352,9 @@ class MeshTransport:
             else SenderLimiter(config.sender_rate_per_s, config.sender_burst, config.max_senders)
         )
         self.drops = DropLog(log, config.drop_log_interval_s)
+        self._owns_session = session is None
         try:
-            self.session = zenoh.open(config.zenoh_config())
+            self.session = zenoh.open(config.zenoh_config()) if session is None else session
         except Exception as exc:
             # zenoh's text ends each cause with its Rust source path: the reason is enough
             reason = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
@@ -377,7 +382,13 @@ class MeshTransport:
             except Exception:  # already closed with the session
                 pass
         self._subs.clear()
-        if not self.session.is_closed():
+        for tok in self._tokens:
+            try:
+                tok.undeclare()
+            except Exception:  # already closed with the session
+                pass
+        self._tokens.clear()
+        if self._owns_session and not self.session.is_closed():
             try:
                 self.session.close()
             except Exception as exc:  # zenoh's close can time out under load: we are leaving
@@ -421,6 +432,46 @@ class MeshTransport:
     def alive(self, prefix: str, timeout_s: float = 1.0) -> list[str]:
         replies = self.session.liveliness().get(prefix, timeout=timeout_s)
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+
+class MeshSessions:
+    """One Zenoh session per distinct client configuration, shared by the transports of one
+    process (`mob robot fleet`'s agents): a session holds its links, queues and buffers
+    (~3.5 MB); its transports keep their own keys, subscriptions, verifier and rate limits,
+    and a message one agent publishes reaches the others' subscriptions in the same session
+    as it reaches every other peer. Configurations that listen (a port each) are not shared."""
+
+    def __init__(self) -> None:
+        self._sessions: dict[str, Any] = {}
+        self._lock = threading.Lock()
+
+    def session_for(self, config: MeshConfig) -> Any:
+        """The shared session of `config`, opened on first use; None when it listens."""
+        if config.listen:
+            return None
+        import zenoh
+
+        key = config.model_dump_json()
+        with self._lock:
+            if key not in self._sessions:
+                try:
+                    self._sessions[key] = zenoh.open(config.zenoh_config())
+                except Exception as exc:
+                    reason = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
+                    raise TransportError(f"cannot open Zenoh session: {reason}") from exc
+            return self._sessions[key]
+
+    def __len__(self) -> int:
+        return len(self._sessions)
+
+    def close(self) -> None:
+        with self._lock:
+            for s in self._sessions.values():
+                try:
+                    s.close()
+                except Exception as exc:  # under load close can time out: we are leaving
+                    log.warning("zenoh session close: %s", exc)
+            self._sessions.clear()
 
 
 def run_router(

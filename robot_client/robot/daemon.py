@@ -61,7 +61,11 @@ log = logging.getLogger(__name__)
 
 
 class RobotDaemon:
-    def __init__(self, cfg: DaemonConfig, algod: AlgodClient | None = None) -> None:
+    def __init__(
+        self, cfg: DaemonConfig, algod: AlgodClient | None = None, mesh_sessions: Any = None
+    ) -> None:
+        """`algod` / `mesh_sessions` (`MeshSessions`): a client and Zenoh sessions shared with
+        other agents of the same process (`mob robot fleet`); by default the daemon has its own."""
         from mob.core.keys import load_key
 
         ds = cfg.robot_datasheet()  # first: a bad name is the likelier mistake
@@ -76,6 +80,7 @@ class RobotDaemon:
             raise DaemonError(f"state_dir: {exc}; one daemon per state directory") from None
         journal = TxnJournal(cfg.state_dir / "journal.sqlite")
         self.cfg, self.me, self.journal = cfg, me, journal
+        self._mesh_sessions = mesh_sessions
         self.ctx = RobotContext(
             cfg=cfg,
             ds=ds,
@@ -252,9 +257,10 @@ class RobotDaemon:
         from mob.robot_client.robot.hints import AnnouncementCheck
 
         try:
-            mesh = MeshTransport(
-                MeshConfig(connect=cfg.mesh_connect, listen=cfg.mesh_listen), self.me.private_key
-            )
+            mcfg = MeshConfig(connect=cfg.mesh_connect, listen=cfg.mesh_listen)
+            shared = self._mesh_sessions
+            session = shared.session_for(mcfg) if shared is not None else None
+            mesh = MeshTransport(mcfg, self.me.private_key, session=session)
         except Exception as exc:  # the chain alone is enough to keep working
             log.warning("mesh unavailable, following the chain only: %s", exc)
             return

@@ -6,10 +6,12 @@ path - with its own key, state directory (journal, status, lock) and datasheet, 
 its own. Per agent the guarantees stay those of a daemon: a kill -9 of the process is a kill -9
 of every agent, and each resumes from its journal on the next start; a second daemon or fleet on
 one of the state directories is refused. What is shared is only what an OS process shares: the
-interpreter, and one algod client per node the agents name - by default a `RoundCachedAlgod`,
+interpreter, one algod client per node the agents name - by default a `RoundCachedAlgod`,
 which answers a read already made in the same round from memory, so a hundred agents polling
 one Template cost the node about one agent's reads (`shared_reads: false` turns it off, for
-comparison). Its counters go to `reads_file` every few seconds when one is named.
+comparison) - and one Zenoh session per set of endpoints the agents connect to (`MeshSessions`;
+each agent keeps its own key, subscriptions, verifier and rate limits; `shared_mesh: false`
+gives each its own session). Read counters go to `reads_file` every few seconds when named.
 
 An agent that stops for good (an unhealable fault: disk full, corrupt journal) stops alone; its
 exit code is reported with the others when the fleet ends. Failpoints that exit the process
@@ -50,6 +52,11 @@ class FleetConfig(BaseModel):
     )
     reads_file: Path | None = Field(
         default=None, description="JSON file the shared-read counters are written to"
+    )
+    shared_mesh: bool = Field(
+        default=True,
+        description="agents that connect to the same Zenoh endpoints share one session "
+        "(each keeps its own key, subscriptions and limits); false: one session per agent",
     )
 
     @model_validator(mode="after")
@@ -98,18 +105,25 @@ class Fleet:
         self.exit_codes: dict[str, int] = {}
         self.stuck: list[str] = []  # agents still running when `run` returned
         self.clients: dict[tuple[str | None, str | None], Any] = {}
+        from mob.robot_client.mesh.transport import MeshSessions
+
+        self.mesh_sessions = MeshSessions() if fleet.shared_mesh else None
         try:
             for cfg in fleet.robots:
                 # one algod client per node the agents name (its calls are thread-safe)
                 node = (cfg.algod_server, cfg.algod_token)
                 if algod is None and fleet.shared_reads and node not in self.clients:
                     self.clients[node] = _shared_client(cfg)
-                d = RobotDaemon(cfg, algod=algod or self.clients.get(node))
+                d = RobotDaemon(
+                    cfg, algod=algod or self.clients.get(node), mesh_sessions=self.mesh_sessions
+                )
                 self.clients.setdefault(node, d.ctx.algod)
                 self.daemons.append(d)
         except BaseException:
             for d in self.daemons:
                 d.release()  # the state directories locked so far are free again
+            if self.mesh_sessions is not None:
+                self.mesh_sessions.close()
             raise
 
     def read_stats(self) -> dict[str, int]:
@@ -171,6 +185,8 @@ class Fleet:
             log.warning("%d agents did not stop in %.0f s: %s", len(stuck), STOP_TIMEOUT_S,
                         ", ".join(stuck[:10]))  # fmt: skip
         self._write_reads()
+        if self.mesh_sessions is not None and not stuck:
+            self.mesh_sessions.close()  # every agent has let go of it
         stats = self.read_stats()
         if stats["requests"]:
             log.info("shared reads: %(requests)d requests to the node, %(hits)d answered from "

@@ -59,6 +59,9 @@ class ScaleOptions(BaseModel):
     shared_reads: bool = Field(
         default=True, description="the fleet's agents share their reads of a round"
     )
+    shared_mesh: bool = Field(
+        default=True, description="the fleet's agents share one Zenoh session to the router"
+    )
     request_window: int = Field(
         default=34,
         ge=6,
@@ -143,6 +146,7 @@ class ScaleRow(BaseModel):
     rss_per_agent_mb: float | None
     startup_s: float
     shared_reads: bool = True
+    shared_mesh: bool = True
     contention: str = "listen"
     listen_s: float = 0.0  # the robots' intent_listen_s
     bidding: str = "once"
@@ -329,7 +333,10 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         cfg_path = root / "fleet.json"
         reads_path = root / "fleet-reads.json"
         fleet_cfg = FleetConfig(
-            robots=robots, shared_reads=opts.shared_reads, reads_file=reads_path
+            robots=robots,
+            shared_reads=opts.shared_reads,
+            shared_mesh=opts.shared_mesh,
+            reads_file=reads_path,
         )
         cfg_path.write_text(fleet_cfg.model_dump_json())
         fleet = demo.spawn_fleet("fleet", cfg_path)
@@ -473,6 +480,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             rss_per_agent_mb=round(fleet_use.peak_rss_mb / opts.robots, 1) if fleet_use else None,
             startup_s=round(startup, 1),
             shared_reads=opts.shared_reads,
+            shared_mesh=opts.shared_mesh,
             contention=opts.contention,
             listen_s=opts.listen_s,
             bidding=opts.bidding,

@@ -16,6 +16,7 @@ from mob.robot_client.mesh.transport import (
     Envelope,
     JobAnnouncement,
     MeshConfig,
+    MeshSessions,
     MeshTransport,
     Verifier,
     key_expr,
@@ -202,3 +203,47 @@ def test_a_flood_from_one_key_is_rate_limited_counted_and_logged_in_aggregate(
     lines = [r for r in caplog.records if "dropped" in r.getMessage()]
     assert 1 <= len(lines) <= 3, [r.getMessage() for r in lines]
     assert "rate" in lines[-1].getMessage()
+
+
+def test_agents_sharing_one_session_hear_each_other_and_the_peers_beyond() -> None:
+    # A fleet's agents share one session per router (MeshSessions); each keeps its key and
+    # subscriptions, hears the others on the same session and a peer on its own session, and
+    # closing one agent's transport leaves the others' subscriptions working.
+    port = free_port()
+    peer_cfg = MeshConfig(listen=[f"tcp/127.0.0.1:{port}"])
+    agent_cfg = MeshConfig(connect=[f"tcp/127.0.0.1:{port}"])
+    sessions = MeshSessions()
+    keys = [account.generate_account() for _ in range(3)]
+    heard: dict[str, list[str]] = {"a": [], "b": [], "peer": []}
+    try:
+        with MeshTransport(peer_cfg, keys[2][0]) as peer:
+            shared = sessions.session_for(agent_cfg)
+            assert sessions.session_for(agent_cfg) is shared and len(sessions) == 1
+            assert sessions.session_for(peer_cfg) is None  # a listener keeps its own port
+            a = MeshTransport(agent_cfg, keys[0][0], session=shared)
+            b = MeshTransport(agent_cfg, keys[1][0], session=shared)
+            for name, t in (("a", a), ("b", b), ("peer", peer)):
+                t.subscribe(
+                    key_expr(1001, "job", "**"),
+                    "job",
+                    lambda env, _body, n=name: heard[n].append(env.sender),
+                )
+            wait_until(
+                lambda: a.publish(key_expr(1001, "job", 0), "job", JOB) or bool(heard["peer"]),
+                10,
+                "the peer to hear the shared session",
+            )
+            b.publish(key_expr(1001, "job", 7), "job", JOB)
+            peer.publish(key_expr(1001, "job", 7), "job", JOB)
+            wait_until(lambda: keys[1][1] in heard["a"], 5, "agent a to hear agent b")
+            wait_until(lambda: keys[2][1] in heard["b"], 5, "agent b to hear the peer")
+            assert keys[0][1] in heard["b"] and keys[1][1] in heard["peer"]
+            a.close()  # one agent leaves: the session stays open for the other
+            assert not shared.is_closed()
+            n = len(heard["b"])
+            peer.publish(key_expr(1001, "job", 9), "job", JOB)
+            wait_until(lambda: len(heard["b"]) > n, 5, "agent b to hear after a left")
+            b.close()
+    finally:
+        sessions.close()
+    assert len(sessions) == 0
