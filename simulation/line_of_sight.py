@@ -13,6 +13,18 @@ from numpy.typing import ArrayLike, NDArray
 from mob.simulation.terrain import MOON_RADIUS_M, Terrain
 
 
+def _rays(a: ArrayLike, b: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Both ends as (N, 2), one side broadcast to the other's length."""
+    pa = np.atleast_2d(np.asarray(a, dtype=np.float64))
+    pb = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    n = max(len(pa), len(pb))
+    if n and len(pa) != n:
+        pa = np.broadcast_to(pa, (n, 2))
+    if n and len(pb) != n:
+        pb = np.broadcast_to(pb, (n, 2))
+    return pa, pb
+
+
 def line_of_sight(
     terrain: Terrain,
     a: ArrayLike,
@@ -26,15 +38,10 @@ def line_of_sight(
     a, b: (N, 2) or (2,) positions; h_a, h_b: antenna heights (scalars or (N,)).
     step_m: sampling step along the ray (default: half a DEM pixel).
     """
-    pa = np.atleast_2d(np.asarray(a, dtype=np.float64))
-    pb = np.atleast_2d(np.asarray(b, dtype=np.float64))
-    n = max(len(pa), len(pb))
+    pa, pb = _rays(a, b)
+    n = len(pa)
     if n == 0:
         return np.zeros(0, dtype=bool)
-    if len(pa) != n:
-        pa = np.broadcast_to(pa, (n, 2))
-    if len(pb) != n:
-        pb = np.broadcast_to(pb, (n, 2))
     ha = np.ascontiguousarray(np.broadcast_to(np.asarray(h_a, dtype=np.float64), (n,)))
     hb = np.ascontiguousarray(np.broadcast_to(np.asarray(h_b, dtype=np.float64), (n,)))
     step = step_m or terrain.resolution_m / 2.0
@@ -59,15 +66,10 @@ def line_of_sight_numpy(
     step_m: float | None = None,
 ) -> NDArray[np.bool_]:
     """`line_of_sight` as whole profiles in numpy (the reference of the compiled test)."""
-    pa = np.atleast_2d(np.asarray(a, dtype=np.float64))
-    pb = np.atleast_2d(np.asarray(b, dtype=np.float64))
-    n = max(len(pa), len(pb))
+    pa, pb = _rays(a, b)
+    n = len(pa)
     if n == 0:
         return np.zeros(0, dtype=bool)
-    if len(pa) != n:
-        pa = np.broadcast_to(pa, (n, 2))
-    if len(pb) != n:
-        pb = np.broadcast_to(pb, (n, 2))
     ha = np.asarray(h_a, dtype=np.float64)
     hb = np.asarray(h_b, dtype=np.float64)
     step = step_m or terrain.resolution_m / 2.0
