@@ -483,6 +483,32 @@ def _ahead_ok(
 
 
 @njit(cache=True, nogil=True)
+def _bottleneck(
+    n: int,
+    iu: NDArray[np.int64],
+    ju: NDArray[np.int64],
+    up: NDArray[np.bool_],
+    caps: NDArray[np.float64],
+) -> float:
+    """Capacity of the widest route L -> R_o: the max over routes of the weakest hop (only
+    min and max, so the same float as `mesh.widest_capacity`)."""
+    best = np.zeros(n)
+    best[0] = math.inf
+    for _ in range(n):
+        for k in range(iu.shape[0]):
+            if not up[k]:
+                continue
+            a, b, c = iu[k], ju[k], caps[k]
+            va = best[a] if best[a] < c else c
+            if va > best[b]:
+                best[b] = va
+            vb = best[b] if best[b] < c else c
+            if vb > best[a]:
+                best[a] = vb
+    return best[1]
+
+
+@njit(cache=True, nogil=True)
 def _widest(
     n: int,
     iu: NDArray[np.int64],
@@ -493,21 +519,10 @@ def _widest(
     noise: float,
 ) -> float:
     """Bottleneck capacity (bit/s) of the widest route L -> R_o over the links up."""
-    best = np.zeros(n)
-    best[0] = math.inf
-    for _ in range(n):
-        for k in range(iu.shape[0]):
-            if not up[k]:
-                continue
-            c = rate_scale * math.log2(1.0 + pw[k] / noise)
-            a, b = iu[k], ju[k]
-            va = best[a] if best[a] < c else c
-            if va > best[b]:
-                best[b] = va
-            vb = best[b] if best[b] < c else c
-            if vb > best[a]:
-                best[a] = vb
-    return best[1]
+    caps = np.empty(iu.shape[0])
+    for k in range(iu.shape[0]):
+        caps[k] = rate_scale * math.log2(1.0 + pw[k] / noise) if up[k] else 0.0
+    return _bottleneck(n, iu, ju, up, caps)
 
 
 class RunLog:
@@ -685,9 +700,10 @@ class WorldKernel:
         """The world's Python view of the state after the kernel's last step."""
         w = self.w
         m = w.mesh
+        up = self.up.copy()  # LOS and up are one array, as `_links_small` makes them
         w.table = LinkTable(
-            w.n, m._iu, m._ju, self.d_l.copy(), self.pw_l.copy(), self.up.copy(),
-            self.up.copy(), m._rate_scale, m._noise_w,
+            w.n, m._iu, m._ju, self.d_l.copy(), self.pw_l.copy(), up, up, m._rate_scale,
+            m._noise_w,
         )  # fmt: skip
         w.comp = self.comp.copy()
         w.reach = self.reach.copy()
@@ -724,26 +740,9 @@ def _widest_rows(
     reach: NDArray[np.bool_],
     out: NDArray[np.float64],
 ) -> None:
-    """Bottleneck capacity L -> R_o of each row (max over routes of the weakest hop)."""
-    best = np.zeros(n)
+    """Bottleneck capacity L -> R_o of each row, 0 where R_o is unreachable."""
     for r in range(caps.shape[0]):
-        if not reach[r]:
-            out[r] = 0.0
-            continue
-        best[:] = 0.0
-        best[0] = math.inf
-        for _ in range(n):
-            for k in range(iu.shape[0]):
-                if not up[r, k]:
-                    continue
-                a, b, c = iu[k], ju[k], caps[r, k]
-                va = best[a] if best[a] < c else c
-                if va > best[b]:
-                    best[b] = va
-                vb = best[b] if best[b] < c else c
-                if vb > best[a]:
-                    best[a] = vb
-        out[r] = best[1]
+        out[r] = _bottleneck(n, iu, ju, up[r], caps[r]) if reach[r] else 0.0
 
 
 @njit(cache=True, nogil=True)

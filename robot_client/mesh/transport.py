@@ -333,6 +333,11 @@ def key_expr(market: int, kind: MessageKind, *parts: str | int) -> str:
 Handler = Callable[[Envelope, Any], None]
 
 
+def _reason(exc: BaseException) -> str:
+    """Zenoh's error text without the Rust source path it ends each cause with."""
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
+
+
 class MeshTransport:
     """A Zenoh session that publishes signed messages and delivers only verified ones."""
 
@@ -356,9 +361,7 @@ class MeshTransport:
         try:
             self.session = zenoh.open(config.zenoh_config()) if session is None else session
         except Exception as exc:
-            # zenoh's text ends each cause with its Rust source path: the reason is enough
-            reason = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
-            raise TransportError(f"cannot open Zenoh session: {reason}") from exc
+            raise TransportError(f"cannot open Zenoh session: {_reason(exc)}") from exc
         self._subs: list[Any] = []
         self._tokens: list[Any] = []
 
@@ -392,9 +395,7 @@ class MeshTransport:
             try:
                 self.session.close()
             except Exception as exc:  # zenoh's close can time out under load: we are leaving
-                log.warning(
-                    "zenoh session close: %s", re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc))
-                )
+                log.warning("zenoh session close: %s", _reason(exc))
 
     def publish(self, key: str, kind: MessageKind, body: _Body) -> None:
         if not self.private_key:
@@ -457,8 +458,7 @@ class MeshSessions:
                 try:
                     self._sessions[key] = zenoh.open(config.zenoh_config())
                 except Exception as exc:
-                    reason = re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(exc)).strip()
-                    raise TransportError(f"cannot open Zenoh session: {reason}") from exc
+                    raise TransportError(f"cannot open Zenoh session: {_reason(exc)}") from exc
             return self._sessions[key]
 
     def __len__(self) -> int:
@@ -470,7 +470,7 @@ class MeshSessions:
                 try:
                     s.close()
                 except Exception as exc:  # under load close can time out: we are leaving
-                    log.warning("zenoh session close: %s", exc)
+                    log.warning("zenoh session close: %s", _reason(exc))
             self._sessions.clear()
 
 
