@@ -21,7 +21,6 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict
-from scipy.spatial import ConvexHull
 
 from mob.goldberg.constants import MOON_RADIUS_M
 from mob.goldberg.errors import GoldbergParameterError
@@ -212,6 +211,8 @@ class GoldbergPolyhedron:
 
     @cached_property
     def _hull(self) -> tuple[FloatArray, NDArray[np.int64], list[list[int]]]:
+        from scipy.spatial import ConvexHull  # here: the daemons import goldberg, never build
+
         pts = self._unit_centres
         hull = ConvexHull(pts)
         tris = np.asarray(hull.simplices, dtype=np.int64)

@@ -494,8 +494,9 @@ def bench_market(
     shared_reads: bool = typer.Option(
         True,
         "--shared-reads/--no-shared-reads",
-        help="With --robots: the fleet's agents share each round's reads (one cached client); "
-        "--no-shared-reads sends every agent's reads to the node, for comparison.",
+        help="With --robots: the fleet's agents share each round's reads (one cached client), "
+        "and so do each client's orders (one per client); --no-shared-reads sends every read "
+        "to the node, for comparison.",
     ),
     shared_mesh: bool = typer.Option(
         True,
@@ -583,6 +584,15 @@ def bench_market(
         "(`mob order run --retries N --retry-no-bids`; ours). 0: an empty auction ends the "
         "order, as in the thesis.",
     ),
+    daemons: int = typer.Option(
+        1,
+        "--daemons",
+        min=0,
+        max=100,
+        help="With --robots: how many of the robots run as daemon processes of their own "
+        "(what `mob robot run` runs) rather than agents of the fleet, so each row reports a "
+        "daemon process's CPU and peak RSS (the baseline row: at most its 10).",
+    ),
     keep: bool = typer.Option(
         False,
         "--keep",
@@ -615,6 +625,7 @@ def bench_market(
             "capacity": capacity,
             "listen_s": listen_s,
             "retry_no_bids": retry_no_bids,
+            "daemons": daemons,
         }
         _bench_market_scale(robots, jobs, clients, seed, baseline, as_json, tuning, keep)
         return
@@ -683,10 +694,12 @@ def _bench_market_scale(
     except ValidationError as exc:
         e = exc.errors()[0]
         msg = validation_message(e)
-        field = "clients" if msg.startswith("clients:") else ".".join(map(str, e["loc"]))
-        fail(f"--{field}: {msg.removeprefix('clients: ')}")
+        field = next((f for f in ("clients", "daemons") if msg.startswith(f + ":")), None)
+        field = field or ".".join(map(str, e["loc"]))
+        fail(f"--{field}: {msg.removeprefix(field + ': ')}")
     if baseline and (robots, jobs, clients) != (10, 10, 2):
-        rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **tuning))
+        small = {**tuning, "daemons": min(int(tuning.get("daemons", 1)), 10)}
+        rows_opts.insert(0, ScaleOptions(robots=10, jobs=10, clients=2, seed=seed, **small))
     cmd = f"mob bench market --robots {robots} --jobs {jobs} --clients {clients} --seed {seed}"
     for k, v in tuning.items():
         if v != ScaleOptions.model_fields[k].default:  # only what differs from the defaults
@@ -724,7 +737,7 @@ def _bench_market_scale(
         return
     cols = ("robots", "jobs", "clients", "settled", "wall s", "auctions/s", "txns", "txns/s",
             "blocks", "p50 s", "p95 s", "audit", "fleet CPU s", "fleet RSS MB", "MB/agent",
-            "localnet CPU s", "reads shared", "eval runs", "refused runs",
+            "daemon RSS MB", "localnet CPU s", "reads shared", "eval runs", "refused runs",
             "in range")  # fmt: skip
     t = make_table(f"the market at scale (seed {seed})", cols)
     for r in rows:
@@ -735,7 +748,7 @@ def _bench_market_scale(
                   str(r.blocks), str(r.p50_settle_s), str(r.p95_settle_s),
                   "balanced" if r.audit_balanced else str(r.audit_balanced),
                   f"{fl.cpu_s:.0f}" if fl else "-", f"{fl.peak_rss_mb:.0f}" if fl else "-",
-                  str(r.rss_per_agent_mb), f"{ln.cpu_s:.0f}" if ln else "-",
+                  str(r.rss_per_agent_mb), _daemon_rss(r), f"{ln.cpu_s:.0f}" if ln else "-",
                   _shared(r.node_requests, r.read_hits), f"{r.eval_runs} ({r.eval_s:.0f} s)",
                   f"{r.rejected_runs} ({r.rejected_s:.0f} s)", _in_range(r))  # fmt: skip
     console.print(t)
@@ -744,6 +757,8 @@ def _bench_market_scale(
             console.print(f"[red]{r.robots} robots: outcomes {r.outcomes}[/]")
         if r.fleet_exit:
             console.print(f"[red]{r.robots} robots: the fleet exited {r.fleet_exit}[/]")
+        if any(r.daemon_exits):
+            console.print(f"[red]{r.robots} robots: daemon exit codes {r.daemon_exits}[/]")
         if r.rejected_s > 0.5 * r.wall_s:
             console.print(
                 f"{r.robots} robots: the localnet's evaluator spent {r.rejected_s:.0f} s of the "
@@ -771,10 +786,15 @@ def _marginal_rss(rows: list[Any]) -> float | None:
         return next((float(u.peak_rss_mb) for u in r.processes if u.role == "fleet"), None)
 
     m0, m1 = peak(rows[0]), peak(rows[-1])
-    n0, n1 = int(rows[0].robots), int(rows[-1].robots)
+    n0, n1 = int(rows[0].fleet_agents), int(rows[-1].fleet_agents)
     if m0 is None or m1 is None or n1 <= n0:
         return None
     return round((m1 - m0) / (n1 - n0), 1)
+
+
+def _daemon_rss(r: Any) -> str:
+    """The largest peak RSS of the row's daemon processes (goal <= 100 MB each)."""
+    return "-" if r.daemon_peak_rss_mb is None else f"{r.daemon_peak_rss_mb:.0f}"
 
 
 def _settled(r: Any) -> str:

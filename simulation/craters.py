@@ -1,19 +1,20 @@
-"""Crater populations from a published lunar production function (via `craterstats`).
+"""Crater populations from a published lunar production function (craterstats' definitions).
 
 The cumulative size-frequency distribution N(>=D) per km^2 is the Neukum et al. (2001) lunar
 production function at the surface age, capped by the Trask (1966) lunar equilibrium
 function: small craters on old surfaces saturate, so the surface never holds more of them than
-the equilibrium density. Both functions are the ones shipped with `craterstats`; we only sample
-diameters from them and give each crater a simple bowl + raised rim + ejecta blanket profile.
+the equilibrium density. Both functions are the ones shipped with `craterstats` (read from its
+definitions file and evaluated as it does); we only sample diameters from them and give each
+crater a simple bowl + raised rim + ejecta blanket profile.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import logging
-import os
-import warnings
+import re
 from functools import lru_cache
-from typing import Any
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,23 +34,82 @@ EJECTA_EXTENT = 3.0  # in crater radii
 
 
 @lru_cache(maxsize=1)
-def _craterstats() -> tuple[Any, Any, Any]:
-    """Load the functions once. craterstats 3.2.1 imports `scipy.integrate.simps`, which
-    SciPy 1.14 removed under its new name `simpson`; alias it before importing."""
-    import scipy.integrate as integrate
+def _definitions() -> dict[str, dict[str, dict[str, str]]]:
+    """The function definitions shipped with craterstats (its `config/functions.txt`), by
+    section and name. Read as data, without importing the package: `import craterstats`
+    loads its plotting stack (matplotlib, ~45 MB) and SciPy's optimiser, which a robot
+    daemon that only draws craters on its DEM must not carry."""
+    spec = importlib.util.find_spec("craterstats")
+    if spec is None or not spec.submodule_search_locations:
+        raise SimulationParameterError("craterstats is not installed (its functions.txt is)")
+    path = Path(next(iter(spec.submodule_search_locations))) / "config" / "functions.txt"
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SimulationParameterError(f"cannot read craterstats' {path}: {exc}") from exc
+    out: dict[str, dict[str, dict[str, str]]] = {}
+    for section, body in _BLOCK.findall(text):
+        fields = {
+            m.group(1): m.group(2).strip()
+            for line in body.splitlines()
+            if (m := _FIELD.match(line.split("#", 1)[0].strip()))
+        }
+        name = fields.get("name", "").strip("'\"")
+        out.setdefault(section, {})[name] = fields
+    return out
 
-    if not hasattr(integrate, "simps"):
-        integrate.simps = integrate.simpson  # type: ignore[attr-defined]
-    with warnings.catch_warnings():
-        # craterstats' own importlib_resources.path() deprecation, not ours to fix.
-        warnings.simplefilter("ignore", DeprecationWarning)
-        import craterstats as cst
 
-    path = os.path.join(os.path.dirname(cst.__file__), "config", "functions.txt")
-    pf = cst.Productionfn(path, PRODUCTION_FUNCTION)
-    cf = cst.Chronologyfn(path, CHRONOLOGY_FUNCTION)
-    eq = cst.Productionfn(path, EQUILIBRIUM_FUNCTION, equilibrium=True)
-    return pf, cf, eq
+_BLOCK = re.compile(r"^\s*(\w+)\s*=\s*\{(.*?)^\s*\}", re.M | re.S)
+_FIELD = re.compile(r"(\w+)\s*=\s*(.+)")
+
+
+def _numbers(section: str, name: str, field: str) -> list[float]:
+    try:
+        raw = _definitions()[section][name][field]
+    except KeyError as exc:
+        raise SimulationParameterError(
+            f"craterstats defines no {section} {name!r} {field}"
+        ) from exc
+    return [float(v) for v in raw.lstrip("*").strip("[]").split(",")]
+
+
+class PolynomialSFD:
+    """A craterstats polynomial size-frequency function: log10 N(>=D) = sum_i a_i log10(D)^i
+    (D in km), with a_0 set by the surface's age; the same float operations as craterstats'
+    `Productionfn.polynomial_C`, so the same values bit for bit (tests/simulation/
+    test_craters.py checks them against the package itself)."""
+
+    def __init__(self, section: str, name: str) -> None:
+        self.a = _numbers(section, name, "coefficients")
+        # craterstats keeps the range as float32; so do we (the bounds are the same numbers)
+        self.range: NDArray[np.float32] = np.array(
+            _numbers(section, name, "range"), dtype=np.float32
+        )
+
+    def cumulative(self, d_km: NDArray[np.float64], a0: float) -> NDArray[np.float64]:
+        """N(>=D) per km^2 at diameters `d_km` for the age's `a0` = log10 N(1 km)."""
+        coeff = [a0, *self.a[1:]]
+        return np.asarray(10 ** np.polyval(coeff[::-1], np.log10(d_km)), dtype=np.float64)
+
+
+class Chronology:
+    """N(1 km) per km^2 after t Ga: a (exp(b t) - 1) + c t (Neukum et al. 2001's form)."""
+
+    def __init__(self, name: str) -> None:
+        self.p = _numbers("chronology", name, "coefficients")
+
+    def a0(self, t: float) -> float:
+        p = self.p
+        return float(np.log10(p[0] * (np.exp(p[1] * t) - 1.0) + p[3] * t))
+
+
+@lru_cache(maxsize=1)
+def _functions() -> tuple[PolynomialSFD, Chronology, PolynomialSFD]:
+    return (
+        PolynomialSFD("production", PRODUCTION_FUNCTION),
+        Chronology(CHRONOLOGY_FUNCTION),
+        PolynomialSFD("equilibrium", EQUILIBRIUM_FUNCTION),
+    )
 
 
 class CraterSFD:
@@ -59,16 +119,16 @@ class CraterSFD:
         if not 0.0 < age_ga <= 4.5:
             raise SimulationParameterError(f"age_ga must be in (0, 4.5], got {age_ga}")
         self.age_ga = age_ga
-        pf, cf, eq = _craterstats()
+        pf, cf, eq = _functions()
         self._pf, self._eq = pf, eq
-        self._a0 = float(cf.a0(age_ga))
+        self._a0 = cf.a0(age_ga)
         self.d_range_m = (float(pf.range[0]) * 1e3, float(pf.range[1]) * 1e3)
 
     def cumulative_per_km2(self, diameter_m: NDArray[np.float64] | float) -> NDArray[np.float64]:
         """N(>=D) per km^2: min(production at age, equilibrium)."""
         d_km = np.asarray(diameter_m, dtype=np.float64) / 1e3
-        prod = np.asarray(self._pf.C(d_km, self._a0), dtype=np.float64)
-        equi = np.asarray(self._eq.C(d_km, self._eq.a[0]), dtype=np.float64)
+        prod = self._pf.cumulative(d_km, self._a0)
+        equi = self._eq.cumulative(d_km, self._eq.a[0])
         return np.minimum(prod, equi)
 
     def sample_diameters(

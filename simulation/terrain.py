@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from scipy import ndimage
 
 from mob.simulation.craters import (
     EJECTA_EXTENT,
@@ -36,6 +35,26 @@ log = logging.getLogger(__name__)
 
 MOON_RADIUS_M = 1_737_400.0
 CRATER_TILE_M = 512.0
+
+
+def bilinear(
+    h: NDArray[np.float64], rows: NDArray[np.float64], cols: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Heights of `h` at fractional (row, col): `scipy.ndimage.map_coordinates(h, (rows, cols),
+    order=1, mode="nearest")` with the same float operations, so the same values bit for bit
+    (tests/simulation/test_terrain.py), without importing SciPy into a robot daemon."""
+    ny, nx = h.shape
+    fr, fc = np.floor(rows), np.floor(cols)
+    tr, tc = rows - fr, cols - fc
+    r0, c0 = fr.astype(np.intp), fc.astype(np.intp)
+    ra, rb = np.clip(r0, 0, ny - 1), np.clip(r0 + 1, 0, ny - 1)
+    ca, cb = np.clip(c0, 0, nx - 1), np.clip(c0 + 1, 0, nx - 1)
+    wr0, wc0 = 1.0 - tr, 1.0 - tc
+    out = 0.0 + h[ra, ca] * wr0 * wc0
+    out += h[ra, cb] * wr0 * tc
+    out += h[rb, ca] * tr * wc0
+    out += h[rb, cb] * tr * tc
+    return np.asarray(out, dtype=np.float64)
 
 
 class TerrainParams(BaseModel):
@@ -147,9 +166,29 @@ class Terrain:
         inv = 1.0 / self.resolution_m
         rows = ((p[..., 1] - self.y0) * inv).ravel()
         cols = ((p[..., 0] - self.x0) * inv).ravel()
-        # map_coordinates does the bilinear interpolation in C (the hot path of LOS checks).
-        out = ndimage.map_coordinates(self.heights, (rows, cols), order=1, mode="nearest")
-        return np.asarray(out.reshape(p.shape[:-1]))
+        if (
+            rows.size == 1
+            and math.isfinite(r := float(rows[0]))
+            and math.isfinite(c := float(cols[0]))
+        ):
+            # a robot's own height every step: no numpy call overhead
+            return np.asarray(self._bilinear_one(r, c)).reshape(p.shape[:-1])
+        return bilinear(self.heights, rows, cols).reshape(p.shape[:-1])
+
+    def _bilinear_one(self, r: float, c: float) -> float:
+        """`bilinear` at one point on Python floats (the same IEEE operations)."""
+        h = self._rows
+        ny, nx = self.shape
+        fr, fc = math.floor(r), math.floor(c)
+        tr, tc = r - fr, c - fc
+        ra, rb = min(max(fr, 0), ny - 1), min(max(fr + 1, 0), ny - 1)
+        ca, cb = min(max(fc, 0), nx - 1), min(max(fc + 1, 0), nx - 1)
+        wr0, wc0 = 1.0 - tr, 1.0 - tc
+        out = 0.0 + h[ra][ca] * wr0 * wc0
+        out += h[ra][cb] * wr0 * tc
+        out += h[rb][ca] * tr * wc0
+        out += h[rb][cb] * tr * tc
+        return out
 
     def height_at_points(self, xs: list[float], ys: list[float]) -> list[float]:
         """`height_at` for a few points in plain Python (no numpy call overhead)."""
@@ -194,6 +233,8 @@ class Terrain:
         """Label of the 8-connected traversable region of every pixel (0 = not traversable)."""
         key = float(max_slope_deg)
         if key not in self._components:
+            from scipy import ndimage  # here, not at import: a robot daemon never labels
+
             labels, _ = ndimage.label(self.traversable(key), structure=np.ones((3, 3)))
             self._components[key] = labels.astype(np.int32)
         return self._components[key]

@@ -21,6 +21,7 @@ from mob.contracts.clients.box_carrier import ensure_carrier
 from mob.contracts.clients.client_base import Signer
 from mob.contracts.clients.template_client import REQUEST_ID_WINDOW, TemplateClient
 from mob.robot_client.customer.auction import BidNotices
+from mob.robot_client.customer.coalesce import CoalescedRuns
 from mob.robot_client.customer.order import OrderRequest
 from mob.robot_client.customer.reauction import RetryPolicy
 from mob.robot_client.customer.record import (
@@ -73,6 +74,9 @@ class Buyer:
         self.request_window = request_window
         self._carrier: int | None = None
         self._carrier_lock = threading.Lock()
+        # the withdrawals of this account's orders, one at a time (`coalesce`; 12 refused
+        # `refund_positive` groups a run at 10 orders per client before)
+        self.withdrawals = CoalescedRuns()
         # requests of this client's orders sent and not yet decided, at most this many: a
         # request lands only while fewer than `request_window` others land before it, and
         # each refused one costs the node a whole evaluator run (None: no limit)

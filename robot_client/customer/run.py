@@ -800,13 +800,18 @@ class OrderRun:
             rep = self.tc.reputation(self.me.address)
             return 0 if rep is None else rep.refundable
 
-        if refundable() > 0:
-            try:
-                self._attempt(
-                    f"withdraw:{job_id}",
-                    "withdraw",
-                    self.market.build_withdraw,
-                    done=lambda: refundable() == 0,  # another order withdrew it first
-                )
-            except OrderError as exc:
-                log.info("withdraw refused: %s", exc)
+        def withdraw(turn: int) -> None:
+            if refundable() > 0:
+                try:
+                    self._attempt(
+                        # each turn its own intent (a turn > 0 is another order's credit)
+                        f"withdraw:{job_id}" + (f"+{turn}" if turn else ""),
+                        "withdraw",
+                        self.market.build_withdraw,
+                        done=lambda: refundable() == 0,  # another process withdrew it
+                    )
+                except OrderError as exc:
+                    log.info("withdraw refused: %s", exc)
+
+        # our credit is in (the close above); this account's orders withdraw one at a time
+        self.buyer.withdrawals.run(withdraw)

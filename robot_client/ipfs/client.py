@@ -1,26 +1,30 @@
-"""A small typed client over the Kubo RPC API (HTTP, POST /api/v0/...), via httpx.
+"""A small typed client over the Kubo RPC API (HTTP, POST /api/v0/...).
 
 Everything in mob that touches IPFS goes through this client, so a real Kubo daemon on a robot
 works unchanged: only the RPC endpoints every Kubo-compatible node serves are used, with the
 `add` parameters passed explicitly (node defaults differ between implementations and versions).
 `ipfshttpclient.Client(addr)` works against the same node; this client exists for typed errors,
-bounded waits and NDJSON parsing.
+bounded waits and NDJSON parsing. Requests go over kept-alive `http.client` connections
+(`mob.core.http_pool`), not httpx: a robot daemon's memory budget (~15 MB less) and CPU.
 """
 
 from __future__ import annotations
 
+import http.client
 import json
 import logging
 import os
 import re
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
+from urllib import parse
 
-import httpx
 from multiformats import CID
 from pydantic import BaseModel, ConfigDict, Field
 
+from mob.core.http_pool import HttpPool
 from mob.robot_client.ipfs.errors import (
     IpfsNotFoundError,
     IpfsParamError,
@@ -117,15 +121,47 @@ def _check_endpoint(api: str) -> None:
         raise IpfsParamError(f"IPFS_API: {api!r} is not an http://HOST:PORT endpoint")
 
 
+class Response:
+    """One RPC answer: status and body (what the methods below read of it)."""
+
+    def __init__(self, status_code: int, content: bytes) -> None:
+        self.status_code = status_code
+        self.content = content
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", errors="replace")
+
+    def json(self) -> Any:
+        return json.loads(self.content)
+
+
+def _multipart(name: str, data: bytes, content_type: str) -> tuple[bytes, str]:
+    """One file as multipart/form-data (RFC 7578), the body `add` reads; its content type."""
+    boundary = secrets.token_hex(16)
+    # escape what would end the quoted file name or its header line, as browsers do (HTML's
+    # form encoding; the node decodes them)
+    quoted = name.replace('"', "%22").replace("\r", "%0D").replace("\n", "%0A")
+    head = (
+        f"--{boundary}\r\n"
+        f'Content-Disposition: form-data; name="file"; filename="{quoted}"\r\n'
+        f"Content-Type: {content_type}\r\n\r\n"
+    ).encode()
+    return head + data + f"\r\n--{boundary}--\r\n".encode(), (
+        f"multipart/form-data; boundary={boundary}"
+    )
+
+
 class IpfsClient:
     """Kubo RPC client. Use as a context manager or call `close()`."""
 
     def __init__(self, api: str | None = None, *, timeout: float = 60.0) -> None:
         self.api = resolve_api(api)
-        self._http = httpx.Client(base_url=self.api + "/api/v0", timeout=timeout)
+        self.timeout = timeout
+        self._pool = HttpPool(self.api + "/api/v0", timeout)
 
     def close(self) -> None:
-        self._http.close()
+        self._pool.close()
 
     def __enter__(self) -> IpfsClient:
         return self
@@ -140,27 +176,32 @@ class IpfsClient:
         path: str,
         params: dict[str, Any] | None = None,
         *,
-        files: Any = None,
+        files: tuple[str, bytes, str] | None = None,
         timeout: float | None = None,
         what: str = "",
-    ) -> httpx.Response:
-        kwargs: dict[str, Any] = {"params": params or {}}
-        if files is not None:
-            kwargs["files"] = files
+    ) -> Response:
+        query = dict(params or {})
+        wait = self.timeout
         if timeout is not None:
             # A server-side bound (Kubo's global `timeout` option) and a client-side one.
-            kwargs["params"] = {**kwargs["params"], "timeout": f"{timeout:g}s"}
-            kwargs["timeout"] = timeout + 5.0
+            query["timeout"] = f"{timeout:g}s"
+            wait = timeout + 5.0
+        body, headers = b"", {"Content-Length": "0"}
+        if files is not None:
+            body, ctype = _multipart(*files)
+            headers = {"Content-Type": ctype, "Content-Length": str(len(body))}
+        url = path + ("?" + parse.urlencode(query) if query else "")
         try:
-            resp = self._http.post(path, **kwargs)
-        except httpx.TimeoutException as exc:
+            status, content = self._pool.request("POST", url, body, headers, wait)
+        except TimeoutError as exc:
             raise IpfsNotFoundError(
                 f"{what or path}: no answer within {timeout}s from {self.api}"
             ) from exc
-        except httpx.TransportError as exc:
+        except (OSError, http.client.HTTPException) as exc:  # refused, reset, cut off
             raise IpfsUnavailableError(
                 f"IPFS_API: no IPFS RPC at {self.api} ({exc}); start one with `mob ipfs start`"
             ) from exc
+        resp = Response(status, content)
         if resp.status_code != 200:
             message = _error_message(resp)
             low = message.lower()
@@ -183,8 +224,13 @@ class IpfsClient:
     def add(self, data: bytes, params: AddParams | None = None, name: str = "file") -> AddResult:
         """`ipfs add` one file with explicit CID version, raw leaves and chunker; pins it."""
         p = params or AddParams()
-        files = {"file": (name, data, "application/octet-stream")}
-        resp = self._post("/add", p.rpc_args(), files=files, what="add")
+        # a node reads a file name's slash or backslash (also percent-escaped) as directories and
+        # answers the wrapping directory's CID last: the name goes without them (it is not
+        # part of a file's CID)
+        wire = re.sub(r"[/\\]|%2[fF]|%5[cC]", "_", name) or "file"
+        resp = self._post(
+            "/add", p.rpc_args(), files=(wire, data, "application/octet-stream"), what="add"
+        )
         last: dict[str, Any] | None = None
         for line in resp.text.splitlines():
             if line.strip():
@@ -194,7 +240,7 @@ class IpfsClient:
         if last is None:
             raise IpfsRpcError(f"add: no Hash in answer {resp.text[:200]!r}")
         cid = canonical_cid(str(last["Hash"]))
-        return AddResult(name=last.get("Name", name), cid=cid, size=int(last["Size"]))
+        return AddResult(name=name, cid=cid, size=int(last["Size"]))
 
     def cat(
         self, cid: str, *, timeout: float = DEFAULT_FETCH_TIMEOUT, max_bytes: int | None = None
@@ -274,7 +320,7 @@ class IpfsClient:
         ]
 
 
-def _error_message(resp: httpx.Response) -> str:
+def _error_message(resp: Response) -> str:
     try:
         obj = resp.json()
         if isinstance(obj, dict) and "Message" in obj:

@@ -2,11 +2,12 @@
 
 One embedded localnet, one IPFS node and one Zenoh router (`MarketDemo`'s), N robots of the
 Table 4.7 datasheets spread over the jobs' region, each with a service radius (`place_robots`),
-all agents of one `mob robot fleet` process (the daemon's code path), and K clients - each its own account and journal - ordering M
-jobs on distinct cells at once. Every job must reach a final state; the audit must balance to
+all but `daemons` of them agents of one `mob robot fleet` process (the daemon's code path; the
+others daemons of their own, one process each), and K clients - each its own account and
+journal - ordering M jobs on distinct cells at once. Every job must reach a final state; the audit must balance to
 the µAlgo. The report: wall time from the first order to the last final state, auctions/s,
 txns/s and blocks over that span, p50/p95 from request to settlement, and CPU and peak RSS of
-the fleet, the localnet and the clients' process (from /proc, so Linux only).
+the fleet, each daemon, the localnet and the clients' process (from /proc, so Linux only).
 """
 
 from __future__ import annotations
@@ -57,7 +58,9 @@ class ScaleOptions(BaseModel):
     )
 
     shared_reads: bool = Field(
-        default=True, description="the fleet's agents share their reads of a round"
+        default=True,
+        description="the fleet's agents share their reads of a round, and so do each "
+        "client's orders",
     )
     shared_mesh: bool = Field(
         default=True, description="the fleet's agents share one Zenoh session to the router"
@@ -103,6 +106,15 @@ class ScaleOptions(BaseModel):
         "up to this long - this x price / reserve - then send unless a lower rival was heard)",
     )
 
+    daemons: int = Field(
+        default=1,
+        ge=0,
+        le=100,
+        description="robots that run as daemon processes of their own (`python -m "
+        "mob.robot_client.robot`, what `mob robot run` runs) instead of fleet agents, so the "
+        "row reports a daemon process's CPU and peak RSS",
+    )
+
     retry_no_bids: int = Field(
         default=0,
         ge=0,
@@ -116,6 +128,8 @@ class ScaleOptions(BaseModel):
     def _clients_have_jobs(self) -> ScaleOptions:
         if self.clients > self.jobs:
             raise ValueError(f"clients: {self.clients} clients for {self.jobs} jobs")
+        if self.daemons > self.robots:
+            raise ValueError(f"daemons: {self.daemons} daemons for {self.robots} robots")
         return self
 
 
@@ -143,8 +157,11 @@ class ScaleRow(BaseModel):
     p95_settle_s: float | None
     audit_balanced: bool | None
     processes: list[ProcessUse]
-    rss_per_agent_mb: float | None
+    rss_per_agent_mb: float | None  # the fleet's peak RSS over its agents
     startup_s: float
+    fleet_agents: int = 0  # robots in the fleet (the others are daemons of their own)
+    daemon_peak_rss_mb: float | None = None  # the largest peak RSS of a daemon process
+    daemon_exits: list[int] = Field(default_factory=list)  # each daemon's exit code
     shared_reads: bool = True
     shared_mesh: bool = True
     contention: str = "listen"
@@ -167,8 +184,13 @@ class ScaleRow(BaseModel):
 
     @property
     def passed(self) -> bool:
-        """Every job final, the audit not unbalanced and the fleet exited 0."""
-        return self.all_final and self.audit_balanced is not False and not self.fleet_exit
+        """Every job final, the audit not unbalanced, the fleet and every daemon exited 0."""
+        return (
+            self.all_final
+            and self.audit_balanced is not False
+            and not self.fleet_exit
+            and not any(self.daemon_exits)
+        )
 
 
 def _proc_use(role: str, pid: int) -> ProcessUse | None:
@@ -262,6 +284,7 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
     from mob.engine.datasheet import table_4_7
     from mob.engine.task import TaskKind
     from mob.localnet.phases import fetch_phases
+    from mob.robot_client.chain.shared_reads import RoundCachedAlgod
     from mob.robot_client.customer import Buyer, OrderRequest, OrderResult, Policy, RetryPolicy
     from mob.robot_client.robot.config import DaemonConfig
     from mob.robot_client.robot.fleet import FleetConfig
@@ -332,21 +355,38 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             )
         cfg_path = root / "fleet.json"
         reads_path = root / "fleet-reads.json"
-        fleet_cfg = FleetConfig(
-            robots=robots,
-            shared_reads=opts.shared_reads,
-            shared_mesh=opts.shared_mesh,
-            reads_file=reads_path,
-        )
-        cfg_path.write_text(fleet_cfg.model_dump_json())
-        fleet = demo.spawn_fleet("fleet", cfg_path)
-        say(f"fleet of {opts.robots} robot agents started (pid {fleet.pid})")
+        daemons = [f"daemon{i}" for i in range(opts.daemons)]
+        for name, cfg, owner in zip(daemons, robots, people, strict=False):
+            demo.spawn(name, cfg, owner.address)
+        agents = robots[opts.daemons :]
+        fleet = None
+        if agents:
+            fleet_cfg = FleetConfig(
+                robots=agents,
+                shared_reads=opts.shared_reads,
+                shared_mesh=opts.shared_mesh,
+                reads_file=reads_path,
+            )
+            cfg_path.write_text(fleet_cfg.model_dump_json())
+            fleet = demo.spawn_fleet("fleet", cfg_path)
+            say(f"fleet of {len(agents)} robot agents started (pid {fleet.pid})")
+        if daemons:
+            say(f"{len(daemons)} robot(s) as daemon processes of their own")
         demo.wait_robots([r.state_dir for r in robots], timeout_s=max(120.0, 2.0 * opts.robots))
         startup = time.monotonic() - t0
         say(f"all {opts.robots} agents follow the market ({startup:.1f} s)")
+        # one algod client per company, as each client's own process would have: kept-alive
+        # connections, and with shared reads its orders share their reads of a round (the
+        # fleet's cache); else algosdk's own client, a connection per request
+        client_algods = [
+            RoundCachedAlgod(str(algod.algod_token), str(algod.algod_address))
+            if opts.shared_reads
+            else algod
+            for _ in buyers_keys
+        ]
         buyers = [
             Buyer(
-                algod,
+                client_algods[k],
                 tc.app_id,
                 c,
                 ipfs=demo.ipfs,
@@ -431,7 +471,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         uses = [
             u
             for u in (
-                _proc_use("fleet", fleet.pid),
+                _proc_use("fleet", fleet.pid) if fleet is not None else None,
+                *(_proc_use("daemon", demo.procs[n].pid) for n in daemons),
                 _proc_use("localnet", _localnet_pid(demo.localnet_dir)),
                 _proc_use("clients", os.getpid()),
             )
@@ -449,14 +490,23 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         )
         txns = int(span["txns"])
         audit = _audit_balance(demo, algod)
-        fleet.terminate()  # its last counters are written on the way out
-        try:
-            fleet_exit = fleet.wait(timeout=40)
-        except Exception:
-            fleet.kill()
-            fleet_exit = -9
+        stopping = ([fleet] if fleet is not None else []) + [demo.procs[n] for n in daemons]
+        for proc in stopping:
+            if proc.poll() is None:
+                proc.terminate()  # the fleet's last counters are written on the way out
+        exits = []
+        for proc in stopping:
+            try:
+                exits.append(proc.wait(timeout=40))
+            except Exception:
+                proc.kill()
+                exits.append(-9)
+        fleet_exit = exits.pop(0) if fleet is not None else 0
         if fleet_exit:
             say(f"the fleet exited {fleet_exit}: an agent crashed or stopped (see fleet.log)")
+        for name, code in zip(daemons, exits, strict=True):
+            if code:
+                say(f"{name} exited {code} (see robots/*/daemon.log)")
         reads = _read_json(reads_path)
         fleet_use = next((u for u in uses if u.role == "fleet"), None)
         final = {"settled", "rejected", "liquidated", "no_bids", "lapsed", "closed", "expired"}
@@ -477,8 +527,13 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
             p95_settle_s=_pct(settle_s, 0.95),
             audit_balanced=audit.get("audit_balanced"),
             processes=uses,
-            rss_per_agent_mb=round(fleet_use.peak_rss_mb / opts.robots, 1) if fleet_use else None,
+            rss_per_agent_mb=round(fleet_use.peak_rss_mb / len(agents), 1) if fleet_use else None,
             startup_s=round(startup, 1),
+            fleet_agents=len(agents),
+            daemon_peak_rss_mb=max(
+                (u.peak_rss_mb for u in uses if u.role == "daemon"), default=None
+            ),
+            daemon_exits=exits,
             shared_reads=opts.shared_reads,
             shared_mesh=opts.shared_mesh,
             contention=opts.contention,

@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mob.simulation.craters import CraterSFD, crater_relief
 from mob.simulation.errors import OutOfTerrainError, SimulationParameterError, TerrainError
@@ -114,3 +116,30 @@ def test_scalar_height_lookup_matches_the_vectorised_one(lunar) -> None:  # type
     fast = lunar.height_at_points(pts[:, 0].tolist(), pts[:, 1].tolist())
     # Equal on the raster; off it both clamp to the edge (within the 1e-6 px clamp margin).
     assert np.allclose(fast, lunar.height_at(pts), rtol=0, atol=1e-6)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    ny=st.integers(2, 40),
+    nx=st.integers(2, 40),
+    seed=st.integers(0, 2**32 - 1),
+    pts=st.lists(st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4)), min_size=1, max_size=40),
+)
+def test_height_at_equals_map_coordinates_bit_for_bit(
+    ny: int, nx: int, seed: int, pts: list[tuple[float, float]]
+) -> None:
+    # height_at is our numpy bilinear (no SciPy in a robot daemon); every terrain, track and
+    # LOS result depends on it giving exactly what ndimage.map_coordinates gave
+    from scipy import ndimage
+
+    h = np.random.default_rng(seed).normal(0.0, 50.0, (ny, nx))
+    ter = Terrain(h, 2.0, -30.0, -20.0)
+    xy = np.asarray(pts, dtype=np.float64)
+    rows = (xy[:, 1] - ter.y0) * (1.0 / ter.resolution_m)
+    cols = (xy[:, 0] - ter.x0) * (1.0 / ter.resolution_m)
+    want = ndimage.map_coordinates(h, (rows, cols), order=1, mode="nearest")
+    assert np.array_equal(ter.height_at(xy), want)
+    # one point at a time: the plain-Python path of a robot's own height every step
+    one = [float(ter.height_at(p)) for p in xy]
+    assert one == want.tolist()
+    assert ter.height_at(xy[0]).shape == ()

@@ -117,3 +117,33 @@ def test_an_endpoint_no_http_client_can_dial_is_refused_naming_it(api: str) -> N
         normalise_api(api)
     assert normalise_api("localhost:5001") == "http://localhost:5001"
     assert normalise_api("https://[::1]:5001/api/v0") == "https://[::1]:5001"
+
+
+@pytest.mark.parametrize(
+    "name",
+    ['a"b.png', "line\r\nbreak", "mond-\u00fc\u263e.bin", "back\\slash", "a/b", "x%2Fy", "/"],
+)
+def test_add_takes_any_file_name_and_keeps_one_connection(ipfs_node: NodeStatus, name: str) -> None:
+    # the multipart body is ours (http.client, not httpx): a name that would end the quoted
+    # filename or the header line, or that the node would read as directories, must not break
+    # the request or change the content's CID
+    data = name.encode() * 100
+    with IpfsClient(ipfs_node.api) as c:
+        res = c.add(data, AddParams(), name=name)
+        assert res.cid == compute_cid(data, AddParams()) and res.name == name
+        assert c.cat(res.cid) == data
+        c.pin_rm(res.cid)
+        assert c._pool.opened == 1  # every request on one kept-alive connection
+
+
+def test_a_node_that_stops_reads_as_unavailable(tmp_path: Path) -> None:
+    st = node.start(tmp_path / "n", api_port=None, swarm_port=None)
+    c = IpfsClient(st.api)
+    try:
+        assert c.id().peer_id == st.peer_id  # a kept-alive connection is now open
+        node.stop(tmp_path / "n")
+        with pytest.raises(IpfsUnavailableError, match="IPFS_API: no IPFS RPC"):
+            c.id()
+    finally:
+        c.close()
+        node.stop(tmp_path / "n")

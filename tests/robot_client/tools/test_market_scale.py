@@ -27,6 +27,15 @@ def test_clients_beyond_jobs_is_one_line_naming_clients() -> None:
     assert len(lines) == 1 and "--clients" in lines[0], res.output
 
 
+def test_more_daemons_than_robots_is_one_line_naming_daemons() -> None:
+    res = CliRunner().invoke(
+        app, ["bench", "market", "--robots", "3", "--jobs", "2", "--clients", "1", "--daemons", "4"]
+    )
+    assert res.exit_code == 2, res.output
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and "--daemons" in lines[0], res.output
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(600)
 @pytest.mark.skipif(bool(os.environ.get("ALGOD_SERVER")), reason="embedded node only")
@@ -57,9 +66,13 @@ def test_a_small_market_settles_every_job_and_balances(tmp_path: Path) -> None:
     assert row.p50_settle_s is not None and row.p95_settle_s is not None
     assert 0 < row.p50_settle_s <= row.p95_settle_s <= row.wall_s
     roles = {u.role: u for u in row.processes}
-    assert {"fleet", "localnet", "clients"} <= set(roles)
+    assert {"fleet", "daemon", "localnet", "clients"} <= set(roles)
     assert all(u.cpu_s > 0 and u.peak_rss_mb > 0 for u in row.processes)
-    assert any("fleet of 3 robot agents" in m for m in said)
+    # one robot a daemon process of its own (the default), the others agents of the fleet
+    assert any("fleet of 2 robot agents" in m for m in said)
+    assert row.fleet_agents == 2 and row.daemon_exits == [0]
+    assert row.daemon_peak_rss_mb == roles["daemon"].peak_rss_mb
+    assert row.rss_per_agent_mb == round(roles["fleet"].peak_rss_mb / 2, 1)
     # the fleet's agents shared reads; the node's evaluator ran at least once per block
     assert row.shared_reads and (row.node_requests or 0) > 0 and (row.read_hits or 0) > 0
     assert row.eval_runs >= row.blocks and row.eval_s > 0
@@ -76,7 +89,8 @@ def _declines_match_distances(root: Path, radius_m: float) -> None:
 
     frame = Frame(DEFAULT_LANDER)
     seen = {"far": 0, "near": 0}
-    for robot in json.loads((root / "fleet.json").read_text())["robots"]:
+    daemons = [json.loads(p.read_text()) for p in root.glob("robots/*/config.json")]
+    for robot in json.loads((root / "fleet.json").read_text())["robots"] + daemons:
         x0, y0 = frame.to_xy(*robot["start"])
         for rec in read_status(Path(robot["state_dir"])).jobs.values():
             away = math.dist(frame.to_xy(*frame.grid.centre(rec.cell)), (x0, y0))
@@ -120,9 +134,10 @@ def test_the_marginal_rss_is_the_rows_difference_per_added_agent() -> None:
 
     from mob.scripts.cli_bench import _marginal_rss
 
-    def row(robots: int, fleet_mb: float | None) -> SimpleNamespace:
+    def row(agents: int, fleet_mb: float | None) -> SimpleNamespace:
         use = [] if fleet_mb is None else [SimpleNamespace(role="fleet", peak_rss_mb=fleet_mb)]
-        return SimpleNamespace(robots=robots, processes=use)
+        # one robot of each row a daemon of its own: the agents of the fleet are what count
+        return SimpleNamespace(robots=agents + 1, fleet_agents=agents, processes=use)
 
     assert _marginal_rss([row(10, 221.2), row(100, 2343.4)]) == 23.6
     assert _marginal_rss([row(10, 221.2)]) is None  # no baseline row: nothing to subtract
