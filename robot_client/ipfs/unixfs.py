@@ -19,6 +19,15 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from mob.robot_client.ipfs.errors import IpfsParamError
 
+# multiformats keeps its Multihash objects in a WeakValueDictionary and reads it as
+# `if name in cache: cache[name]`: with no strong reference left, another thread can drop the
+# entry between the two, and building or decoding a CID raises KeyError (seen once at 100 agents
+# of one fleet: an agent crashed publishing its map and its job was liquidated). Holding the
+# hash functions IPFS CIDs use keeps their entries alive for the process.
+PINNED_HASHES = tuple(
+    multihash.get(name) for name in ("identity", "sha2-256", "sha2-512", "sha3-256", "blake2b-256")
+)
+
 log = logging.getLogger(__name__)
 
 #: Kubo's default chunk size and links per node (go-unixfs balanced builder).

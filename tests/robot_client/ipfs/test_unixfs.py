@@ -106,3 +106,34 @@ def test_block_walk_reassembles_any_layout_and_checks_every_block() -> None:
         walk_file(forged.__getitem__, dag.cid, max_bytes=len(data))
     with pytest.raises(IpfsParamError, match="exceeds"):
         walk_file(dag.blocks.__getitem__, dag.cid, max_bytes=1000)
+
+
+def test_the_hash_functions_cids_use_stay_in_multiformats_cache() -> None:
+    # multiformats reads its weak cache as `in` then `[]`; an entry that dies between the two
+    # is a KeyError in whichever thread builds a CID (an agent of a 100-agent fleet crashed so)
+    import gc
+    import threading
+
+    from multiformats.multihash import Multihash
+
+    from mob.robot_client.ipfs.unixfs import PINNED_HASHES, make_cid
+
+    gc.collect()
+    assert {"identity", "sha2-256"} <= set(Multihash._cache.keys())
+    assert all(Multihash._cache[h.name] is h for h in PINNED_HASHES)
+    errors: list[BaseException] = []
+
+    def churn(k: int) -> None:
+        try:
+            for i in range(300):
+                cid = make_cid(1, "raw", f"{k}:{i}".encode())
+                assert CID.decode(str(cid)) == cid
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=churn, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
