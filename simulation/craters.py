@@ -33,6 +33,11 @@ FRESH_RIM_RATIO = 0.04
 EJECTA_EXTENT = 3.0  # in crater radii
 
 
+# functions.txt: `section={` ... `}` blocks of `key=value` lines ('#' starts a comment)
+_BLOCK = re.compile(r"^\s*(\w+)\s*=\s*\{(.*?)^\s*\}", re.M | re.S)
+_FIELD = re.compile(r"(\w+)\s*=\s*(.+)")
+
+
 @lru_cache(maxsize=1)
 def _definitions() -> dict[str, dict[str, dict[str, str]]]:
     """The function definitions shipped with craterstats (its `config/functions.txt`), by
@@ -57,10 +62,6 @@ def _definitions() -> dict[str, dict[str, dict[str, str]]]:
         name = fields.get("name", "").strip("'\"")
         out.setdefault(section, {})[name] = fields
     return out
-
-
-_BLOCK = re.compile(r"^\s*(\w+)\s*=\s*\{(.*?)^\s*\}", re.M | re.S)
-_FIELD = re.compile(r"(\w+)\s*=\s*(.+)")
 
 
 def _numbers(section: str, name: str, field: str) -> list[float]:

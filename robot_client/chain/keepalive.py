@@ -8,8 +8,9 @@ as algosdk's would: an HTTP error status is an `AlgodHTTPError` with its code; a
 that cannot be made or times out is a `urllib.error.URLError`, which the failure policy reads
 as an algod outage.
 
-The pool (`mob.core.http_pool`) is the standard library's `http.client`, not httpx: at a hundred agents in one fleet
-the client's own CPU per request matters, and httpx took about 1 ms more per request
+The pool (`mob.core.http_pool`) is the standard library's `http.client`, not httpx: at a
+hundred agents in one fleet the client's own CPU per request matters, and httpx took about 1 ms
+more per request
 (`GET /v2/status` against the localnet, 2 000 requests: 1.36 ms vs 0.39 ms of CPU, server
 included).
 """

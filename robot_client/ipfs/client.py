@@ -157,7 +157,6 @@ class IpfsClient:
 
     def __init__(self, api: str | None = None, *, timeout: float = 60.0) -> None:
         self.api = resolve_api(api)
-        self.timeout = timeout
         self._pool = HttpPool(self.api + "/api/v0", timeout)
 
     def close(self) -> None:
@@ -181,7 +180,7 @@ class IpfsClient:
         what: str = "",
     ) -> Response:
         query = dict(params or {})
-        wait = self.timeout
+        wait = self._pool.timeout_s
         if timeout is not None:
             # A server-side bound (Kubo's global `timeout` option) and a client-side one.
             query["timeout"] = f"{timeout:g}s"

@@ -279,6 +279,8 @@ def _cells(seed: int, n: int) -> list[str]:
 
 def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) -> ScaleRow:
     """One row of the benchmark under `root` (wiped first)."""
+    from algosdk.v2client.algod import AlgodClient
+
     from mob.contracts.clients.template_client import TemplateClient, TemplateParams
     from mob.core.keys import write_key
     from mob.engine.datasheet import table_4_7
@@ -378,12 +380,12 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         # one algod client per company, as each client's own process would have: kept-alive
         # connections, and with shared reads its orders share their reads of a round (the
         # fleet's cache); else algosdk's own client, a connection per request
-        client_algods = [
+        cached = [
             RoundCachedAlgod(str(algod.algod_token), str(algod.algod_address))
-            if opts.shared_reads
-            else algod
             for _ in buyers_keys
+            if opts.shared_reads
         ]
+        client_algods: list[AlgodClient] = [*cached] or [algod] * len(buyers_keys)
         buyers = [
             Buyer(
                 client_algods[k],
@@ -490,6 +492,8 @@ def run_scale_row(opts: ScaleOptions, root: Path, say: Callable[[str], None]) ->
         )
         txns = int(span["txns"])
         audit = _audit_balance(demo, algod)
+        for c in cached:
+            c.close()  # the clients' kept-alive connections
         stopping = ([fleet] if fleet is not None else []) + [demo.procs[n] for n in daemons]
         for proc in stopping:
             if proc.poll() is None:
